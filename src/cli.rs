@@ -1,0 +1,108 @@
+//! Command-line interface (clap derive). The binary in `main.rs` only parses and dispatches.
+
+use crate::edmd::init::VelocityInit;
+use crate::edmd::NeighbourMethod;
+use clap::{Args, Parser, Subcommand};
+use std::path::PathBuf;
+
+#[derive(Debug, Parser)]
+#[command(name = "granmix", version, about = "Kinetic temperatures of granular mixtures: event-driven MD and Enskog theory")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Event-driven MD of a freely cooling mixture with the paper's HCS protocol (Sec. IV).
+    Simulate(SimulateArgs),
+    /// Engine throughput: collisions per second of one thread.
+    Bench(BenchArgs),
+}
+
+/// The mixture, in the paper's binary parametrisation or from a TOML file.
+#[derive(Debug, Clone, Default, Args)]
+pub struct MixtureArgs {
+    /// TOML configuration file (schema in README.md); flags override its values.
+    #[arg(long, value_name = "FILE.toml")]
+    pub config: Option<PathBuf>,
+    /// m1/m2 [default: 8]
+    #[arg(long, allow_negative_numbers = true)]
+    pub mass_ratio: Option<f64>,
+    /// σ1/σ2 [default: 1]
+    #[arg(long, allow_negative_numbers = true)]
+    pub size_ratio: Option<f64>,
+    /// φ1/φ2 [default: 1]
+    #[arg(long, allow_negative_numbers = true)]
+    pub phi_ratio: Option<f64>,
+    /// Total solid volume fraction φ, 0 < φ < 0.5 [default: 0.1]
+    #[arg(long, allow_negative_numbers = true)]
+    pub phi: Option<f64>,
+    /// Restitution coefficient of every pair, 0 < α ≤ 1 [default: 0.8]
+    #[arg(long, allow_negative_numbers = true)]
+    pub alpha: Option<f64>,
+    /// α11 (overrides --alpha for 1–1 collisions)
+    #[arg(long, allow_negative_numbers = true)]
+    pub alpha11: Option<f64>,
+    /// α22
+    #[arg(long, allow_negative_numbers = true)]
+    pub alpha22: Option<f64>,
+    /// α12
+    #[arg(long, allow_negative_numbers = true)]
+    pub alpha12: Option<f64>,
+    /// Total number of particles N [default: 1000]
+    #[arg(short = 'n', long)]
+    pub particles: Option<usize>,
+}
+
+#[derive(Debug, Clone, Default, Args)]
+pub struct SimulateArgs {
+    #[command(flatten)]
+    pub mixture: MixtureArgs,
+    /// Base random seed [default: 2002]; the same seed gives the same result, bit for bit.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Independent replicas, averaged [default: 3]
+    #[arg(long)]
+    pub replicas: Option<usize>,
+    /// Write one time-series CSV per replica and summary.json into this folder.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Print the summary as JSON on standard output.
+    #[arg(long)]
+    pub json: bool,
+    /// Phase one length in collisions per particle [default: 10]
+    #[arg(long, allow_negative_numbers = true)]
+    pub haff_collisions: Option<f64>,
+    /// Samples of ln(T/T0) in phase one [default: 1000]
+    #[arg(long)]
+    pub haff_samples: Option<usize>,
+    /// Longest γ window in collisions per particle [default: 200]
+    #[arg(long, allow_negative_numbers = true)]
+    pub gamma_collisions: Option<f64>,
+    /// Samples of γ in the window [default: 50000]
+    #[arg(long)]
+    pub gamma_samples: Option<usize>,
+    /// Largest relative departure of ln(T/T0) from the Haff fit [default: 0.05]
+    #[arg(long, allow_negative_numbers = true)]
+    pub haff_tolerance: Option<f64>,
+    /// Neighbour structure [default: cells]
+    #[arg(long, value_enum)]
+    pub neighbours: Option<NeighbourMethod>,
+    /// Initial velocity distribution [default: uniform]
+    #[arg(long, value_enum)]
+    pub velocities: Option<VelocityInit>,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct BenchArgs {
+    /// Collisions per particle timed in each state.
+    #[arg(long, default_value_t = 100.0)]
+    pub collisions: f64,
+    /// Particles per state (default: the states' own sizes).
+    #[arg(short = 'n', long)]
+    pub particles: Option<usize>,
+    /// Print {"results": [...]} as JSON.
+    #[arg(long)]
+    pub json: bool,
+}

@@ -1,0 +1,86 @@
+//! `granmix bench`: single-thread throughput of the engine in a few reference states.
+//! Set-up (insertion, melting, 5 collisions per particle of equilibration) is excluded.
+
+use crate::cli::BenchArgs;
+use crate::edmd::{EngineOptions, Outcome};
+use crate::edmd::init::VelocityInit;
+use crate::mixture::{Mixture, MixtureSpec};
+use crate::protocol::hcs::initial_world;
+use serde::Serialize;
+use std::time::Instant;
+
+#[derive(Debug, Serialize)]
+pub struct BenchResult {
+    pub case: String,
+    pub n: usize,
+    pub phi: f64,
+    pub collisions: u64,
+    pub seconds: f64,
+    pub collisions_per_second: f64,
+    pub events_per_collision: f64,
+    /// Heap bytes of the engine's arrays per particle.
+    pub bytes_per_particle: f64,
+}
+
+fn cases(n: Option<usize>) -> Vec<(String, MixtureSpec)> {
+    let n = n.unwrap_or(1000);
+    let mono = |phi: f64| MixtureSpec::binary(1.0, 1.0, 1.0, phi, n, 1.0, 1.0, 1.0);
+    vec![
+        (format!("mono-elastic phi=0.1 N={n}"), mono(0.1)),
+        (format!("mono-elastic phi=0.2 N={n}"), mono(0.2)),
+        (format!("mono-elastic phi=0.45 N={n}"), mono(0.45)),
+        (format!("binary size-ratio=4 phi=0.2 N={n}"), MixtureSpec::binary(1.0, 4.0, 1.0, 0.2, n, 1.0, 1.0, 1.0)),
+        (format!("fig1 m1/m2=8 alpha=0.8 phi=0.1 N={n}"), MixtureSpec::binary(8.0, 1.0, 1.0, 0.1, n, 0.8, 0.8, 0.8)),
+    ]
+}
+
+pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
+    let mut out = Vec::new();
+    for (name, spec) in cases(args.particles) {
+        let mix = Mixture::new(&spec)?;
+        let mut w = initial_world(&mix, VelocityInit::Maxwell, EngineOptions::default(), 7)?;
+        let n = w.len() as u64;
+        let warm = 5 * n;
+        while w.collisions < warm {
+            if let Outcome::Idle = w.step() {
+                break;
+            }
+        }
+        let (c0, e0) = (w.collisions, w.events_processed);
+        let target = c0 + (args.collisions * n as f64) as u64;
+        let t = Instant::now();
+        while w.collisions < target {
+            if let Outcome::Idle = w.step() {
+                break;
+            }
+        }
+        let secs = t.elapsed().as_secs_f64();
+        let dc = w.collisions - c0;
+        out.push(BenchResult {
+            case: name,
+            n: n as usize,
+            phi: mix.phi(),
+            collisions: dc,
+            seconds: secs,
+            collisions_per_second: dc as f64 / secs,
+            events_per_collision: (w.events_processed - e0) as f64 / dc as f64,
+            bytes_per_particle: w.memory_bytes() as f64 / n as f64,
+        });
+    }
+    Ok(out)
+}
+
+pub fn execute(args: &BenchArgs) -> anyhow::Result<String> {
+    let results = run(args)?;
+    if args.json {
+        return Ok(serde_json::to_string_pretty(&serde_json::json!({ "results": results }))? + "\n");
+    }
+    let mut s = format!("{:<40} {:>9} {:>14} {:>12} {:>10}\n", "case", "N", "collisions/s", "events/coll", "bytes/part");
+    for r in &results {
+        s += &format!(
+            "{:<40} {:>9} {:>14.3e} {:>12.2} {:>10.0}\n",
+            r.case, r.n, r.collisions_per_second, r.events_per_collision, r.bytes_per_particle
+        );
+    }
+    Ok(s)
+}

@@ -1,0 +1,5 @@
+//! The subcommands: each takes parsed arguments, does its work through the library, and
+//! returns what to print.
+
+pub mod bench;
+pub mod simulate;

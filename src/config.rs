@@ -1,0 +1,261 @@
+//! Run configuration: the TOML schema, the command-line overrides, and validation into a
+//! `SimConfig`. Precedence: command line > config file > built-in default (the Fig. 1 case,
+//! α = 0.8).
+//!
+//! The TOML schema (every key optional; unknown keys are rejected):
+//!
+//! ```toml
+//! seed = 1              # base seed; replica r uses a seed derived from it
+//! replicas = 3
+//!
+//! [mixture]
+//! phi = 0.1             # total volume fraction, 0 < phi < 0.5
+//! particles = 1000      # total N (with phi shares)
+//! # Binary shorthand (the paper's parametrisation; species 2 has m = σ = 1):
+//! mass_ratio = 8.0      # m1/m2
+//! size_ratio = 1.0      # σ1/σ2
+//! phi_ratio = 1.0       # φ1/φ2
+//! alpha = 0.8           # every pair; alpha11, alpha22, alpha12 override single pairs
+//! # Or any number of species (instead of the shorthand):
+//! # [[mixture.species]]
+//! # mass = 8.0
+//! # diameter = 1.0
+//! # phi = 0.05          # partial volume fraction φ_i (then particles = total N) ...
+//! # count = 500         # ... or a particle count (then phi = total φ); one kind for all species
+//! # alpha_matrix = [[0.8, 0.8], [0.8, 0.8]]   # symmetric, s × s (or alpha for all pairs)
+//!
+//! [protocol]            # the paper's HCS protocol (Sec. IV)
+//! haff_collisions = 10.0
+//! haff_samples = 1000
+//! gamma_collisions = 200.0
+//! gamma_samples = 50000
+//! haff_tolerance = 0.05
+//!
+//! [engine]
+//! neighbours = "cells"  # or "all-pairs"
+//! velocities = "uniform" # or "maxwell"
+//! rescale = true
+//! ```
+
+use crate::cli::{MixtureArgs, SimulateArgs};
+use crate::edmd::init::VelocityInit;
+use crate::edmd::{EngineOptions, NeighbourMethod};
+use crate::error::InputError;
+use crate::mixture::{Amounts, Mixture, MixtureSpec};
+use crate::protocol::hcs::HcsProtocol;
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FileConfig {
+    pub seed: Option<u64>,
+    pub replicas: Option<usize>,
+    pub mixture: Option<MixtureToml>,
+    pub protocol: Option<ProtocolToml>,
+    pub engine: Option<EngineToml>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MixtureToml {
+    pub phi: Option<f64>,
+    pub particles: Option<usize>,
+    pub mass_ratio: Option<f64>,
+    pub size_ratio: Option<f64>,
+    pub phi_ratio: Option<f64>,
+    pub alpha: Option<f64>,
+    pub alpha11: Option<f64>,
+    pub alpha22: Option<f64>,
+    pub alpha12: Option<f64>,
+    pub alpha_matrix: Option<Vec<Vec<f64>>>,
+    pub species: Option<Vec<SpeciesToml>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpeciesToml {
+    pub mass: f64,
+    pub diameter: f64,
+    pub phi: Option<f64>,
+    pub count: Option<usize>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProtocolToml {
+    pub haff_collisions: Option<f64>,
+    pub haff_samples: Option<usize>,
+    pub gamma_collisions: Option<f64>,
+    pub gamma_samples: Option<usize>,
+    pub haff_tolerance: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EngineToml {
+    pub neighbours: Option<NeighbourMethod>,
+    pub velocities: Option<VelocityInit>,
+    pub rescale: Option<bool>,
+}
+
+/// A validated `simulate` run.
+#[derive(Clone, Debug)]
+pub struct SimConfig {
+    pub mixture: Mixture,
+    pub protocol: HcsProtocol,
+    pub engine: EngineOptions,
+    pub velocities: VelocityInit,
+    pub seed: u64,
+    pub replicas: usize,
+}
+
+pub const DEFAULT_SEED: u64 = 2002;
+
+/// Read and parse a TOML config file; errors are one line with the line number.
+pub fn read_file(path: &Path) -> Result<FileConfig, InputError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| InputError::Config { path: path.display().to_string(), message: e.to_string() })?;
+    toml::from_str::<FileConfig>(&text).map_err(|e| {
+        let line = e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1));
+        let msg = e.message().replace('\n', " ");
+        InputError::Config {
+            path: path.display().to_string(),
+            message: match line {
+                Some(l) => format!("line {l}: {msg}"),
+                None => msg,
+            },
+        }
+    })
+}
+
+/// The mixture from the file's [mixture] table and the command line.
+pub fn resolve_mixture(file: &FileConfig, args: &MixtureArgs) -> Result<Mixture, InputError> {
+    let empty = MixtureToml::default();
+    let m = file.mixture.as_ref().unwrap_or(&empty);
+    let phi = args.phi.or(m.phi).unwrap_or(0.1);
+    let particles = args.particles.or(m.particles).unwrap_or(1000);
+    let shorthand_given = args.mass_ratio.is_some()
+        || args.size_ratio.is_some()
+        || args.phi_ratio.is_some()
+        || m.mass_ratio.is_some()
+        || m.size_ratio.is_some()
+        || m.phi_ratio.is_some();
+    let spec = if let Some(species) = &m.species {
+        if shorthand_given {
+            return Err(InputError::range(
+                "mixture.species",
+                format!("{} species", species.len()),
+                "give either [[mixture.species]] or mass_ratio/size_ratio/phi_ratio, not both",
+            ));
+        }
+        let s = species.len();
+        let counts: Option<Vec<usize>> = species.iter().map(|sp| sp.count).collect();
+        let phis: Option<Vec<f64>> = species.iter().map(|sp| sp.phi).collect();
+        let (amounts, phi) = match (counts, phis) {
+            (Some(c), None) => (Amounts::Counts(c), phi),
+            (None, Some(p)) => {
+                let total: f64 = p.iter().sum();
+                (Amounts::PhiShares(p), total)
+            }
+            _ => {
+                return Err(InputError::range(
+                    "mixture.species",
+                    "mixed or missing amounts",
+                    "every species needs exactly one of `count` or `phi`, the same kind for all",
+                ))
+            }
+        };
+        let alpha = alpha_matrix(s, m, args)?;
+        MixtureSpec {
+            masses: species.iter().map(|sp| sp.mass).collect(),
+            diameters: species.iter().map(|sp| sp.diameter).collect(),
+            amounts,
+            phi,
+            particles,
+            alpha,
+        }
+    } else {
+        let alpha = alpha_matrix(2, m, args)?;
+        MixtureSpec::binary(
+            args.mass_ratio.or(m.mass_ratio).unwrap_or(8.0),
+            args.size_ratio.or(m.size_ratio).unwrap_or(1.0),
+            args.phi_ratio.or(m.phi_ratio).unwrap_or(1.0),
+            phi,
+            particles,
+            alpha[0],
+            alpha[3],
+            alpha[1],
+        )
+    };
+    Mixture::new(&spec)
+}
+
+/// The s × s restitution matrix: `alpha` for every pair, then single-pair overrides.
+fn alpha_matrix(s: usize, m: &MixtureToml, args: &MixtureArgs) -> Result<Vec<f64>, InputError> {
+    let base = args.alpha.or(m.alpha).unwrap_or(0.8);
+    let mut a = vec![base; s * s];
+    if let Some(mat) = &m.alpha_matrix {
+        if args.alpha.is_some() || m.alpha.is_some() {
+            return Err(InputError::range("alpha_matrix", "given with alpha", "give either alpha or alpha_matrix, not both"));
+        }
+        if mat.len() != s || mat.iter().any(|row| row.len() != s) {
+            return Err(InputError::range("alpha_matrix", format!("{} rows", mat.len()), &format!("must be {s} x {s}")));
+        }
+        for i in 0..s {
+            for j in 0..s {
+                a[i * s + j] = mat[i][j];
+            }
+        }
+    }
+    let overrides = [
+        (0, 0, args.alpha11.or(m.alpha11), "alpha11"),
+        (1, 1, args.alpha22.or(m.alpha22), "alpha22"),
+        (0, 1, args.alpha12.or(m.alpha12), "alpha12"),
+    ];
+    for (i, j, v, name) in overrides {
+        if let Some(v) = v {
+            if s < 2 && (i == 1 || j == 1) {
+                return Err(InputError::range(name, v, "needs at least two species"));
+            }
+            a[i * s + j] = v;
+            a[j * s + i] = v;
+        }
+    }
+    Ok(a)
+}
+
+/// Resolve `simulate`'s arguments (and config file) into a validated run.
+pub fn resolve_simulate(args: &SimulateArgs) -> Result<SimConfig, InputError> {
+    let file = match &args.mixture.config {
+        Some(p) => read_file(p)?,
+        None => FileConfig::default(),
+    };
+    let mixture = resolve_mixture(&file, &args.mixture)?;
+    let defaults = HcsProtocol::default();
+    let p = file.protocol.unwrap_or_default();
+    let protocol = HcsProtocol {
+        haff_collisions: args.haff_collisions.or(p.haff_collisions).unwrap_or(defaults.haff_collisions),
+        haff_samples: args.haff_samples.or(p.haff_samples).unwrap_or(defaults.haff_samples),
+        gamma_collisions: args.gamma_collisions.or(p.gamma_collisions).unwrap_or(defaults.gamma_collisions),
+        gamma_samples: args.gamma_samples.or(p.gamma_samples).unwrap_or(defaults.gamma_samples),
+        haff_tolerance: args.haff_tolerance.or(p.haff_tolerance).unwrap_or(defaults.haff_tolerance),
+    };
+    protocol.validate()?;
+    let e = file.engine.unwrap_or_default();
+    let engine = EngineOptions {
+        neighbours: args.neighbours.or(e.neighbours).unwrap_or(NeighbourMethod::Cells),
+        rescale: e.rescale.unwrap_or(true),
+    };
+    let velocities = args.velocities.or(e.velocities).unwrap_or(VelocityInit::Uniform);
+    let replicas = args.replicas.or(file.replicas).unwrap_or(3);
+    if replicas == 0 {
+        return Err(InputError::range("replicas", 0, "at least 1 replica"));
+    }
+    Ok(SimConfig { mixture, protocol, engine, velocities, seed: args.seed.or(file.seed).unwrap_or(DEFAULT_SEED), replicas })
+}
+
+/// Where a run writes, if anywhere.
+pub fn output_dir(args: &SimulateArgs) -> Option<PathBuf> {
+    args.out.clone()
+}

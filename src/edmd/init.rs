@@ -1,0 +1,241 @@
+//! Initial states: non-overlapping positions and velocities, from a seeded RNG.
+//!
+//! Positions: random sequential insertion, largest spheres first, with a grid for the overlap
+//! test. Where insertion fails (dense monodisperse fluids), the spheres are put on an fcc
+//! lattice and melted by an elastic EDMD run before the real run starts.
+//!
+//! Velocities (paper Sec. IV): each Cartesian component uniform about zero with the same
+//! distribution for every species, so that γ starts at m1/m2; or Maxwellian at equal
+//! temperatures. Then the total momentum is removed and the whole set scaled to T = 1.
+
+use super::neighbours::NeighbourMethod;
+use super::particles::{dot, Vec3};
+use super::world::{EngineOptions, World};
+use crate::error::InputError;
+use crate::mixture::Mixture;
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+/// How initial velocities are drawn.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum VelocityInit {
+    /// Components uniform in (−1, 1) for every species (the paper's choice).
+    Uniform,
+    /// Maxwellian at equal temperatures.
+    Maxwell,
+}
+
+/// Species label of each particle: species 0 first, then 1, … .
+pub fn species_labels(mix: &Mixture) -> Vec<u32> {
+    let mut out = Vec::with_capacity(mix.total_particles());
+    for (s, sp) in mix.species.iter().enumerate() {
+        out.extend(std::iter::repeat_n(s as u32, sp.count));
+    }
+    out
+}
+
+/// Random non-overlapping positions for the particles of `species_labels(mix)`.
+pub fn positions<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, InputError> {
+    match random_insertion(mix, rng) {
+        Some(p) => Ok(p),
+        None if mix.num_species() == 1 || mix.species.iter().all(|s| s.diameter == mix.species[0].diameter) => {
+            lattice_melted(mix, rng)
+        }
+        None => Err(InputError::InitialState(format!(
+            "random insertion of {} spheres at phi = {:.3} failed; mixtures of unequal sizes are supported up to phi = 0.3 \
+             (equal diameters up to phi < 0.5)",
+            mix.total_particles(),
+            mix.phi()
+        ))),
+    }
+}
+
+/// A uniform grid of buckets for overlap tests during insertion.
+struct Grid {
+    nc: usize,
+    w: f64,
+    l: f64,
+    buckets: Vec<Vec<u32>>,
+}
+
+impl Grid {
+    fn new(l: f64, reach: f64) -> Self {
+        let nc = ((l / reach).floor() as usize).clamp(1, 256);
+        Grid { nc, w: l / nc as f64, l, buckets: vec![Vec::new(); nc * nc * nc] }
+    }
+    fn cell(&self, x: f64) -> usize {
+        ((x / self.w) as usize).min(self.nc - 1)
+    }
+    fn index(&self, c: [usize; 3]) -> usize {
+        (c[2] * self.nc + c[1]) * self.nc + c[0]
+    }
+}
+
+fn random_insertion<R: Rng>(mix: &Mixture, rng: &mut R) -> Option<Vec<Vec3>> {
+    let l = mix.box_length;
+    let labels = species_labels(mix);
+    let n = labels.len();
+    let diam: Vec<f64> = mix.species.iter().map(|s| s.diameter).collect();
+    // Insert the largest spheres first.
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| diam[labels[b] as usize].total_cmp(&diam[labels[a] as usize]));
+    let dmax = mix.max_diameter();
+    let dmin = diam.iter().cloned().fold(f64::INFINITY, f64::min);
+    // Bucket width: the smallest contact distance with the largest sphere, so each bucket stays
+    // small; the search range then covers the largest contact distance.
+    let reach = 0.5 * (dmax + dmin);
+    let grid_w = reach.max(dmin);
+    let mut grid = Grid::new(l, grid_w);
+    let mut pos = vec![[0.0; 3]; n];
+    let max_attempts: u64 = 20_000 + 2_000 * n as u64;
+    let mut attempts: u64 = 0;
+    for &i in &order {
+        let di = diam[labels[i] as usize];
+        // Buckets within the largest contact distance of this sphere.
+        let range = ((0.5 * (di + dmax) / grid.w).ceil() as i64).max(1);
+        loop {
+            attempts += 1;
+            if attempts > max_attempts {
+                return None;
+            }
+            let x = [rng.gen::<f64>() * l, rng.gen::<f64>() * l, rng.gen::<f64>() * l];
+            let c = [grid.cell(x[0]), grid.cell(x[1]), grid.cell(x[2])];
+            let nc = grid.nc as i64;
+            let mut ok = true;
+            let span = if 2 * range + 1 >= nc { 0..nc } else { -range..range + 1 };
+            'search: for dz in span.clone() {
+                for dy in span.clone() {
+                    for dx in span.clone() {
+                        let cc = if 2 * range + 1 >= nc {
+                            [dx as usize, dy as usize, dz as usize]
+                        } else {
+                            [
+                                (c[0] as i64 + dx).rem_euclid(nc) as usize,
+                                (c[1] as i64 + dy).rem_euclid(nc) as usize,
+                                (c[2] as i64 + dz).rem_euclid(nc) as usize,
+                            ]
+                        };
+                        for &k in &grid.buckets[grid.index(cc)] {
+                            let dk = diam[labels[k as usize] as usize];
+                            let s = 0.5 * (di + dk);
+                            let mut d = [0.0; 3];
+                            for a in 0..3 {
+                                let v = pos[k as usize][a] - x[a];
+                                d[a] = v - grid.l * (v / grid.l).round();
+                            }
+                            if dot(d, d) < s * s {
+                                ok = false;
+                                break 'search;
+                            }
+                        }
+                    }
+                }
+            }
+            if ok {
+                pos[i] = x;
+                let idx = grid.index(c);
+                grid.buckets[idx].push(i as u32);
+                break;
+            }
+        }
+    }
+    Some(pos)
+}
+
+/// Equal spheres on an fcc lattice (sites picked at random when there are more sites than
+/// spheres), then melted by an elastic run of 20 collisions per particle.
+fn lattice_melted<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, InputError> {
+    let n = mix.total_particles();
+    let l = mix.box_length;
+    let m = ((n as f64 / 4.0).cbrt().ceil() as usize).max(1);
+    let a = l / m as f64;
+    let d = mix.max_diameter();
+    if a / 2f64.sqrt() < d * (1.0 + 1e-9) {
+        return Err(InputError::InitialState(format!(
+            "phi = {:.3} is too dense for an fcc start with {n} spheres (nearest-neighbour distance {:.4} < diameter {d})",
+            mix.phi(),
+            a / 2f64.sqrt()
+        )));
+    }
+    let basis = [[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [0.5, 0.0, 0.5], [0.0, 0.5, 0.5]];
+    let mut sites = Vec::with_capacity(4 * m * m * m);
+    for z in 0..m {
+        for y in 0..m {
+            for x in 0..m {
+                for b in &basis {
+                    sites.push([
+                        (x as f64 + b[0] + 0.25) * a,
+                        (y as f64 + b[1] + 0.25) * a,
+                        (z as f64 + b[2] + 0.25) * a,
+                    ]);
+                }
+            }
+        }
+    }
+    // Partial Fisher–Yates: a random subset of n sites.
+    for k in 0..n {
+        let r = rng.gen_range(k..sites.len());
+        sites.swap(k, r);
+    }
+    sites.truncate(n);
+    let labels = species_labels(mix);
+    let mut elastic = mix.clone();
+    for a in &mut elastic.alpha {
+        *a = 1.0;
+    }
+    let vel = velocities(mix, &labels, VelocityInit::Maxwell, rng);
+    let opts = EngineOptions { neighbours: NeighbourMethod::Cells, rescale: false };
+    let mut w: World = World::new(&elastic, labels, sites, vel, opts);
+    let target = 20 * n as u64;
+    while w.collisions < target {
+        if let super::world::Outcome::Idle = w.step() {
+            break;
+        }
+    }
+    Ok((0..n).map(|i| w.position(i)).collect())
+}
+
+/// Initial velocities: total momentum zero, T = (2/3) E/N = 1.
+pub fn velocities<R: Rng>(mix: &Mixture, labels: &[u32], kind: VelocityInit, rng: &mut R) -> Vec<Vec3> {
+    let mass: Vec<f64> = mix.species.iter().map(|s| s.mass).collect();
+    let mut v: Vec<Vec3> = labels
+        .iter()
+        .map(|&s| match kind {
+            VelocityInit::Uniform => [rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)],
+            VelocityInit::Maxwell => {
+                let sd = (1.0 / mass[s as usize]).sqrt();
+                let mut c = [0.0; 3];
+                for ck in &mut c {
+                    let z: f64 = StandardNormal.sample(rng);
+                    *ck = sd * z;
+                }
+                c
+            }
+        })
+        .collect();
+    let mut p = [0.0; 3];
+    let mut mtot = 0.0;
+    for (vi, &s) in v.iter().zip(labels) {
+        let m = mass[s as usize];
+        mtot += m;
+        for k in 0..3 {
+            p[k] += m * vi[k];
+        }
+    }
+    let mut ke = 0.0;
+    for (vi, &s) in v.iter_mut().zip(labels) {
+        for k in 0..3 {
+            vi[k] -= p[k] / mtot;
+        }
+        ke += 0.5 * mass[s as usize] * dot(*vi, *vi);
+    }
+    let t = 2.0 * ke / (3.0 * labels.len() as f64);
+    let f = (1.0 / t).sqrt();
+    for vi in &mut v {
+        for vk in vi.iter_mut() {
+            *vk *= f;
+        }
+    }
+    v
+}

@@ -1,0 +1,19 @@
+//! The event-driven molecular dynamics engine for smooth inelastic hard spheres.
+//!
+//! Pipeline, one file each: `particles` (flat state arrays) → `neighbours` (cells or all pairs)
+//! → `predict` (contact and cell-exit times) → `calendar` (one event per particle) →
+//! `collide` (the collision rule) → `world` (the event loop) → `observe` (measurements).
+//! `init` makes initial states.
+
+pub mod calendar;
+pub mod collide;
+pub mod init;
+pub mod neighbours;
+pub mod observe;
+pub mod particles;
+pub mod predict;
+pub mod world;
+
+pub use calendar::{Calendar, SortedVec, TournamentTree};
+pub use neighbours::NeighbourMethod;
+pub use world::{CollisionRecord, EngineOptions, Outcome, World};

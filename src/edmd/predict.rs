@@ -1,0 +1,105 @@
+//! Event-time predictions: time to contact of a pair in free flight, and time to leave a cell.
+//!
+//! A pair's contact time is computed from the two particles' stored states at the later of
+//! their local times, t_r = max(t_i, t_j). The result is therefore a pure function of the pair's
+//! state and does not depend on when (or by which neighbour structure) it is asked for: the
+//! fast engine and the brute-force reference predict bit-identical times.
+
+use super::particles::{axpy, dot, sub, Vec3};
+
+/// Contact time of particles i and j (j displaced by the periodic image `shift`), or +∞.
+///
+/// With r = r_j − r_i and v = v_j − v_i at t_r, b = r·v, contact solves
+/// |r + v t|² = σ², i.e. t = (r² − σ²) / (−b + √(b² − v²(r² − σ²))), the numerically stable root
+/// (no cancellation for b < 0). Only approaching pairs (b < 0) are predicted, so a pair that
+/// just collided (b > 0 afterwards) is never predicted to collide again, whatever the round-off.
+/// An approaching pair that overlaps by round-off (r² < σ²) collides at once (`t_now`).
+#[inline]
+#[allow(clippy::too_many_arguments)]
+pub fn contact_time(
+    pi: Vec3,
+    vi: Vec3,
+    ti: f64,
+    pj: Vec3,
+    vj: Vec3,
+    tj: f64,
+    shift: Vec3,
+    sigma2: f64,
+    t_now: f64,
+) -> f64 {
+    let tr = if ti > tj { ti } else { tj };
+    let ri = axpy(tr - ti, vi, pi);
+    let rj = axpy(tr - tj, vj, [pj[0] + shift[0], pj[1] + shift[1], pj[2] + shift[2]]);
+    let r = sub(rj, ri);
+    let v = sub(vj, vi);
+    let b = dot(r, v);
+    if b >= 0.0 {
+        return f64::INFINITY;
+    }
+    let q = dot(r, r) - sigma2;
+    if q <= 0.0 {
+        return t_now;
+    }
+    let v2 = dot(v, v);
+    let disc = b * b - v2 * q;
+    if disc <= 0.0 {
+        return f64::INFINITY;
+    }
+    let t = tr + q / (disc.sqrt() - b);
+    if t > t_now {
+        t
+    } else {
+        t_now
+    }
+}
+
+/// Time at which coordinate `x` (stored at time `t0`, speed `v`) reaches the boundary of the cell
+/// [lo, lo + w): `(axis time, up)`; +∞ for v = 0. Never earlier than `t_now`.
+#[inline]
+pub fn crossing_time(x: f64, v: f64, t0: f64, lo: f64, w: f64, t_now: f64) -> (f64, bool) {
+    let (t, up) = if v > 0.0 {
+        (t0 + (lo + w - x) / v, true)
+    } else if v < 0.0 {
+        (t0 + (lo - x) / v, false)
+    } else {
+        (f64::INFINITY, true)
+    };
+    (if t > t_now { t } else { t_now }, up)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn head_on_contact() {
+        // Two unit spheres 3 apart closing at speed 2: contact after (3-1)/2 = 1.
+        let t = contact_time([0.0; 3], [1.0, 0.0, 0.0], 0.0, [3.0, 0.0, 0.0], [-1.0, 0.0, 0.0], 0.0, [0.0; 3], 1.0, 0.0);
+        assert!((t - 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn receding_and_missing_pairs_never_collide() {
+        let inf = f64::INFINITY;
+        let recede = contact_time([0.0; 3], [-1.0, 0.0, 0.0], 0.0, [3.0, 0.0, 0.0], [1.0, 0.0, 0.0], 0.0, [0.0; 3], 1.0, 0.0);
+        assert_eq!(recede, inf);
+        // Impact parameter 1.5 > σ = 1.
+        let miss = contact_time([0.0; 3], [1.0, 0.0, 0.0], 0.0, [3.0, 1.5, 0.0], [-1.0, 0.0, 0.0], 0.0, [0.0; 3], 1.0, 0.0);
+        assert_eq!(miss, inf);
+    }
+
+    #[test]
+    fn overlapping_approaching_pair_collides_now() {
+        let t = contact_time([0.0; 3], [1.0, 0.0, 0.0], 0.0, [0.999, 0.0, 0.0], [0.0; 3], 0.0, [0.0; 3], 1.0, 5.0);
+        assert_eq!(t, 5.0);
+    }
+
+    #[test]
+    fn prediction_does_not_depend_on_local_times_order() {
+        // Same physical state described with i stored at an older time.
+        let a = contact_time([0.0; 3], [1.0, 0.2, 0.0], 0.0, [3.0, 0.1, 0.0], [-1.0, 0.0, 0.0], 0.5, [0.0; 3], 1.0, 0.5);
+        let pi = [0.5, 0.1, 0.0];
+        let b = contact_time(pi, [1.0, 0.2, 0.0], 0.5, [3.0, 0.1, 0.0], [-1.0, 0.0, 0.0], 0.5, [0.0; 3], 1.0, 0.5);
+        assert!((a - b).abs() < 1e-14);
+    }
+}

@@ -1,0 +1,481 @@
+//! The state of one EDMD run and its event loop.
+//!
+//! The loop: take the earliest event from the calendar; if it is a collision whose partner has
+//! changed since the prediction (event counter), predict the particle again; otherwise move the
+//! two particles to the contact time, apply the collision rule, and predict both again. Cell
+//! crossings only change the particle's cell and predict it again. Thermostat kicks and walls
+//! are further variants of `EventKind` handled in the same match.
+//!
+//! **Velocity rescaling.** In a cooling run the velocities shrink without bound. Whenever the
+//! kinetic energy has fallen by a factor 4, every velocity is multiplied by 2 and every time
+//! (the clock, local times, calendar entries) by 1/2. Scaling by a power of two is exact in
+//! binary floating point, and every position `x + v (t − t_i)` and every predicted time is then
+//! exactly the same number in the new units: the collision sequence is bit-for-bit unchanged.
+//! Real (unscaled) quantities follow from `scale_exp` K: v_real = v·2^−K, t_real = t·2^K.
+
+use super::calendar::{Calendar, TournamentTree};
+use super::collide::{self, PairTable};
+use super::neighbours::{CellList, NeighbourMethod, Space};
+use super::particles::{dot, sub, Particles, Vec3};
+use super::predict::{contact_time, crossing_time};
+use crate::mixture::Mixture;
+
+/// A particle's pending event.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum EventKind {
+    None,
+    Collision { partner: u32, partner_count: u32 },
+    Cross { axis: u8, up: bool },
+}
+
+/// What a collision did, in real units, as handed to observers.
+#[derive(Clone, Copy, Debug)]
+pub struct CollisionRecord {
+    pub i: u32,
+    pub j: u32,
+    pub species_i: u32,
+    pub species_j: u32,
+    /// Real time of the collision.
+    pub time: f64,
+    /// Impulse transferred along σ̂.
+    pub impulse: f64,
+    /// r_ij · Δp_j = σ_ij J, the collision's contribution to the virial.
+    pub virial: f64,
+    pub energy_lost: f64,
+}
+
+/// The outcome of one step of the event loop.
+#[derive(Clone, Copy, Debug)]
+pub enum Outcome {
+    Collision(CollisionRecord),
+    /// A cell crossing or a stale event: the state changed only in bookkeeping.
+    Internal,
+    /// No particle has any future event.
+    Idle,
+}
+
+/// Run options of the engine.
+#[derive(Clone, Copy, Debug)]
+pub struct EngineOptions {
+    pub neighbours: NeighbourMethod,
+    /// Rescale velocities by powers of two as the system cools (on by default).
+    pub rescale: bool,
+}
+
+impl Default for EngineOptions {
+    fn default() -> Self {
+        EngineOptions { neighbours: NeighbourMethod::Cells, rescale: true }
+    }
+}
+
+/// One EDMD system.
+pub struct World<C: Calendar = TournamentTree> {
+    pub pairs: PairTable,
+    pub p: Particles,
+    events: Vec<EventKind>,
+    calendar: C,
+    space: Space,
+    box_length: f64,
+    /// Simulation clock (scaled units).
+    time: f64,
+    /// K: v_real = v·2^−K, t_real = t·2^K.
+    scale_exp: i32,
+    rescale: bool,
+    /// Kinetic energy per species (scaled units), updated at each collision.
+    ke: Vec<f64>,
+    /// Kinetic energy at the last rescaling (scaled units).
+    ke_ref: f64,
+    counts: Vec<usize>,
+    pub collisions: u64,
+    pub events_processed: u64,
+}
+
+impl<C: Calendar> World<C> {
+    /// A system with the given positions (inside [0, L)³, non-overlapping) and velocities.
+    pub fn new(mix: &Mixture, species: Vec<u32>, pos: Vec<Vec3>, vel: Vec<Vec3>, opts: EngineOptions) -> Self {
+        let n = pos.len();
+        assert_eq!(vel.len(), n);
+        assert_eq!(species.len(), n);
+        let l = mix.box_length;
+        let pairs = PairTable::new(mix);
+        let reach = pairs.sigma.iter().cloned().fold(0.0, f64::max);
+        let space = match opts.neighbours {
+            NeighbourMethod::Cells => match CellList::cells_per_edge(l, reach) {
+                Some(nc) => Space::Cells(CellList::new(nc, l, &pos)),
+                None => Space::AllPairs,
+            },
+            NeighbourMethod::AllPairs => Space::AllPairs,
+        };
+        let mut counts = vec![0; mix.num_species()];
+        for &s in &species {
+            counts[s as usize] += 1;
+        }
+        let p = Particles { pos, vel, time: vec![0.0; n], species, count: vec![0; n] };
+        let mut w = World {
+            pairs,
+            p,
+            events: vec![EventKind::None; n],
+            calendar: C::with_len(n),
+            space,
+            box_length: l,
+            time: 0.0,
+            scale_exp: 0,
+            rescale: opts.rescale,
+            ke: vec![0.0; mix.num_species()],
+            ke_ref: 0.0,
+            counts,
+            collisions: 0,
+            events_processed: 0,
+        };
+        w.recompute_kinetic_energy();
+        w.ke_ref = w.kinetic_energy_scaled();
+        for i in 0..n {
+            w.predict(i);
+        }
+        w
+    }
+
+    pub fn len(&self) -> usize {
+        self.p.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.p.is_empty()
+    }
+
+    pub fn box_length(&self) -> f64 {
+        self.box_length
+    }
+
+    pub fn uses_cells(&self) -> bool {
+        matches!(self.space, Space::Cells(_))
+    }
+
+    /// Real time since the start.
+    pub fn time(&self) -> f64 {
+        self.time * pow2(self.scale_exp)
+    }
+
+    /// Factor from scaled to real velocities, 2^−K.
+    pub fn velocity_unit(&self) -> f64 {
+        pow2(-self.scale_exp)
+    }
+
+    /// Real kinetic energy of species s.
+    pub fn kinetic_energy_species(&self, s: usize) -> f64 {
+        self.ke[s] * pow2(-2 * self.scale_exp)
+    }
+
+    pub fn kinetic_energy(&self) -> f64 {
+        self.kinetic_energy_scaled() * pow2(-2 * self.scale_exp)
+    }
+
+    fn kinetic_energy_scaled(&self) -> f64 {
+        self.ke.iter().sum()
+    }
+
+    pub fn species_count(&self, s: usize) -> usize {
+        self.counts[s]
+    }
+
+    /// Kinetic temperature of species s, T_s = (2/3) E_s / N_s (k_B = 1; paper Eq. 2.1).
+    pub fn temperature_species(&self, s: usize) -> f64 {
+        2.0 * self.kinetic_energy_species(s) / (3.0 * self.counts[s] as f64)
+    }
+
+    /// Mixture temperature T = Σ x_i T_i = (2/3) E / N.
+    pub fn temperature(&self) -> f64 {
+        2.0 * self.kinetic_energy() / (3.0 * self.len() as f64)
+    }
+
+    /// Total momentum in real units.
+    pub fn momentum(&self) -> Vec3 {
+        let mut m = [0.0; 3];
+        for i in 0..self.len() {
+            let mass = self.pairs.mass[self.p.species[i] as usize];
+            for (k, mk) in m.iter_mut().enumerate() {
+                *mk += mass * self.p.vel[i][k];
+            }
+        }
+        let u = self.velocity_unit();
+        [m[0] * u, m[1] * u, m[2] * u]
+    }
+
+    /// Real velocity of particle i.
+    pub fn velocity(&self, i: usize) -> Vec3 {
+        let u = self.velocity_unit();
+        let v = self.p.vel[i];
+        [v[0] * u, v[1] * u, v[2] * u]
+    }
+
+    /// Wrapped position of particle i now.
+    pub fn position(&self, i: usize) -> Vec3 {
+        let mut x = self.p.position_at(i, self.time);
+        for xk in &mut x {
+            *xk = wrap(*xk, self.box_length);
+        }
+        x
+    }
+
+    /// Largest relative overlap 1 − r/σ_ij over all pairs now (0 if none). O(N²): for tests.
+    pub fn max_overlap(&self) -> f64 {
+        let n = self.len();
+        let pos: Vec<Vec3> = (0..n).map(|i| self.position(i)).collect();
+        let l = self.box_length;
+        let mut worst: f64 = 0.0;
+        for i in 0..n {
+            for j in i + 1..n {
+                let mut d = sub(pos[j], pos[i]);
+                for dk in &mut d {
+                    *dk -= l * (*dk / l).round();
+                }
+                let pair = self.pairs.index(self.p.species[i], self.p.species[j]);
+                let r = dot(d, d).sqrt();
+                worst = worst.max(1.0 - r / self.pairs.sigma[pair]);
+            }
+        }
+        worst
+    }
+
+    /// Heap bytes held by the engine's arrays.
+    pub fn memory_bytes(&self) -> usize {
+        use std::mem::size_of;
+        let n = self.len();
+        let per = 2 * size_of::<Vec3>() + size_of::<f64>() + 2 * size_of::<u32>() + size_of::<EventKind>() + 2 * size_of::<f64>();
+        let cells = match &self.space {
+            Space::Cells(c) => c.memory_bytes(),
+            Space::AllPairs => 0,
+        };
+        n * per + cells
+    }
+
+    /// Recompute the kinetic energy sums from the velocities (removes accumulated round-off).
+    pub fn recompute_kinetic_energy(&mut self) {
+        for e in &mut self.ke {
+            *e = 0.0;
+        }
+        for i in 0..self.len() {
+            let s = self.p.species[i] as usize;
+            self.ke[s] += 0.5 * self.pairs.mass[s] * dot(self.p.vel[i], self.p.vel[i]);
+        }
+    }
+
+    /// Predict particle i's earliest event from the current time and enter it in the calendar.
+    fn predict(&mut self, i: usize) {
+        let t_now = self.time;
+        let p = &self.p;
+        let (pi, vi, ti, si) = (p.pos[i], p.vel[i], p.time[i], p.species[i]);
+        let mut best_t = f64::INFINITY;
+        let mut best = EventKind::None;
+        let row = si as usize * self.pairs.s;
+        let sigma2 = &self.pairs.sigma2;
+        let l = self.box_length;
+        match &self.space {
+            Space::Cells(cells) => {
+                let u = cells.coord[i];
+                for axis in 0..3 {
+                    let lo = u[axis] as f64 * cells.width;
+                    let (t, up) = crossing_time(pi[axis], vi[axis], ti, lo, cells.width, t_now);
+                    if t < best_t {
+                        best_t = t;
+                        best = EventKind::Cross { axis: axis as u8, up };
+                    }
+                }
+                cells.for_each_neighbour(i, l, |j, shift| {
+                    if j == i {
+                        return;
+                    }
+                    let s2 = sigma2[row + p.species[j] as usize];
+                    let t = contact_time(pi, vi, ti, p.pos[j], p.vel[j], p.time[j], shift, s2, t_now);
+                    if t < best_t {
+                        best_t = t;
+                        best = EventKind::Collision { partner: j as u32, partner_count: p.count[j] };
+                    }
+                });
+            }
+            Space::AllPairs => {
+                let xi = p.position_at(i, t_now);
+                for j in 0..p.len() {
+                    if j == i {
+                        continue;
+                    }
+                    let s2 = sigma2[row + p.species[j] as usize];
+                    let xj = p.position_at(j, t_now);
+                    let mut k0 = [0.0; 3];
+                    for k in 0..3 {
+                        k0[k] = -((xj[k] - xi[k]) / l).round();
+                    }
+                    for a in -1..=1 {
+                        for b in -1..=1 {
+                            for c in -1..=1 {
+                                let shift = [
+                                    (k0[0] + a as f64) * l,
+                                    (k0[1] + b as f64) * l,
+                                    (k0[2] + c as f64) * l,
+                                ];
+                                let t = contact_time(pi, vi, ti, p.pos[j], p.vel[j], p.time[j], shift, s2, t_now);
+                                if t < best_t {
+                                    best_t = t;
+                                    best = EventKind::Collision { partner: j as u32, partner_count: p.count[j] };
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        self.events[i] = best;
+        self.calendar.set(i, best_t);
+    }
+
+    /// Move particle i's stored state to time t (wrapped into the box) and reset its cell.
+    #[inline]
+    fn advance(&mut self, i: usize, t: f64) {
+        let l = self.box_length;
+        let mut x = self.p.position_at(i, t);
+        for xk in &mut x {
+            *xk = wrap(*xk, l);
+        }
+        self.p.pos[i] = x;
+        self.p.time[i] = t;
+        if let Space::Cells(cells) = &mut self.space {
+            let u = cells.coord_of(x);
+            cells.move_to(i, u);
+        }
+    }
+
+    /// Time of the next pending event (scaled units).
+    pub fn next_event_time(&self) -> f64 {
+        self.calendar.min().1
+    }
+
+    /// Process the next event.
+    pub fn step(&mut self) -> Outcome {
+        let (i, t) = self.calendar.min();
+        if !t.is_finite() {
+            return Outcome::Idle;
+        }
+        self.events_processed += 1;
+        self.time = t;
+        match self.events[i] {
+            EventKind::None => Outcome::Idle,
+            EventKind::Cross { axis, up } => {
+                if let Space::Cells(cells) = &mut self.space {
+                    let mut u = cells.coord[i];
+                    u[axis as usize] += if up { 1 } else { -1 };
+                    cells.move_to(i, u);
+                }
+                self.predict(i);
+                Outcome::Internal
+            }
+            EventKind::Collision { partner, partner_count } => {
+                let j = partner as usize;
+                if self.p.count[j] != partner_count {
+                    self.predict(i);
+                    return Outcome::Internal;
+                }
+                Outcome::Collision(self.collide(i, j, t))
+            }
+        }
+    }
+
+    fn collide(&mut self, i: usize, j: usize, t: f64) -> CollisionRecord {
+        self.advance(i, t);
+        self.advance(j, t);
+        let l = self.box_length;
+        let mut r = sub(self.p.pos[j], self.p.pos[i]);
+        for rk in &mut r {
+            *rk -= l * (*rk / l).round();
+        }
+        let (si, sj) = (self.p.species[i], self.p.species[j]);
+        let pair = self.pairs.index(si, sj);
+        let (mut vi, mut vj) = (self.p.vel[i], self.p.vel[j]);
+        let (ei0, ej0) = (dot(vi, vi), dot(vj, vj));
+        let impact = collide::apply(&self.pairs, pair, r, &mut vi, &mut vj);
+        self.p.vel[i] = vi;
+        self.p.vel[j] = vj;
+        let (mi, mj) = (self.pairs.mass[si as usize], self.pairs.mass[sj as usize]);
+        self.ke[si as usize] += 0.5 * mi * (dot(vi, vi) - ei0);
+        self.ke[sj as usize] += 0.5 * mj * (dot(vj, vj) - ej0);
+        self.p.count[i] = self.p.count[i].wrapping_add(1);
+        self.p.count[j] = self.p.count[j].wrapping_add(1);
+        self.collisions += 1;
+        self.predict(i);
+        self.predict(j);
+        let vu = self.velocity_unit();
+        let record = CollisionRecord {
+            i: i as u32,
+            j: j as u32,
+            species_i: si,
+            species_j: sj,
+            time: self.time(),
+            impulse: impact.impulse * vu,
+            virial: self.pairs.sigma[pair] * impact.impulse * vu,
+            energy_lost: impact.energy_lost * vu * vu,
+        };
+        if self.rescale && self.kinetic_energy_scaled() < 0.25 * self.ke_ref {
+            self.rescale_velocities();
+        }
+        record
+    }
+
+    /// Multiply velocities by 2^k and times by 2^−k so that the kinetic energy is back near its
+    /// reference value. Exact: see the module documentation.
+    fn rescale_velocities(&mut self) {
+        let mut k = 0;
+        let mut e = self.kinetic_energy_scaled();
+        if e <= 0.0 {
+            return;
+        }
+        while e < 0.25 * self.ke_ref {
+            e *= 4.0;
+            k += 1;
+        }
+        let fv = pow2(k);
+        let ft = pow2(-k);
+        for v in &mut self.p.vel {
+            for vk in v.iter_mut() {
+                *vk *= fv;
+            }
+        }
+        for t in &mut self.p.time {
+            *t *= ft;
+        }
+        self.calendar.scale_times(ft);
+        self.time *= ft;
+        self.scale_exp += k;
+        self.recompute_kinetic_energy();
+    }
+}
+
+#[inline]
+fn wrap(x: f64, l: f64) -> f64 {
+    if x >= l {
+        let y = x - l;
+        if y < l {
+            y
+        } else {
+            x - l * (x / l).floor()
+        }
+    } else if x < 0.0 {
+        let y = x + l;
+        if y >= 0.0 && y < l {
+            y
+        } else {
+            let z = x - l * (x / l).floor();
+            if z < l {
+                z
+            } else {
+                0.0
+            }
+        }
+    } else {
+        x
+    }
+}
+
+/// 2^k exactly.
+#[inline]
+pub fn pow2(k: i32) -> f64 {
+    2f64.powi(k)
+}

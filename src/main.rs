@@ -1,0 +1,31 @@
+//! The granmix binary: parse, dispatch, print, exit code. Bad input exits with status 2.
+
+use clap::Parser;
+use granmix::cli::{Cli, Command};
+use granmix::commands;
+use granmix::error::InputError;
+use std::io::Write;
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Simulate(a) => commands::simulate::execute(a),
+        Command::Bench(a) => commands::bench::execute(a),
+    };
+    match result {
+        Ok(text) => {
+            let mut out = std::io::stdout().lock();
+            let _ = out.write_all(text.as_bytes());
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            if e.downcast_ref::<InputError>().is_some() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+    }
+}

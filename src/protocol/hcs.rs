@@ -1,0 +1,279 @@
+//! The homogeneous-cooling-state measurement protocol of the paper (Sec. IV).
+//!
+//! Phase one (the first `haff_collisions` = 10 collisions per particle): ln(T/T0) is sampled
+//! `haff_samples` = 1000 times, equally spaced in collisions, and a straight line is fitted
+//! against collisions per particle (Haff's law: in the HCS, d ln T / d(collisions per particle)
+//! is constant). Phase two: γ = T1/T2 is sampled `gamma_samples` = 50 000 times over up to
+//! `gamma_collisions` = 200 more collisions per particle; sampling stops early when the measured
+//! ln(T/T0) departs from the fitted line by more than `haff_tolerance` = 5 % of the line's value.
+//! With α = 1 for every pair nothing cools, the check has nothing to test, and γ is sampled over
+//! the full window.
+//!
+//! "Collisions per particle" is the total number of collisions divided by N (the paper's
+//! convention: 10 per particle = 10 000 collisions for N = 1000).
+
+use super::stats::{block_sem, linear_fit, mean, std_dev};
+use crate::edmd::init::{self, VelocityInit};
+use crate::edmd::observe::{CollisionStats, Observer};
+use crate::edmd::{EngineOptions, Outcome, World};
+use crate::error::InputError;
+use crate::mixture::Mixture;
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
+use serde::Serialize;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// The protocol's numbers; the defaults are the paper's.
+#[derive(Clone, Debug, Serialize)]
+pub struct HcsProtocol {
+    pub haff_collisions: f64,
+    pub haff_samples: usize,
+    pub gamma_collisions: f64,
+    pub gamma_samples: usize,
+    pub haff_tolerance: f64,
+}
+
+impl Default for HcsProtocol {
+    fn default() -> Self {
+        HcsProtocol {
+            haff_collisions: 10.0,
+            haff_samples: 1000,
+            gamma_collisions: 200.0,
+            gamma_samples: 50_000,
+            haff_tolerance: 0.05,
+        }
+    }
+}
+
+impl HcsProtocol {
+    pub fn validate(&self) -> Result<(), InputError> {
+        if !(self.haff_collisions.is_finite() && self.haff_collisions > 0.0) {
+            return Err(InputError::range("haff-collisions", self.haff_collisions, "must be > 0 (collisions per particle)"));
+        }
+        if self.haff_samples < 2 {
+            return Err(InputError::range("haff-samples", self.haff_samples, "at least 2 samples are needed for the fit"));
+        }
+        if !(self.gamma_collisions.is_finite() && self.gamma_collisions > 0.0) {
+            return Err(InputError::range("gamma-collisions", self.gamma_collisions, "must be > 0 (collisions per particle)"));
+        }
+        if self.gamma_samples < 2 {
+            return Err(InputError::range("gamma-samples", self.gamma_samples, "at least 2 samples are needed"));
+        }
+        if !(self.haff_tolerance.is_finite() && self.haff_tolerance > 0.0) {
+            return Err(InputError::range("haff-tolerance", self.haff_tolerance, "must be > 0 (a fraction, e.g. 0.05)"));
+        }
+        Ok(())
+    }
+}
+
+/// One sample of the time series.
+#[derive(Clone, Debug)]
+pub struct Sample {
+    pub collisions_per_particle: f64,
+    pub time: f64,
+    pub temperature: f64,
+    pub species_temperature: Vec<f64>,
+    /// T1/T2 (1 for a single species).
+    pub gamma: f64,
+    pub ln_t_over_t0: f64,
+    /// 1 for the Haff-fit phase, 2 for the γ-sampling phase.
+    pub phase: u8,
+}
+
+/// Everything one replica measured.
+#[derive(Clone, Debug, Serialize)]
+pub struct RunResult {
+    pub seed: u64,
+    pub gamma_mean: f64,
+    pub gamma_sem: f64,
+    pub samples: usize,
+    /// Fitted d ln(T/T0) / d(collisions per particle) of phase one.
+    pub haff_slope: f64,
+    pub haff_intercept: f64,
+    /// False when every α = 1: there is no cooling to check.
+    pub haff_checked: bool,
+    pub stopped_early: bool,
+    /// Collisions per particle at which the Haff check stopped sampling.
+    pub stopped_at_collisions_per_particle: Option<f64>,
+    pub collisions: u64,
+    pub events: u64,
+    /// Mean over the γ window of T_i / T_s (the last species), for every species.
+    pub temperature_ratios: Vec<f64>,
+    /// P/(nT) over the γ window (time-weighted for a cooling state).
+    pub compressibility: f64,
+    /// Collisions per unordered pair type (11, 12, …, 22, …) over the whole run.
+    pub collisions_by_pair: Vec<u64>,
+    /// Energy lost per unordered pair type over the whole run (units of the initial total energy).
+    pub energy_lost_by_pair: Vec<f64>,
+    #[serde(skip)]
+    pub series: Vec<Sample>,
+}
+
+/// Seed of replica r from the base seed (SplitMix64 finaliser: neighbouring bases give
+/// unrelated streams).
+pub fn replica_seed(base: u64, r: usize) -> u64 {
+    let mut z = base.wrapping_add((r as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Build the initial world of a run.
+pub fn initial_world(mix: &Mixture, velocities: VelocityInit, engine: EngineOptions, seed: u64) -> Result<World, InputError> {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    let labels = init::species_labels(mix);
+    let pos = init::positions(mix, &mut rng)?;
+    let vel = init::velocities(mix, &labels, velocities, &mut rng);
+    Ok(World::new(mix, labels, pos, vel, engine))
+}
+
+fn sample(world: &World, n: usize, t0: f64, phase: u8) -> Sample {
+    let s = world.pairs.s;
+    let ts: Vec<f64> = (0..s).map(|k| world.temperature_species(k)).collect();
+    let t = world.temperature();
+    Sample {
+        collisions_per_particle: world.collisions as f64 / n as f64,
+        time: world.time(),
+        temperature: t,
+        gamma: if s >= 2 { ts[0] / ts[1] } else { 1.0 },
+        species_temperature: ts,
+        ln_t_over_t0: (t / t0).ln(),
+        phase,
+    }
+}
+
+/// Step until `target` collisions; false if the system ran out of events.
+fn run_to(world: &mut World, target: u64, obs: &mut CollisionStats) -> bool {
+    while world.collisions < target {
+        match world.step() {
+            Outcome::Collision(rec) => obs.on_collision(&rec, world),
+            Outcome::Internal => {}
+            Outcome::Idle => return false,
+        }
+    }
+    true
+}
+
+/// Run the protocol on one replica. `progress` counts collisions done (for a progress bar).
+pub fn run(
+    mix: &Mixture,
+    protocol: &HcsProtocol,
+    velocities: VelocityInit,
+    engine: EngineOptions,
+    seed: u64,
+    progress: Option<&AtomicU64>,
+) -> Result<RunResult, InputError> {
+    let mut world = initial_world(mix, velocities, engine, seed)?;
+    let n = world.len();
+    let s = mix.num_species();
+    let t0 = world.temperature();
+    let e0 = world.kinetic_energy();
+    let cooling = !mix.is_elastic();
+    let mut all = CollisionStats::start(&world, s);
+    let mut series = Vec::with_capacity(protocol.haff_samples + protocol.gamma_samples);
+    let mut done = 0u64;
+    let mut tick = |c: u64| {
+        if let Some(p) = progress {
+            p.fetch_add(c - done, Ordering::Relaxed);
+        }
+        done = c;
+    };
+
+    // Phase one: the Haff fit.
+    let haff_end = (protocol.haff_collisions * n as f64).ceil() as u64;
+    for k in 1..=protocol.haff_samples {
+        let target = (k as f64 * protocol.haff_collisions * n as f64 / protocol.haff_samples as f64).ceil() as u64;
+        if !run_to(&mut world, target, &mut all) {
+            break;
+        }
+        series.push(sample(&world, n, t0, 1));
+        tick(world.collisions);
+    }
+    let xs: Vec<f64> = series.iter().map(|s| s.collisions_per_particle).collect();
+    let ys: Vec<f64> = series.iter().map(|s| s.ln_t_over_t0).collect();
+    let (intercept, slope) = if xs.len() >= 2 { linear_fit(&xs, &ys) } else { (f64::NAN, f64::NAN) };
+    run_to(&mut world, haff_end, &mut all);
+
+    // Phase two: γ sampling under the Haff check.
+    let mut window = CollisionStats::start(&world, s);
+    let mut stopped_at = None;
+    let first_gamma = series.len();
+    for k in 1..=protocol.gamma_samples {
+        let target =
+            haff_end + (k as f64 * protocol.gamma_collisions * n as f64 / protocol.gamma_samples as f64).ceil() as u64;
+        let before = world.collisions;
+        let ok = run_to(&mut world, target, &mut window);
+        // The whole-run statistics see the window's collisions too.
+        let smp = sample(&world, n, t0, 2);
+        if cooling {
+            let expected = intercept + slope * smp.collisions_per_particle;
+            if (smp.ln_t_over_t0 - expected).abs() > protocol.haff_tolerance * expected.abs() {
+                stopped_at = Some(smp.collisions_per_particle);
+                break;
+            }
+        }
+        series.push(smp);
+        tick(world.collisions);
+        if !ok || world.collisions == before {
+            break;
+        }
+    }
+    let gammas: Vec<f64> = series[first_gamma..].iter().map(|s| s.gamma).collect();
+    let ratios: Vec<f64> = (0..s)
+        .map(|k| mean(&series[first_gamma..].iter().map(|x| x.species_temperature[k] / x.species_temperature[s - 1]).collect::<Vec<_>>()))
+        .collect();
+    // Merge the window into the whole-run counts.
+    let mut collisions_by_pair = Vec::new();
+    let mut energy_lost_by_pair = Vec::new();
+    for a in 0..s {
+        for b in a..s {
+            let k = a * s + b;
+            collisions_by_pair.push(all.count[k] + window.count[k]);
+            energy_lost_by_pair.push((all.energy_lost[k] + window.energy_lost[k]) / e0);
+        }
+    }
+    Ok(RunResult {
+        seed,
+        gamma_mean: mean(&gammas),
+        gamma_sem: block_sem(&gammas),
+        samples: gammas.len(),
+        haff_slope: slope,
+        haff_intercept: intercept,
+        haff_checked: cooling,
+        stopped_early: stopped_at.is_some(),
+        stopped_at_collisions_per_particle: stopped_at,
+        collisions: world.collisions,
+        events: world.events_processed,
+        temperature_ratios: ratios,
+        compressibility: window.compressibility(),
+        collisions_by_pair,
+        energy_lost_by_pair,
+        series,
+    })
+}
+
+/// Replicas averaged.
+#[derive(Clone, Debug, Serialize)]
+pub struct Summary {
+    pub gamma_mean: f64,
+    /// Standard deviation of the replica means.
+    pub gamma_std: f64,
+    /// Standard error of `gamma_mean` from the replicas' own standard errors.
+    pub gamma_sem: f64,
+    pub replicas: usize,
+    pub stopped_early: usize,
+    pub collisions: u64,
+}
+
+pub fn summarise(runs: &[RunResult]) -> Summary {
+    let g: Vec<f64> = runs.iter().map(|r| r.gamma_mean).collect();
+    let sem = (runs.iter().map(|r| r.gamma_sem * r.gamma_sem).sum::<f64>()).sqrt() / runs.len() as f64;
+    Summary {
+        gamma_mean: mean(&g),
+        gamma_std: std_dev(&g),
+        gamma_sem: sem,
+        replicas: runs.len(),
+        stopped_early: runs.iter().filter(|r| r.stopped_early).count(),
+        collisions: runs.iter().map(|r| r.collisions).sum(),
+    }
+}

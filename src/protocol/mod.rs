@@ -1,0 +1,4 @@
+//! Measurement protocols built on the engine.
+
+pub mod hcs;
+pub mod stats;
