@@ -6,13 +6,18 @@ use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
 #[derive(Debug, Parser)]
-#[command(name = "granmix", version, about = "Kinetic temperatures of granular mixtures: event-driven MD and Enskog theory")]
+#[command(
+    name = "granmix",
+    version,
+    about = "Kinetic temperatures of granular mixtures: event-driven MD and Enskog theory"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
 }
 
 #[derive(Debug, Subcommand)]
+#[allow(clippy::large_enum_variant)] // parsed once; boxing buys nothing
 pub enum Command {
     /// Event-driven MD of a freely cooling mixture with the paper's HCS protocol (Sec. IV).
     Simulate(SimulateArgs),

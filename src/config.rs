@@ -114,10 +114,14 @@ pub const DEFAULT_SEED: u64 = 2002;
 
 /// Read and parse a TOML config file; errors are one line with the line number.
 pub fn read_file(path: &Path) -> Result<FileConfig, InputError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| InputError::Config { path: path.display().to_string(), message: e.to_string() })?;
+    let text = std::fs::read_to_string(path).map_err(|e| InputError::Config {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    })?;
     toml::from_str::<FileConfig>(&text).map_err(|e| {
-        let line = e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1));
+        let line = e
+            .span()
+            .map(|s| text[..s.start.min(text.len())].lines().count().max(1));
         let msg = e.message().replace('\n', " ");
         InputError::Config {
             path: path.display().to_string(),
@@ -152,20 +156,19 @@ pub fn resolve_mixture(file: &FileConfig, args: &MixtureArgs) -> Result<Mixture,
         let s = species.len();
         let counts: Option<Vec<usize>> = species.iter().map(|sp| sp.count).collect();
         let phis: Option<Vec<f64>> = species.iter().map(|sp| sp.phi).collect();
-        let (amounts, phi) = match (counts, phis) {
-            (Some(c), None) => (Amounts::Counts(c), phi),
-            (None, Some(p)) => {
-                let total: f64 = p.iter().sum();
-                (Amounts::PhiShares(p), total)
-            }
-            _ => {
-                return Err(InputError::range(
+        let (amounts, phi) =
+            match (counts, phis) {
+                (Some(c), None) => (Amounts::Counts(c), phi),
+                (None, Some(p)) => {
+                    let total: f64 = p.iter().sum();
+                    (Amounts::PhiShares(p), total)
+                }
+                _ => return Err(InputError::range(
                     "mixture.species",
                     "mixed or missing amounts",
                     "every species needs exactly one of `count` or `phi`, the same kind for all",
-                ))
-            }
-        };
+                )),
+            };
         let alpha = alpha_matrix(s, m, args)?;
         MixtureSpec {
             masses: species.iter().map(|sp| sp.mass).collect(),
@@ -174,6 +177,7 @@ pub fn resolve_mixture(file: &FileConfig, args: &MixtureArgs) -> Result<Mixture,
             phi,
             particles,
             alpha,
+            binary_names: false,
         }
     } else {
         let alpha = alpha_matrix(2, m, args)?;
@@ -197,10 +201,18 @@ fn alpha_matrix(s: usize, m: &MixtureToml, args: &MixtureArgs) -> Result<Vec<f64
     let mut a = vec![base; s * s];
     if let Some(mat) = &m.alpha_matrix {
         if args.alpha.is_some() || m.alpha.is_some() {
-            return Err(InputError::range("alpha_matrix", "given with alpha", "give either alpha or alpha_matrix, not both"));
+            return Err(InputError::range(
+                "alpha_matrix",
+                "given with alpha",
+                "give either alpha or alpha_matrix, not both",
+            ));
         }
         if mat.len() != s || mat.iter().any(|row| row.len() != s) {
-            return Err(InputError::range("alpha_matrix", format!("{} rows", mat.len()), &format!("must be {s} x {s}")));
+            return Err(InputError::range(
+                "alpha_matrix",
+                format!("{} rows", mat.len()),
+                &format!("must be {s} x {s}"),
+            ));
         }
         for i in 0..s {
             for j in 0..s {
@@ -235,24 +247,52 @@ pub fn resolve_simulate(args: &SimulateArgs) -> Result<SimConfig, InputError> {
     let defaults = HcsProtocol::default();
     let p = file.protocol.unwrap_or_default();
     let protocol = HcsProtocol {
-        haff_collisions: args.haff_collisions.or(p.haff_collisions).unwrap_or(defaults.haff_collisions),
-        haff_samples: args.haff_samples.or(p.haff_samples).unwrap_or(defaults.haff_samples),
-        gamma_collisions: args.gamma_collisions.or(p.gamma_collisions).unwrap_or(defaults.gamma_collisions),
-        gamma_samples: args.gamma_samples.or(p.gamma_samples).unwrap_or(defaults.gamma_samples),
-        haff_tolerance: args.haff_tolerance.or(p.haff_tolerance).unwrap_or(defaults.haff_tolerance),
+        haff_collisions: args
+            .haff_collisions
+            .or(p.haff_collisions)
+            .unwrap_or(defaults.haff_collisions),
+        haff_samples: args
+            .haff_samples
+            .or(p.haff_samples)
+            .unwrap_or(defaults.haff_samples),
+        gamma_collisions: args
+            .gamma_collisions
+            .or(p.gamma_collisions)
+            .unwrap_or(defaults.gamma_collisions),
+        gamma_samples: args
+            .gamma_samples
+            .or(p.gamma_samples)
+            .unwrap_or(defaults.gamma_samples),
+        haff_tolerance: args
+            .haff_tolerance
+            .or(p.haff_tolerance)
+            .unwrap_or(defaults.haff_tolerance),
     };
     protocol.validate()?;
     let e = file.engine.unwrap_or_default();
     let engine = EngineOptions {
-        neighbours: args.neighbours.or(e.neighbours).unwrap_or(NeighbourMethod::Cells),
+        neighbours: args
+            .neighbours
+            .or(e.neighbours)
+            .unwrap_or(NeighbourMethod::Cells),
         rescale: e.rescale.unwrap_or(true),
     };
-    let velocities = args.velocities.or(e.velocities).unwrap_or(VelocityInit::Uniform);
+    let velocities = args
+        .velocities
+        .or(e.velocities)
+        .unwrap_or(VelocityInit::Uniform);
     let replicas = args.replicas.or(file.replicas).unwrap_or(3);
     if replicas == 0 {
         return Err(InputError::range("replicas", 0, "at least 1 replica"));
     }
-    Ok(SimConfig { mixture, protocol, engine, velocities, seed: args.seed.or(file.seed).unwrap_or(DEFAULT_SEED), replicas })
+    Ok(SimConfig {
+        mixture,
+        protocol,
+        engine,
+        velocities,
+        seed: args.seed.or(file.seed).unwrap_or(DEFAULT_SEED),
+        replicas,
+    })
 }
 
 /// Where a run writes, if anywhere.

@@ -3,11 +3,11 @@
 //! The specification is Dahl, Hrenya, Garzó and Dufty, *Kinetic temperatures for a granular
 //! mixture*, Phys. Rev. E 66, 041301 (2002).
 
+pub mod cli;
+pub mod commands;
 pub mod config;
 pub mod edmd;
 pub mod error;
 pub mod mixture;
-pub mod protocol;
-pub mod cli;
-pub mod commands;
 pub mod output;
+pub mod protocol;

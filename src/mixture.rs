@@ -36,6 +36,8 @@ pub struct MixtureSpec {
     pub particles: usize,
     /// Symmetric restitution matrix α_ij, row-major s × s.
     pub alpha: Vec<f64>,
+    /// Name parameters in errors as the binary flags (`mass-ratio`, …) rather than per species.
+    pub binary_names: bool,
 }
 
 impl MixtureSpec {
@@ -59,6 +61,7 @@ impl MixtureSpec {
             phi,
             particles,
             alpha: vec![alpha11, alpha12, alpha12, alpha22],
+            binary_names: true,
         }
     }
 }
@@ -90,7 +93,11 @@ impl Mixture {
     pub fn new(spec: &MixtureSpec) -> Result<Self, InputError> {
         let s = spec.masses.len();
         if s == 0 {
-            return Err(InputError::range("species", 0, "at least one species is needed"));
+            return Err(InputError::range(
+                "species",
+                0,
+                "at least one species is needed",
+            ));
         }
         if spec.diameters.len() != s {
             return Err(InputError::range(
@@ -100,10 +107,10 @@ impl Mixture {
             ));
         }
         for (i, &m) in spec.masses.iter().enumerate() {
-            check_positive(&mass_name(s, i), m)?;
+            check_positive(&mass_name(spec.binary_names, i), m)?;
         }
         for (i, &d) in spec.diameters.iter().enumerate() {
-            check_positive(&size_name(s, i), d)?;
+            check_positive(&size_name(spec.binary_names, i), d)?;
         }
         if !(spec.phi.is_finite() && spec.phi > 0.0 && spec.phi < PHI_MAX) {
             return Err(InputError::range(
@@ -134,7 +141,12 @@ impl Mixture {
                     return Err(InputError::range(
                         &name,
                         a,
-                        &format!("the matrix must be symmetric (alpha{}{} = {})", j + 1, i + 1, spec.alpha[j * s + i]),
+                        &format!(
+                            "the matrix must be symmetric (alpha{}{} = {})",
+                            j + 1,
+                            i + 1,
+                            spec.alpha[j * s + i]
+                        ),
                     ));
                 }
             }
@@ -142,28 +154,46 @@ impl Mixture {
         let counts: Vec<usize> = match &spec.amounts {
             Amounts::Counts(c) => {
                 if c.len() != s {
-                    return Err(InputError::range("count", c.len(), &format!("one count per species ({s})")));
+                    return Err(InputError::range(
+                        "count",
+                        c.len(),
+                        &format!("one count per species ({s})"),
+                    ));
                 }
                 c.clone()
             }
             Amounts::PhiShares(shares) => {
                 if shares.len() != s {
-                    return Err(InputError::range("phi", shares.len(), &format!("one share per species ({s})")));
+                    return Err(InputError::range(
+                        "phi",
+                        shares.len(),
+                        &format!("one share per species ({s})"),
+                    ));
                 }
                 for (i, &w) in shares.iter().enumerate() {
-                    check_positive(&phi_share_name(s, i), w)?;
+                    check_positive(&phi_share_name(spec.binary_names, i), w)?;
                 }
                 if spec.particles < 2 {
-                    return Err(InputError::range("particles", spec.particles, "at least 2 particles are needed"));
+                    return Err(InputError::range(
+                        "particles",
+                        spec.particles,
+                        "at least 2 particles are needed",
+                    ));
                 }
                 // N_i ∝ φ_i / σ_i³.
-                let weights: Vec<f64> = (0..s).map(|i| shares[i] / spec.diameters[i].powi(3)).collect();
+                let weights: Vec<f64> = (0..s)
+                    .map(|i| shares[i] / spec.diameters[i].powi(3))
+                    .collect();
                 apportion(spec.particles, &weights)
             }
         };
         let total: usize = counts.iter().sum();
         if total < 2 {
-            return Err(InputError::range("particles", total, "at least 2 particles are needed"));
+            return Err(InputError::range(
+                "particles",
+                total,
+                "at least 2 particles are needed",
+            ));
         }
         for (i, &c) in counts.iter().enumerate() {
             if c == 0 {
@@ -174,7 +204,9 @@ impl Mixture {
                 ));
             }
         }
-        let solid: f64 = (0..s).map(|i| counts[i] as f64 * PI * spec.diameters[i].powi(3) / 6.0).sum();
+        let solid: f64 = (0..s)
+            .map(|i| counts[i] as f64 * PI * spec.diameters[i].powi(3) / 6.0)
+            .sum();
         let box_length = (solid / spec.phi).cbrt();
         let sigma_max = spec.diameters.iter().cloned().fold(0.0, f64::max);
         if box_length < 2.0 * sigma_max {
@@ -185,9 +217,17 @@ impl Mixture {
             ));
         }
         let species = (0..s)
-            .map(|i| Species { mass: spec.masses[i], diameter: spec.diameters[i], count: counts[i] })
+            .map(|i| Species {
+                mass: spec.masses[i],
+                diameter: spec.diameters[i],
+                count: counts[i],
+            })
             .collect();
-        Ok(Mixture { species, alpha: spec.alpha.clone(), box_length })
+        Ok(Mixture {
+            species,
+            alpha: spec.alpha.clone(),
+            box_length,
+        })
     }
 
     pub fn num_species(&self) -> usize {
@@ -239,34 +279,37 @@ impl Mixture {
 /// species taking the remainder so the sum is exact.
 fn apportion(total: usize, weights: &[f64]) -> Vec<usize> {
     let sum: f64 = weights.iter().sum();
-    let mut out: Vec<usize> = weights.iter().map(|w| (total as f64 * w / sum).round() as usize).collect();
+    let mut out: Vec<usize> = weights
+        .iter()
+        .map(|w| (total as f64 * w / sum).round() as usize)
+        .collect();
     let assigned: usize = out[..out.len() - 1].iter().sum();
     let last = out.len() - 1;
     out[last] = total.saturating_sub(assigned);
     out
 }
 
-fn mass_name(s: usize, i: usize) -> String {
-    if s == 2 && i == 0 {
+fn mass_name(binary: bool, i: usize) -> String {
+    if binary && i == 0 {
         "mass-ratio".into()
     } else {
-        format!("mass of species {}", i + 1)
+        format!("mixture.species[{}].mass", i + 1)
     }
 }
 
-fn size_name(s: usize, i: usize) -> String {
-    if s == 2 && i == 0 {
+fn size_name(binary: bool, i: usize) -> String {
+    if binary && i == 0 {
         "size-ratio".into()
     } else {
-        format!("diameter of species {}", i + 1)
+        format!("mixture.species[{}].diameter", i + 1)
     }
 }
 
-fn phi_share_name(s: usize, i: usize) -> String {
-    if s == 2 && i == 0 {
+fn phi_share_name(binary: bool, i: usize) -> String {
+    if binary && i == 0 {
         "phi-ratio".into()
     } else {
-        format!("phi of species {}", i + 1)
+        format!("mixture.species[{}].phi", i + 1)
     }
 }
 
@@ -294,7 +337,10 @@ mod tests {
 
     #[test]
     fn rejects_empty_species() {
-        let e = Mixture::new(&MixtureSpec::binary(1.0, 4.0, 0.01, 0.1, 100, 1.0, 1.0, 1.0)).unwrap_err();
+        let e = Mixture::new(&MixtureSpec::binary(
+            1.0, 4.0, 0.01, 0.1, 100, 1.0, 1.0, 1.0,
+        ))
+        .unwrap_err();
         assert!(e.to_string().contains("species 1"), "{e}");
     }
 }

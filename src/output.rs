@@ -13,7 +13,10 @@ pub struct OutputDir {
 
 impl OutputDir {
     pub fn create(dest: &Path) -> io::Result<Self> {
-        let name = dest.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "out".into());
+        let name = dest
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "out".into());
         let parent = match dest.parent() {
             Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
             _ => PathBuf::from("."),
@@ -24,7 +27,10 @@ impl OutputDir {
             fs::remove_dir_all(&tmp)?;
         }
         fs::create_dir(&tmp)?;
-        Ok(OutputDir { dest: dest.to_path_buf(), tmp })
+        Ok(OutputDir {
+            dest: dest.to_path_buf(),
+            tmp,
+        })
     }
 
     /// Path of a file in the temporary folder.

@@ -2,8 +2,8 @@
 //! Set-up (insertion, melting, 5 collisions per particle of equilibration) is excluded.
 
 use crate::cli::BenchArgs;
-use crate::edmd::{EngineOptions, Outcome};
 use crate::edmd::init::VelocityInit;
+use crate::edmd::{EngineOptions, Outcome};
 use crate::mixture::{Mixture, MixtureSpec};
 use crate::protocol::hcs::initial_world;
 use serde::Serialize;
@@ -29,8 +29,14 @@ fn cases(n: Option<usize>) -> Vec<(String, MixtureSpec)> {
         (format!("mono-elastic phi=0.1 N={n}"), mono(0.1)),
         (format!("mono-elastic phi=0.2 N={n}"), mono(0.2)),
         (format!("mono-elastic phi=0.45 N={n}"), mono(0.45)),
-        (format!("binary size-ratio=4 phi=0.2 N={n}"), MixtureSpec::binary(1.0, 4.0, 1.0, 0.2, n, 1.0, 1.0, 1.0)),
-        (format!("fig1 m1/m2=8 alpha=0.8 phi=0.1 N={n}"), MixtureSpec::binary(8.0, 1.0, 1.0, 0.1, n, 0.8, 0.8, 0.8)),
+        (
+            format!("binary size-ratio=4 phi=0.2 N={n}"),
+            MixtureSpec::binary(1.0, 4.0, 1.0, 0.2, n, 1.0, 1.0, 1.0),
+        ),
+        (
+            format!("fig1 m1/m2=8 alpha=0.8 phi=0.1 N={n}"),
+            MixtureSpec::binary(8.0, 1.0, 1.0, 0.1, n, 0.8, 0.8, 0.8),
+        ),
     ]
 }
 
@@ -73,9 +79,14 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
 pub fn execute(args: &BenchArgs) -> anyhow::Result<String> {
     let results = run(args)?;
     if args.json {
-        return Ok(serde_json::to_string_pretty(&serde_json::json!({ "results": results }))? + "\n");
+        return Ok(
+            serde_json::to_string_pretty(&serde_json::json!({ "results": results }))? + "\n",
+        );
     }
-    let mut s = format!("{:<40} {:>9} {:>14} {:>12} {:>10}\n", "case", "N", "collisions/s", "events/coll", "bytes/part");
+    let mut s = format!(
+        "{:<40} {:>9} {:>14} {:>12} {:>10}\n",
+        "case", "N", "collisions/s", "events/coll", "bytes/part"
+    );
     for r in &results {
         s += &format!(
             "{:<40} {:>9} {:>14.3e} {:>12.2} {:>10.0}\n",

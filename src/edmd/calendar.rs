@@ -66,7 +66,11 @@ impl TournamentTree {
 impl Calendar for TournamentTree {
     fn with_len(n: usize) -> Self {
         let size = n.max(2).next_power_of_two();
-        let mut t = TournamentTree { size, winner: vec![0; size], times: vec![f64::INFINITY; n + 1] };
+        let mut t = TournamentTree {
+            size,
+            winner: vec![0; size],
+            times: vec![f64::INFINITY; n + 1],
+        };
         for k in (1..size).rev() {
             t.winner[k] = t.better(t.child_winner(2 * k), t.child_winner(2 * k + 1));
         }
@@ -113,12 +117,19 @@ impl SortedVec {
 
 impl Calendar for SortedVec {
     fn with_len(n: usize) -> Self {
-        SortedVec { entries: (0..n).map(|i| (f64::INFINITY, i)).collect(), times: vec![f64::INFINITY; n] }
+        SortedVec {
+            entries: (0..n).map(|i| (f64::INFINITY, i)).collect(),
+            times: vec![f64::INFINITY; n],
+        }
     }
 
     fn set(&mut self, i: usize, t: f64) {
         let old = (self.times[i], i);
-        let pos = self.entries.iter().position(|&e| e.1 == old.1).expect("entry present");
+        let pos = self
+            .entries
+            .iter()
+            .position(|&e| e.1 == old.1)
+            .expect("entry present");
         self.entries.remove(pos);
         let new = (t, i);
         let at = self.entries.partition_point(|&e| Self::key_less(e, new));

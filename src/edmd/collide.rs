@@ -89,5 +89,9 @@ pub fn apply(table: &PairTable, pair: usize, r: Vec3, vi: &mut Vec3, vj: &mut Ve
         vi[k] -= di * n[k];
         vj[k] += dj * n[k];
     }
-    Impact { normal_speed: gn, impulse: table.impulse[pair] * gn, energy_lost: table.loss[pair] * gn * gn }
+    Impact {
+        normal_speed: gn,
+        impulse: table.impulse[pair] * gn,
+        energy_lost: table.loss[pair] * gn * gn,
+    }
 }

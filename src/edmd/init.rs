@@ -17,7 +17,9 @@ use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 /// How initial velocities are drawn.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum VelocityInit {
     /// Components uniform in (−1, 1) for every species (the paper's choice).
@@ -62,7 +64,12 @@ struct Grid {
 impl Grid {
     fn new(l: f64, reach: f64) -> Self {
         let nc = ((l / reach).floor() as usize).clamp(1, 256);
-        Grid { nc, w: l / nc as f64, l, buckets: vec![Vec::new(); nc * nc * nc] }
+        Grid {
+            nc,
+            w: l / nc as f64,
+            l,
+            buckets: vec![Vec::new(); nc * nc * nc],
+        }
     }
     fn cell(&self, x: f64) -> usize {
         ((x / self.w) as usize).min(self.nc - 1)
@@ -99,11 +106,19 @@ fn random_insertion<R: Rng>(mix: &Mixture, rng: &mut R) -> Option<Vec<Vec3>> {
             if attempts > max_attempts {
                 return None;
             }
-            let x = [rng.gen::<f64>() * l, rng.gen::<f64>() * l, rng.gen::<f64>() * l];
+            let x = [
+                rng.gen::<f64>() * l,
+                rng.gen::<f64>() * l,
+                rng.gen::<f64>() * l,
+            ];
             let c = [grid.cell(x[0]), grid.cell(x[1]), grid.cell(x[2])];
             let nc = grid.nc as i64;
             let mut ok = true;
-            let span = if 2 * range + 1 >= nc { 0..nc } else { -range..range + 1 };
+            let span = if 2 * range + 1 >= nc {
+                0..nc
+            } else {
+                -range..range + 1
+            };
             'search: for dz in span.clone() {
                 for dy in span.clone() {
                     for dx in span.clone() {
@@ -158,7 +173,12 @@ fn lattice_melted<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, Input
             a / 2f64.sqrt()
         )));
     }
-    let basis = [[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [0.5, 0.0, 0.5], [0.0, 0.5, 0.5]];
+    let basis = [
+        [0.0, 0.0, 0.0],
+        [0.5, 0.5, 0.0],
+        [0.5, 0.0, 0.5],
+        [0.0, 0.5, 0.5],
+    ];
     let mut sites = Vec::with_capacity(4 * m * m * m);
     for z in 0..m {
         for y in 0..m {
@@ -185,7 +205,10 @@ fn lattice_melted<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, Input
         *a = 1.0;
     }
     let vel = velocities(mix, &labels, VelocityInit::Maxwell, rng);
-    let opts = EngineOptions { neighbours: NeighbourMethod::Cells, rescale: false };
+    let opts = EngineOptions {
+        neighbours: NeighbourMethod::Cells,
+        rescale: false,
+    };
     let mut w: World = World::new(&elastic, labels, sites, vel, opts);
     let target = 20 * n as u64;
     while w.collisions < target {
@@ -197,12 +220,21 @@ fn lattice_melted<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, Input
 }
 
 /// Initial velocities: total momentum zero, T = (2/3) E/N = 1.
-pub fn velocities<R: Rng>(mix: &Mixture, labels: &[u32], kind: VelocityInit, rng: &mut R) -> Vec<Vec3> {
+pub fn velocities<R: Rng>(
+    mix: &Mixture,
+    labels: &[u32],
+    kind: VelocityInit,
+    rng: &mut R,
+) -> Vec<Vec3> {
     let mass: Vec<f64> = mix.species.iter().map(|s| s.mass).collect();
     let mut v: Vec<Vec3> = labels
         .iter()
         .map(|&s| match kind {
-            VelocityInit::Uniform => [rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)],
+            VelocityInit::Uniform => [
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+            ],
             VelocityInit::Maxwell => {
                 let sd = (1.0 / mass[s as usize]).sqrt();
                 let mut c = [0.0; 3];

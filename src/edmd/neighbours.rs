@@ -13,7 +13,9 @@
 use super::particles::Vec3;
 
 /// Which neighbour structure a run uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum NeighbourMethod {
     /// Cell list (falls back to all pairs if the box holds fewer than 3 cells per edge).

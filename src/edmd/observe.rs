@@ -29,7 +29,8 @@ pub struct CollisionStats {
 }
 
 impl CollisionStats {
-    pub fn start<C: Calendar>(world: &World<C>, species: usize) -> Self {
+    pub fn start<C: Calendar>(world: &World<C>) -> Self {
+        let species = world.pairs.s;
         CollisionStats {
             species,
             count: vec![0; species * species],
@@ -61,7 +62,10 @@ impl CollisionStats {
 
 impl Observer for CollisionStats {
     fn on_collision<C: Calendar>(&mut self, rec: &CollisionRecord, world: &World<C>) {
-        let (a, b) = (rec.species_i.min(rec.species_j) as usize, rec.species_i.max(rec.species_j) as usize);
+        let (a, b) = (
+            rec.species_i.min(rec.species_j) as usize,
+            rec.species_i.max(rec.species_j) as usize,
+        );
         let k = a * self.species + b;
         self.count[k] += 1;
         self.energy_lost[k] += rec.energy_lost;

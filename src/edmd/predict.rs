@@ -29,7 +29,11 @@ pub fn contact_time(
 ) -> f64 {
     let tr = if ti > tj { ti } else { tj };
     let ri = axpy(tr - ti, vi, pi);
-    let rj = axpy(tr - tj, vj, [pj[0] + shift[0], pj[1] + shift[1], pj[2] + shift[2]]);
+    let rj = axpy(
+        tr - tj,
+        vj,
+        [pj[0] + shift[0], pj[1] + shift[1], pj[2] + shift[2]],
+    );
     let r = sub(rj, ri);
     let v = sub(vj, vi);
     let b = dot(r, v);
@@ -74,32 +78,92 @@ mod tests {
     #[test]
     fn head_on_contact() {
         // Two unit spheres 3 apart closing at speed 2: contact after (3-1)/2 = 1.
-        let t = contact_time([0.0; 3], [1.0, 0.0, 0.0], 0.0, [3.0, 0.0, 0.0], [-1.0, 0.0, 0.0], 0.0, [0.0; 3], 1.0, 0.0);
+        let t = contact_time(
+            [0.0; 3],
+            [1.0, 0.0, 0.0],
+            0.0,
+            [3.0, 0.0, 0.0],
+            [-1.0, 0.0, 0.0],
+            0.0,
+            [0.0; 3],
+            1.0,
+            0.0,
+        );
         assert!((t - 1.0).abs() < 1e-15);
     }
 
     #[test]
     fn receding_and_missing_pairs_never_collide() {
         let inf = f64::INFINITY;
-        let recede = contact_time([0.0; 3], [-1.0, 0.0, 0.0], 0.0, [3.0, 0.0, 0.0], [1.0, 0.0, 0.0], 0.0, [0.0; 3], 1.0, 0.0);
+        let recede = contact_time(
+            [0.0; 3],
+            [-1.0, 0.0, 0.0],
+            0.0,
+            [3.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            0.0,
+            [0.0; 3],
+            1.0,
+            0.0,
+        );
         assert_eq!(recede, inf);
         // Impact parameter 1.5 > σ = 1.
-        let miss = contact_time([0.0; 3], [1.0, 0.0, 0.0], 0.0, [3.0, 1.5, 0.0], [-1.0, 0.0, 0.0], 0.0, [0.0; 3], 1.0, 0.0);
+        let miss = contact_time(
+            [0.0; 3],
+            [1.0, 0.0, 0.0],
+            0.0,
+            [3.0, 1.5, 0.0],
+            [-1.0, 0.0, 0.0],
+            0.0,
+            [0.0; 3],
+            1.0,
+            0.0,
+        );
         assert_eq!(miss, inf);
     }
 
     #[test]
     fn overlapping_approaching_pair_collides_now() {
-        let t = contact_time([0.0; 3], [1.0, 0.0, 0.0], 0.0, [0.999, 0.0, 0.0], [0.0; 3], 0.0, [0.0; 3], 1.0, 5.0);
+        let t = contact_time(
+            [0.0; 3],
+            [1.0, 0.0, 0.0],
+            0.0,
+            [0.999, 0.0, 0.0],
+            [0.0; 3],
+            0.0,
+            [0.0; 3],
+            1.0,
+            5.0,
+        );
         assert_eq!(t, 5.0);
     }
 
     #[test]
     fn prediction_does_not_depend_on_local_times_order() {
         // Same physical state described with i stored at an older time.
-        let a = contact_time([0.0; 3], [1.0, 0.2, 0.0], 0.0, [3.0, 0.1, 0.0], [-1.0, 0.0, 0.0], 0.5, [0.0; 3], 1.0, 0.5);
+        let a = contact_time(
+            [0.0; 3],
+            [1.0, 0.2, 0.0],
+            0.0,
+            [3.0, 0.1, 0.0],
+            [-1.0, 0.0, 0.0],
+            0.5,
+            [0.0; 3],
+            1.0,
+            0.5,
+        );
         let pi = [0.5, 0.1, 0.0];
-        let b = contact_time(pi, [1.0, 0.2, 0.0], 0.5, [3.0, 0.1, 0.0], [-1.0, 0.0, 0.0], 0.5, [0.0; 3], 1.0, 0.5);
+        let b = contact_time(
+            pi,
+            [1.0, 0.2, 0.0],
+            0.5,
+            [3.0, 0.1, 0.0],
+            [-1.0, 0.0, 0.0],
+            0.5,
+            [0.0; 3],
+            1.0,
+            0.5,
+        );
         assert!((a - b).abs() < 1e-14);
     }
 }

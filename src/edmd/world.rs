@@ -64,7 +64,10 @@ pub struct EngineOptions {
 
 impl Default for EngineOptions {
     fn default() -> Self {
-        EngineOptions { neighbours: NeighbourMethod::Cells, rescale: true }
+        EngineOptions {
+            neighbours: NeighbourMethod::Cells,
+            rescale: true,
+        }
     }
 }
 
@@ -92,7 +95,13 @@ pub struct World<C: Calendar = TournamentTree> {
 
 impl<C: Calendar> World<C> {
     /// A system with the given positions (inside [0, L)³, non-overlapping) and velocities.
-    pub fn new(mix: &Mixture, species: Vec<u32>, pos: Vec<Vec3>, vel: Vec<Vec3>, opts: EngineOptions) -> Self {
+    pub fn new(
+        mix: &Mixture,
+        species: Vec<u32>,
+        pos: Vec<Vec3>,
+        vel: Vec<Vec3>,
+        opts: EngineOptions,
+    ) -> Self {
         let n = pos.len();
         assert_eq!(vel.len(), n);
         assert_eq!(species.len(), n);
@@ -110,7 +119,13 @@ impl<C: Calendar> World<C> {
         for &s in &species {
             counts[s as usize] += 1;
         }
-        let p = Particles { pos, vel, time: vec![0.0; n], species, count: vec![0; n] };
+        let p = Particles {
+            pos,
+            vel,
+            time: vec![0.0; n],
+            species,
+            count: vec![0; n],
+        };
         let mut w = World {
             pairs,
             p,
@@ -241,7 +256,11 @@ impl<C: Calendar> World<C> {
     pub fn memory_bytes(&self) -> usize {
         use std::mem::size_of;
         let n = self.len();
-        let per = 2 * size_of::<Vec3>() + size_of::<f64>() + 2 * size_of::<u32>() + size_of::<EventKind>() + 2 * size_of::<f64>();
+        let per = 2 * size_of::<Vec3>()
+            + size_of::<f64>()
+            + 2 * size_of::<u32>()
+            + size_of::<EventKind>()
+            + 2 * size_of::<f64>();
         let cells = match &self.space {
             Space::Cells(c) => c.memory_bytes(),
             Space::AllPairs => 0,
@@ -278,7 +297,10 @@ impl<C: Calendar> World<C> {
                     let (t, up) = crossing_time(pi[axis], vi[axis], ti, lo, cells.width, t_now);
                     if t < best_t {
                         best_t = t;
-                        best = EventKind::Cross { axis: axis as u8, up };
+                        best = EventKind::Cross {
+                            axis: axis as u8,
+                            up,
+                        };
                     }
                 }
                 cells.for_each_neighbour(i, l, |j, shift| {
@@ -286,10 +308,13 @@ impl<C: Calendar> World<C> {
                         return;
                     }
                     let s2 = sigma2[row + p.species[j] as usize];
-                    let t = contact_time(pi, vi, ti, p.pos[j], p.vel[j], p.time[j], shift, s2, t_now);
+                    let t = pair_time(p, i, j, shift, s2, t_now);
                     if t < best_t {
                         best_t = t;
-                        best = EventKind::Collision { partner: j as u32, partner_count: p.count[j] };
+                        best = EventKind::Collision {
+                            partner: j as u32,
+                            partner_count: p.count[j],
+                        };
                     }
                 });
             }
@@ -313,10 +338,13 @@ impl<C: Calendar> World<C> {
                                     (k0[1] + b as f64) * l,
                                     (k0[2] + c as f64) * l,
                                 ];
-                                let t = contact_time(pi, vi, ti, p.pos[j], p.vel[j], p.time[j], shift, s2, t_now);
+                                let t = pair_time(p, i, j, shift, s2, t_now);
                                 if t < best_t {
                                     best_t = t;
-                                    best = EventKind::Collision { partner: j as u32, partner_count: p.count[j] };
+                                    best = EventKind::Collision {
+                                        partner: j as u32,
+                                        partner_count: p.count[j],
+                                    };
                                 }
                             }
                         }
@@ -368,7 +396,10 @@ impl<C: Calendar> World<C> {
                 self.predict(i);
                 Outcome::Internal
             }
-            EventKind::Collision { partner, partner_count } => {
+            EventKind::Collision {
+                partner,
+                partner_count,
+            } => {
                 let j = partner as usize;
                 if self.p.count[j] != partner_count {
                     self.predict(i);
@@ -445,6 +476,22 @@ impl<C: Calendar> World<C> {
         self.time *= ft;
         self.scale_exp += k;
         self.recompute_kinetic_energy();
+    }
+}
+
+/// Contact time of i and j (j displaced by `shift`), always evaluated with the lower index
+/// first so that the number does not depend on which of the two particles asks.
+#[inline]
+fn pair_time(p: &Particles, i: usize, j: usize, shift: Vec3, sigma2: f64, t_now: f64) -> f64 {
+    if i < j {
+        contact_time(
+            p.pos[i], p.vel[i], p.time[i], p.pos[j], p.vel[j], p.time[j], shift, sigma2, t_now,
+        )
+    } else {
+        let back = [-shift[0], -shift[1], -shift[2]];
+        contact_time(
+            p.pos[j], p.vel[j], p.time[j], p.pos[i], p.vel[i], p.time[i], back, sigma2, t_now,
+        )
     }
 }
 

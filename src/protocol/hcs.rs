@@ -48,19 +48,39 @@ impl Default for HcsProtocol {
 impl HcsProtocol {
     pub fn validate(&self) -> Result<(), InputError> {
         if !(self.haff_collisions.is_finite() && self.haff_collisions > 0.0) {
-            return Err(InputError::range("haff-collisions", self.haff_collisions, "must be > 0 (collisions per particle)"));
+            return Err(InputError::range(
+                "haff-collisions",
+                self.haff_collisions,
+                "must be > 0 (collisions per particle)",
+            ));
         }
         if self.haff_samples < 2 {
-            return Err(InputError::range("haff-samples", self.haff_samples, "at least 2 samples are needed for the fit"));
+            return Err(InputError::range(
+                "haff-samples",
+                self.haff_samples,
+                "at least 2 samples are needed for the fit",
+            ));
         }
         if !(self.gamma_collisions.is_finite() && self.gamma_collisions > 0.0) {
-            return Err(InputError::range("gamma-collisions", self.gamma_collisions, "must be > 0 (collisions per particle)"));
+            return Err(InputError::range(
+                "gamma-collisions",
+                self.gamma_collisions,
+                "must be > 0 (collisions per particle)",
+            ));
         }
         if self.gamma_samples < 2 {
-            return Err(InputError::range("gamma-samples", self.gamma_samples, "at least 2 samples are needed"));
+            return Err(InputError::range(
+                "gamma-samples",
+                self.gamma_samples,
+                "at least 2 samples are needed",
+            ));
         }
         if !(self.haff_tolerance.is_finite() && self.haff_tolerance > 0.0) {
-            return Err(InputError::range("haff-tolerance", self.haff_tolerance, "must be > 0 (a fraction, e.g. 0.05)"));
+            return Err(InputError::range(
+                "haff-tolerance",
+                self.haff_tolerance,
+                "must be > 0 (a fraction, e.g. 0.05)",
+            ));
         }
         Ok(())
     }
@@ -119,7 +139,12 @@ pub fn replica_seed(base: u64, r: usize) -> u64 {
 }
 
 /// Build the initial world of a run.
-pub fn initial_world(mix: &Mixture, velocities: VelocityInit, engine: EngineOptions, seed: u64) -> Result<World, InputError> {
+pub fn initial_world(
+    mix: &Mixture,
+    velocities: VelocityInit,
+    engine: EngineOptions,
+    seed: u64,
+) -> Result<World, InputError> {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
     let labels = init::species_labels(mix);
     let pos = init::positions(mix, &mut rng)?;
@@ -169,7 +194,7 @@ pub fn run(
     let t0 = world.temperature();
     let e0 = world.kinetic_energy();
     let cooling = !mix.is_elastic();
-    let mut all = CollisionStats::start(&world, s);
+    let mut all = CollisionStats::start(&world);
     let mut series = Vec::with_capacity(protocol.haff_samples + protocol.gamma_samples);
     let mut done = 0u64;
     let mut tick = |c: u64| {
@@ -182,7 +207,8 @@ pub fn run(
     // Phase one: the Haff fit.
     let haff_end = (protocol.haff_collisions * n as f64).ceil() as u64;
     for k in 1..=protocol.haff_samples {
-        let target = (k as f64 * protocol.haff_collisions * n as f64 / protocol.haff_samples as f64).ceil() as u64;
+        let target = (k as f64 * protocol.haff_collisions * n as f64 / protocol.haff_samples as f64)
+            .ceil() as u64;
         if !run_to(&mut world, target, &mut all) {
             break;
         }
@@ -191,16 +217,21 @@ pub fn run(
     }
     let xs: Vec<f64> = series.iter().map(|s| s.collisions_per_particle).collect();
     let ys: Vec<f64> = series.iter().map(|s| s.ln_t_over_t0).collect();
-    let (intercept, slope) = if xs.len() >= 2 { linear_fit(&xs, &ys) } else { (f64::NAN, f64::NAN) };
+    let (intercept, slope) = if xs.len() >= 2 {
+        linear_fit(&xs, &ys)
+    } else {
+        (f64::NAN, f64::NAN)
+    };
     run_to(&mut world, haff_end, &mut all);
 
     // Phase two: γ sampling under the Haff check.
-    let mut window = CollisionStats::start(&world, s);
+    let mut window = CollisionStats::start(&world);
     let mut stopped_at = None;
     let first_gamma = series.len();
     for k in 1..=protocol.gamma_samples {
-        let target =
-            haff_end + (k as f64 * protocol.gamma_collisions * n as f64 / protocol.gamma_samples as f64).ceil() as u64;
+        let target = haff_end
+            + (k as f64 * protocol.gamma_collisions * n as f64 / protocol.gamma_samples as f64)
+                .ceil() as u64;
         let before = world.collisions;
         let ok = run_to(&mut world, target, &mut window);
         // The whole-run statistics see the window's collisions too.
@@ -220,7 +251,14 @@ pub fn run(
     }
     let gammas: Vec<f64> = series[first_gamma..].iter().map(|s| s.gamma).collect();
     let ratios: Vec<f64> = (0..s)
-        .map(|k| mean(&series[first_gamma..].iter().map(|x| x.species_temperature[k] / x.species_temperature[s - 1]).collect::<Vec<_>>()))
+        .map(|k| {
+            mean(
+                &series[first_gamma..]
+                    .iter()
+                    .map(|x| x.species_temperature[k] / x.species_temperature[s - 1])
+                    .collect::<Vec<_>>(),
+            )
+        })
         .collect();
     // Merge the window into the whole-run counts.
     let mut collisions_by_pair = Vec::new();
@@ -267,7 +305,8 @@ pub struct Summary {
 
 pub fn summarise(runs: &[RunResult]) -> Summary {
     let g: Vec<f64> = runs.iter().map(|r| r.gamma_mean).collect();
-    let sem = (runs.iter().map(|r| r.gamma_sem * r.gamma_sem).sum::<f64>()).sqrt() / runs.len() as f64;
+    let sem =
+        (runs.iter().map(|r| r.gamma_sem * r.gamma_sem).sum::<f64>()).sqrt() / runs.len() as f64;
     Summary {
         gamma_mean: mean(&g),
         gamma_std: std_dev(&g),

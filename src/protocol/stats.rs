@@ -77,6 +77,9 @@ mod tests {
         }
         let ratio = block_sem(&x) / naive_sem(&x);
         let expect = ((1.0 + rho) / (1.0 - rho)).sqrt();
-        assert!(ratio > 0.8 * expect && ratio < 1.3 * expect, "ratio {ratio}, expected {expect}");
+        assert!(
+            ratio > 0.8 * expect && ratio < 1.3 * expect,
+            "ratio {ratio}, expected {expect}"
+        );
     }
 }

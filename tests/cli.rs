@@ -1,0 +1,195 @@
+//! The real binary: outputs, determinism, and clear errors with exit code 2 for bad input.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn granmix(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_granmix"))
+        .args(args)
+        .output()
+        .expect("binary runs")
+}
+
+const QUICK: &[&str] = &[
+    "--haff-samples",
+    "50",
+    "--gamma-collisions",
+    "5",
+    "--gamma-samples",
+    "200",
+    "-n",
+    "300",
+];
+
+fn simulate(extra: &[&str]) -> Output {
+    let mut a = vec!["simulate"];
+    a.extend_from_slice(QUICK);
+    a.extend_from_slice(extra);
+    granmix(&a)
+}
+
+#[test]
+fn simulate_writes_series_and_summary() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let o = simulate(&["--replicas", "2", "--out", out.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for key in [
+        "gamma_mean",
+        "gamma_std",
+        "replicas",
+        "collisions",
+        "wall_seconds",
+        "runs",
+    ] {
+        assert!(v.get(key).is_some(), "missing {key}");
+    }
+    let runs = v["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 2);
+    for key in [
+        "seed",
+        "gamma_mean",
+        "gamma_sem",
+        "samples",
+        "haff_slope",
+        "stopped_early",
+    ] {
+        assert!(runs[0].get(key).is_some(), "missing runs[].{key}");
+    }
+    let file: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(file["gamma_mean"], v["gamma_mean"]);
+    let csv = std::fs::read_to_string(out.join("replica_1.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "collisions_per_particle,time,T,T_1,T_2,gamma,ln_T_over_T0,phase"
+    );
+    assert!(lines.count() >= 50);
+    assert!(out.join("replica_2.csv").exists());
+}
+
+#[test]
+fn same_seed_same_result_bit_for_bit() {
+    let a = simulate(&["--seed", "99", "--json"]);
+    let b = simulate(&["--seed", "99", "--json"]);
+    let c = simulate(&["--seed", "100", "--json"]);
+    let g = |o: &Output| {
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        v["runs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r["gamma_mean"].as_f64().unwrap().to_bits())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(g(&a), g(&b));
+    assert_ne!(g(&a), g(&c));
+}
+
+#[test]
+fn config_file_is_read_and_flags_override_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("c.toml");
+    std::fs::write(&cfg, "seed = 5\nreplicas = 1\n[mixture]\nphi = 0.05\nparticles = 200\nmass_ratio = 2.0\nalpha = 0.9\n[protocol]\nhaff_samples = 20\ngamma_collisions = 2.0\ngamma_samples = 50\n").unwrap();
+    let o = granmix(&[
+        "simulate",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--alpha",
+        "1",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["replicas"], 1);
+    assert_eq!(v["mixture"]["particles"], 200);
+    assert_eq!(v["mixture"]["species"][0]["mass"], 2.0);
+    assert_eq!(v["mixture"]["alpha"][0][1], 1.0);
+    assert!(v["haff_check"].as_str().unwrap().starts_with("skipped"));
+}
+
+/// A bad input: exit code 2, a one-line message naming `needle`, and no output folder.
+fn rejects(args: &[&str], needle: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("never");
+    let mut a: Vec<&str> = vec!["simulate", "--out", out.to_str().unwrap()];
+    a.extend_from_slice(args);
+    let o = granmix(&a);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+    assert!(
+        err.contains(needle),
+        "{args:?}: message {err:?} lacks {needle:?}"
+    );
+    assert_eq!(
+        err.trim().lines().count(),
+        1,
+        "{args:?}: not one line: {err}"
+    );
+    assert!(!Path::new(&out).exists(), "{args:?} left an output folder");
+    assert_eq!(
+        std::fs::read_dir(dir.path()).unwrap().count(),
+        0,
+        "{args:?} left files behind"
+    );
+}
+
+#[test]
+fn bad_inputs_are_rejected_clearly() {
+    rejects(&["--alpha", "0"], "alpha11 = 0");
+    rejects(&["--alpha", "1.2"], "0 < alpha <= 1");
+    rejects(&["--alpha12", "-0.5"], "alpha12 = -0.5");
+    rejects(&["--phi", "0"], "phi = 0");
+    rejects(&["--phi", "0.5"], "0 < phi < 0.5");
+    rejects(&["--phi", "0.7"], "phi = 0.7");
+    rejects(&["-n", "1"], "particles = 1");
+    rejects(&["--phi-ratio", "0.0001", "-n", "100"], "species 1");
+    rejects(&["--mass-ratio", "-2"], "mass-ratio = -2");
+    rejects(&["--size-ratio", "0"], "size-ratio = 0");
+    rejects(&["--replicas", "0"], "replicas = 0");
+    rejects(&["--haff-samples", "1"], "haff-samples = 1");
+}
+
+#[test]
+fn bad_config_files_are_rejected_clearly() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases = [
+        ("[mixture]\nphi = 0.1\nbogus = 3\n", "unknown field `bogus`"),
+        ("[mixture\nphi = 0.1\n", "line 1"),
+        ("[mixture]\nphi = \"dense\"\n", "line 2"),
+        ("colour = 1\n", "unknown field `colour`"),
+        ("[[mixture.species]]\nmass = 0\ndiameter = 1\ncount = 10\n[[mixture.species]]\nmass = 1\ndiameter = 1\ncount = 10\n", "mixture.species[1].mass = 0"),
+    ];
+    for (k, (text, needle)) in cases.iter().enumerate() {
+        let p = dir.path().join(format!("bad{k}.toml"));
+        std::fs::write(&p, text).unwrap();
+        rejects(&["--config", p.to_str().unwrap()], needle);
+    }
+}
+
+#[test]
+fn three_species_from_toml() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("three.toml");
+    std::fs::write(
+        &cfg,
+        "replicas = 1\n[mixture]\nphi = 0.1\nalpha = 0.9\n\
+         [[mixture.species]]\nmass = 4.0\ndiameter = 1.0\ncount = 200\n\
+         [[mixture.species]]\nmass = 2.0\ndiameter = 1.0\ncount = 200\n\
+         [[mixture.species]]\nmass = 1.0\ndiameter = 1.0\ncount = 200\n\
+         [protocol]\nhaff_samples = 100\ngamma_collisions = 40.0\ngamma_samples = 4000\n",
+    )
+    .unwrap();
+    let o = granmix(&["simulate", "--config", cfg.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["mixture"]["species"].as_array().unwrap().len(), 3);
+    let ratios = v["runs"][0]["temperature_ratios"].as_array().unwrap();
+    // Heavier species run hotter in the HCS (paper Fig. 2): T1/T3 > T2/T3 > 1. At α = 0.9 the
+    // binary runs give γ(4:1) ≈ 1.16 and γ(2:1) ≈ 1.06, so the gaps are ~0.1 and ~0.06, far above
+    // the scatter of a 40-collision window (~0.01).
+    let r: Vec<f64> = ratios.iter().map(|x| x.as_f64().unwrap()).collect();
+    assert!(r[0] > r[1] && r[1] > 1.0, "{r:?}");
+}

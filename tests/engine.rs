@@ -1,0 +1,181 @@
+//! Engine correctness: the fast engine against the brute-force reference, exact rescaling,
+//! conservation laws, energy bookkeeping, and no overlaps.
+
+use granmix::edmd::init::{self, VelocityInit};
+use granmix::edmd::observe::{CollisionStats, Observer};
+use granmix::edmd::{
+    Calendar, EngineOptions, NeighbourMethod, Outcome, SortedVec, TournamentTree, World,
+};
+use granmix::mixture::{Mixture, MixtureSpec};
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
+
+fn world<C: Calendar>(
+    mix: &Mixture,
+    opts: EngineOptions,
+    seed: u64,
+    vel: VelocityInit,
+) -> World<C> {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    let labels = init::species_labels(mix);
+    let pos = init::positions(mix, &mut rng).unwrap();
+    let v = init::velocities(mix, &labels, vel, &mut rng);
+    World::new(mix, labels, pos, v, opts)
+}
+
+/// The first `n` collisions as (i, j, time bits).
+fn sequence<C: Calendar>(w: &mut World<C>, n: usize) -> Vec<(u32, u32, u64)> {
+    let mut out = Vec::with_capacity(n);
+    while out.len() < n {
+        match w.step() {
+            // A pair is one collision whichever of the two particles held the event.
+            Outcome::Collision(r) => out.push((r.i.min(r.j), r.i.max(r.j), r.time.to_bits())),
+            Outcome::Internal => {}
+            Outcome::Idle => panic!("ran out of events"),
+        }
+    }
+    out
+}
+
+#[test]
+fn cell_engine_matches_brute_force_collision_sequence() {
+    // An inelastic binary mixture with unequal sizes and masses, small enough for O(N²).
+    let mix = Mixture::new(&MixtureSpec::binary(
+        4.0, 1.5, 1.0, 0.2, 160, 0.9, 0.8, 0.85,
+    ))
+    .unwrap();
+    let fast_opts = EngineOptions {
+        neighbours: NeighbourMethod::Cells,
+        rescale: true,
+    };
+    let slow_opts = EngineOptions {
+        neighbours: NeighbourMethod::AllPairs,
+        rescale: true,
+    };
+    let mut fast: World<TournamentTree> = world(&mix, fast_opts, 11, VelocityInit::Uniform);
+    let mut slow: World<SortedVec> = world(&mix, slow_opts, 11, VelocityInit::Uniform);
+    assert!(fast.uses_cells(), "the test must exercise the cell list");
+    assert!(!slow.uses_cells());
+    let a = sequence(&mut fast, 10_000);
+    let b = sequence(&mut slow, 10_000);
+    // Predictions are pure functions of the pair states, so the sequences agree exactly.
+    for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+        assert_eq!(x, y, "collision {k} differs");
+    }
+}
+
+#[test]
+fn rescaling_leaves_the_collision_sequence_unchanged() {
+    // α = 0.7 cools fast: over 40 collisions per particle T falls by ~e^-18, so the velocities
+    // are rescaled many times. Scaling by powers of two is exact: same pairs, same real times.
+    let mix = Mixture::new(&MixtureSpec::binary(
+        2.0, 1.0, 1.0, 0.15, 300, 0.7, 0.7, 0.7,
+    ))
+    .unwrap();
+    let on = EngineOptions {
+        neighbours: NeighbourMethod::Cells,
+        rescale: true,
+    };
+    let off = EngineOptions {
+        neighbours: NeighbourMethod::Cells,
+        rescale: false,
+    };
+    let mut a: World = world(&mix, on, 5, VelocityInit::Uniform);
+    let mut b: World = world(&mix, off, 5, VelocityInit::Uniform);
+    let sa = sequence(&mut a, 12_000);
+    let sb = sequence(&mut b, 12_000);
+    assert!(
+        a.velocity_unit() < 1e-2,
+        "rescaling must have happened (unit {})",
+        a.velocity_unit()
+    );
+    assert_eq!(sa, sb);
+}
+
+#[test]
+fn elastic_mixture_conserves_energy_and_momentum_without_overlaps() {
+    // m1/m2 = 8, φ = 0.1, α = 1 for every pair; 10⁶ collisions.
+    let mix = Mixture::new(&MixtureSpec::binary(
+        8.0, 1.0, 1.0, 0.1, 1000, 1.0, 1.0, 1.0,
+    ))
+    .unwrap();
+    let mut w: World = world(&mix, EngineOptions::default(), 3, VelocityInit::Uniform);
+    let e0 = w.kinetic_energy();
+    let p0 = w.momentum();
+    let scale: f64 = (0..w.len())
+        .map(|i| mix.species[w.p.species[i] as usize].mass * 1.0)
+        .sum();
+    for block in 1..=20u64 {
+        while w.collisions < block * 50_000 {
+            w.step();
+        }
+        assert!(
+            w.max_overlap() < 1e-10,
+            "overlap {} at {} collisions",
+            w.max_overlap(),
+            w.collisions
+        );
+    }
+    // Energy recomputed from the velocities, not the running sums.
+    w.recompute_kinetic_energy();
+    let drift = (w.kinetic_energy() - e0).abs() / e0;
+    assert!(drift < 1e-9, "relative energy drift {drift}");
+    let p = w.momentum();
+    for k in 0..3 {
+        // Round-off: ~1e-16 per collision on momenta of order √(m T) ~ 1, summed over N.
+        assert!(
+            (p[k] - p0[k]).abs() < 1e-10 * scale,
+            "momentum {k}: {} -> {}",
+            p0[k],
+            p[k]
+        );
+    }
+}
+
+#[test]
+fn energy_lost_in_collisions_equals_the_drop_in_kinetic_energy() {
+    let mix = Mixture::new(&MixtureSpec::binary(3.0, 2.0, 1.0, 0.2, 600, 0.8, 0.9, 0.7)).unwrap();
+    let mut w: World = world(&mix, EngineOptions::default(), 9, VelocityInit::Uniform);
+    let e0 = w.kinetic_energy();
+    let mut stats = CollisionStats::start(&w);
+    while w.collisions < 30_000 {
+        if let Outcome::Collision(r) = w.step() {
+            stats.on_collision(&r, &w);
+        }
+    }
+    w.recompute_kinetic_energy();
+    let lost: f64 = stats.energy_lost.iter().sum();
+    let drop = e0 - w.kinetic_energy();
+    assert!(drop > 0.5 * e0, "the system must have cooled substantially");
+    // Round-off only: 1e-12 of the initial energy.
+    assert!((lost - drop).abs() < 1e-12 * e0, "lost {lost}, drop {drop}");
+    // Every unlike and like pair type dissipated.
+    assert!(stats.energy_lost[0] > 0.0 && stats.energy_lost[1] > 0.0 && stats.energy_lost[3] > 0.0);
+}
+
+#[test]
+fn dense_monodisperse_start_is_made_and_stays_overlap_free() {
+    // φ = 0.45 is beyond random insertion: fcc lattice, melted.
+    let mix = Mixture::new(&MixtureSpec::binary(
+        1.0, 1.0, 1.0, 0.45, 500, 1.0, 1.0, 1.0,
+    ))
+    .unwrap();
+    let mut w: World = world(&mix, EngineOptions::default(), 1, VelocityInit::Maxwell);
+    assert!(w.max_overlap() < 1e-10);
+    while w.collisions < 50_000 {
+        w.step();
+    }
+    assert!(w.max_overlap() < 1e-10);
+}
+
+#[test]
+fn unequal_sizes_insert_at_phi_0_3() {
+    for ratio in [0.25, 4.0] {
+        let mix = Mixture::new(&MixtureSpec::binary(
+            1.0, ratio, 1.0, 0.3, 1000, 1.0, 1.0, 1.0,
+        ))
+        .unwrap();
+        let w: World = world(&mix, EngineOptions::default(), 2, VelocityInit::Uniform);
+        assert!(w.max_overlap() <= 0.0, "size ratio {ratio}");
+    }
+}

@@ -1,0 +1,148 @@
+//! Physics checks of the MD against established results: equipartition, the Carnahan–Starling
+//! equation of state, the Enskog collision rate, and Haff's law with its Sonine correction.
+
+use granmix::edmd::init::VelocityInit;
+use granmix::edmd::observe::{CollisionStats, Observer};
+use granmix::edmd::{EngineOptions, Outcome, World};
+use granmix::mixture::{Mixture, MixtureSpec};
+use granmix::protocol::hcs::{self, HcsProtocol};
+use granmix::protocol::stats::{linear_fit, mean};
+use std::f64::consts::PI;
+
+fn run_to(w: &mut World, target: u64, obs: Option<&mut CollisionStats>) {
+    let mut obs = obs;
+    while w.collisions < target {
+        if let Outcome::Collision(r) = w.step() {
+            if let Some(o) = obs.as_deref_mut() {
+                o.on_collision(&r, w);
+            }
+        }
+    }
+}
+
+#[test]
+fn elastic_mixture_reaches_equipartition() {
+    // m1/m2 = 8, φ = 0.1, α = 1, started with γ = 8 (uniform velocities, the paper's start).
+    let mix = Mixture::new(&MixtureSpec::binary(
+        8.0, 1.0, 1.0, 0.1, 1000, 1.0, 1.0, 1.0,
+    ))
+    .unwrap();
+    let protocol = HcsProtocol {
+        gamma_collisions: 150.0,
+        gamma_samples: 20_000,
+        ..Default::default()
+    };
+    let runs: Vec<_> = (0..3)
+        .map(|r| {
+            hcs::run(
+                &mix,
+                &protocol,
+                VelocityInit::Uniform,
+                EngineOptions::default(),
+                hcs::replica_seed(17, r),
+                None,
+            )
+            .unwrap()
+        })
+        .collect();
+    let s = hcs::summarise(&runs);
+    assert!(runs.iter().all(|r| !r.haff_checked && !r.stopped_early));
+    // Equipartition at fixed total momentum P = 0 (microcanonical, N finite): each particle
+    // carries ⟨m v²⟩ = 3T(1 − m/M), M the total mass, so γ = (1 − m1/M)/(1 − m2/M) (≈ 0.9984).
+    let m_total = 500.0 * 8.0 + 500.0;
+    let expected = (1.0 - 8.0 / m_total) / (1.0 - 1.0 / m_total);
+    eprintln!(
+        "elastic gamma {} ± {} (expected {expected})",
+        s.gamma_mean, s.gamma_sem
+    );
+    let dev = (s.gamma_mean - expected).abs();
+    assert!(
+        dev < 3.0 * s.gamma_sem,
+        "gamma {} ± {} vs {expected}",
+        s.gamma_mean,
+        s.gamma_sem
+    );
+}
+
+#[test]
+fn elastic_spheres_follow_carnahan_starling_and_the_enskog_collision_rate() {
+    for phi in [0.1, 0.2, 0.3] {
+        let mix = Mixture::new(&MixtureSpec::binary(
+            1.0, 1.0, 1.0, phi, 1000, 1.0, 1.0, 1.0,
+        ))
+        .unwrap();
+        let mut w =
+            hcs::initial_world(&mix, VelocityInit::Maxwell, EngineOptions::default(), 4).unwrap();
+        // Equilibrate the structure left by random insertion.
+        run_to(&mut w, 20_000, None);
+        let mut st = CollisionStats::start(&w);
+        run_to(&mut w, 20_000 + 600_000, Some(&mut st));
+        let z = st.compressibility();
+        let chi = (1.0 - phi / 2.0) / (1.0 - phi).powi(3);
+        let z_cs = 1.0 + 4.0 * phi * chi; // = (1+φ+φ²−φ³)/(1−φ)³
+                                          // Tolerance 1 % (the issue's): statistical error of 6·10⁵ collisions is ~0.2 %, and the
+                                          // finite-size (N = 1000) and CS errors at φ ≤ 0.3 are a few tenths of a percent.
+        assert!(
+            (z / z_cs - 1.0).abs() < 0.01,
+            "phi {phi}: Z = {z}, CS {z_cs}"
+        );
+        // Enskog collision frequency per particle, ν = 4 n σ² χ √(πT/m), T constant here.
+        let n = 1000.0 / mix.volume();
+        let t = w.temperature();
+        let nu_e = 4.0 * n * chi * (PI * t).sqrt();
+        let nu = st.collision_frequency(1000);
+        eprintln!("phi {phi}: Z = {z:.4} (CS {z_cs:.4}), nu = {nu:.4} (Enskog {nu_e:.4})");
+        assert!(
+            (nu / nu_e - 1.0).abs() < 0.01,
+            "phi {phi}: nu = {nu}, Enskog {nu_e}"
+        );
+    }
+}
+
+#[test]
+fn haff_slope_matches_the_sonine_cooling_rate() {
+    // Monodisperse, α = 0.8, φ = 0.1. Per collision per particle (total/N), Enskog theory gives
+    // d ln T / d(coll/N) = −2ζ/ν = −(2/3)(1−α²)(1+3c/32)/(1−c/32): ζ = ζ_M(1+3c/32) (van Noije &
+    // Ernst, enskog-sonine.md) and the collision frequency ν = ν_M(1−c/32) (the same a₂ = c/2
+    // correction, Brilliantov & Pöschel, Kinetic Theory of Granular Gases, Eq. 6.17); the latter
+    // factor shifts the slope by only 0.08 % here. N = 1000 as in the paper: in larger boxes the
+    // shear instability of the HCS sets in within the window and slows the cooling.
+    let alpha: f64 = 0.8;
+    let c = 32.0 * (1.0 - alpha) * (1.0 - 2.0 * alpha * alpha)
+        / (81.0 - 17.0 * alpha + 30.0 * alpha * alpha * (1.0 - alpha));
+    let expected = -(2.0 / 3.0) * (1.0 - alpha * alpha) * (1.0 + 3.0 * c / 32.0) / (1.0 - c / 32.0);
+    let mix = Mixture::new(&MixtureSpec::binary(
+        1.0, 1.0, 1.0, 0.1, 1000, alpha, alpha, alpha,
+    ))
+    .unwrap();
+    let mut slopes = Vec::new();
+    for seed in 0..8 {
+        let mut w = hcs::initial_world(
+            &mix,
+            VelocityInit::Maxwell,
+            EngineOptions::default(),
+            100 + seed,
+        )
+        .unwrap();
+        let n = w.len() as u64;
+        // Let the Sonine coefficient relax from its Maxwellian start (a few collisions each).
+        run_to(&mut w, 3 * n, None);
+        let t0 = w.temperature();
+        let c0 = w.collisions;
+        let (mut x, mut y) = (Vec::new(), Vec::new());
+        for k in 1..=500u64 {
+            run_to(&mut w, c0 + k * 10 * n / 500, None);
+            x.push((w.collisions - c0) as f64 / n as f64);
+            y.push((w.temperature() / t0).ln());
+        }
+        slopes.push(linear_fit(&x, &y).1);
+    }
+    let s = mean(&slopes);
+    eprintln!("Haff slope {s:.5} (replicas {slopes:?}), theory {expected:.5}");
+    // Tolerance 2 % (the issue's): the scatter of the 8-replica mean is ~0.2 %; MD sits ~1 % below
+    // Enskog here (velocity correlations beyond the Enskog approximation).
+    assert!(
+        (s / expected - 1.0).abs() < 0.02,
+        "slope {s} (replicas {slopes:?}), theory {expected}"
+    );
+}
