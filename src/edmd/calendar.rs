@@ -18,6 +18,8 @@ pub trait Calendar {
     fn min(&self) -> (usize, f64);
     /// Multiply every time by `f` (> 0). Order is preserved.
     fn scale_times(&mut self, f: f64);
+    /// Heap bytes held.
+    fn memory_bytes(&self) -> usize;
 }
 
 /// A complete binary tournament tree over the particles: O(log N) update, O(1) minimum.
@@ -99,6 +101,10 @@ impl Calendar for TournamentTree {
             *t *= f;
         }
     }
+
+    fn memory_bytes(&self) -> usize {
+        4 * self.winner.len() + 8 * self.times.len()
+    }
 }
 
 /// Reference calendar for tests: a vector of (time, particle) kept sorted.
@@ -149,6 +155,10 @@ impl Calendar for SortedVec {
         for t in &mut self.times {
             *t *= f;
         }
+    }
+
+    fn memory_bytes(&self) -> usize {
+        16 * self.entries.len() + 8 * self.times.len()
     }
 }
 

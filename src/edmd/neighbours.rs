@@ -133,12 +133,34 @@ impl CellList {
     /// Call `f(j, shift)` for every particle j in the 27 cells around particle i (j = i included),
     /// with `shift` the periodic image displacement to add to j's position.
     #[inline]
-    pub fn for_each_neighbour(&self, i: usize, l: f64, mut f: impl FnMut(usize, Vec3)) {
+    pub fn for_each_neighbour(&self, i: usize, l: f64, f: impl FnMut(usize, Vec3)) {
+        self.for_each_in(i, l, [[-1, 1]; 3], f);
+    }
+
+    /// The same for the 9 cells that became neighbours when particle i moved one cell along
+    /// `axis` (up or down): the layer at offset ±1 on that axis.
+    #[inline]
+    pub fn for_each_in_new_layer(
+        &self,
+        i: usize,
+        axis: usize,
+        up: bool,
+        l: f64,
+        f: impl FnMut(usize, Vec3),
+    ) {
+        let mut r = [[-1, 1]; 3];
+        let d = if up { 1 } else { -1 };
+        r[axis] = [d, d];
+        self.for_each_in(i, l, r, f);
+    }
+
+    #[inline]
+    fn for_each_in(&self, i: usize, l: f64, range: [[i32; 2]; 3], mut f: impl FnMut(usize, Vec3)) {
         let ui = self.coord[i];
         let nc = self.nc;
-        for dz in -1..=1 {
-            for dy in -1..=1 {
-                for dx in -1..=1 {
+        for dz in range[2][0]..=range[2][1] {
+            for dy in range[1][0]..=range[1][1] {
+                for dx in range[0][0]..=range[0][1] {
                     let cu = [ui[0] + dx, ui[1] + dy, ui[2] + dz];
                     let mut j = self.head[self.cell_index(cu)];
                     while j != NIL {

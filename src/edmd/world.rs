@@ -76,6 +76,9 @@ pub struct World<C: Calendar = TournamentTree> {
     pub pairs: PairTable,
     pub p: Particles,
     events: Vec<EventKind>,
+    /// Earliest collision candidate found by the last scan of each particle (kept across its
+    /// cell crossings).
+    best_collision: Vec<(f64, EventKind)>,
     calendar: C,
     space: Space,
     box_length: f64,
@@ -130,6 +133,7 @@ impl<C: Calendar> World<C> {
             pairs,
             p,
             events: vec![EventKind::None; n],
+            best_collision: vec![(f64::INFINITY, EventKind::None); n],
             calendar: C::with_len(n),
             space,
             box_length: l,
@@ -252,20 +256,25 @@ impl<C: Calendar> World<C> {
         worst
     }
 
-    /// Heap bytes held by the engine's arrays.
+    /// Heap bytes held by the engine's arrays (particles, events, calendar, cells).
     pub fn memory_bytes(&self) -> usize {
-        use std::mem::size_of;
-        let n = self.len();
-        let per = 2 * size_of::<Vec3>()
-            + size_of::<f64>()
-            + 2 * size_of::<u32>()
-            + size_of::<EventKind>()
-            + 2 * size_of::<f64>();
+        fn bytes<T>(v: &Vec<T>) -> usize {
+            v.capacity() * std::mem::size_of::<T>()
+        }
+        let p = &self.p;
         let cells = match &self.space {
             Space::Cells(c) => c.memory_bytes(),
             Space::AllPairs => 0,
         };
-        n * per + cells
+        bytes(&p.pos)
+            + bytes(&p.vel)
+            + bytes(&p.time)
+            + bytes(&p.species)
+            + bytes(&p.count)
+            + bytes(&self.events)
+            + bytes(&self.best_collision)
+            + self.calendar.memory_bytes()
+            + cells
     }
 
     /// Recompute the kinetic energy sums from the velocities (removes accumulated round-off).
@@ -279,81 +288,126 @@ impl<C: Calendar> World<C> {
         }
     }
 
-    /// Predict particle i's earliest event from the current time and enter it in the calendar.
+    /// Earliest collision of i with the particles `scan` visits, as (time, event).
+    #[inline]
+    fn earliest_collision(
+        p: &Particles,
+        pairs: &PairTable,
+        i: usize,
+        t_now: f64,
+        scan: impl FnOnce(&mut dyn FnMut(usize, Vec3)),
+    ) -> (f64, EventKind) {
+        let row = p.species[i] as usize * pairs.s;
+        let mut best = (f64::INFINITY, EventKind::None);
+        scan(&mut |j, shift| {
+            if j == i {
+                return;
+            }
+            let s2 = pairs.sigma2[row + p.species[j] as usize];
+            let t = pair_time(p, i, j, shift, s2, t_now);
+            if t < best.0 {
+                best = (
+                    t,
+                    EventKind::Collision {
+                        partner: j as u32,
+                        partner_count: p.count[j],
+                    },
+                );
+            }
+        });
+        best
+    }
+
+    /// Earliest cell crossing of i.
+    #[inline]
+    fn next_crossing(p: &Particles, cells: &CellList, i: usize, t_now: f64) -> (f64, EventKind) {
+        let (x, v, ti) = (p.pos[i], p.vel[i], p.time[i]);
+        let u = cells.coord[i];
+        let mut best = (f64::INFINITY, EventKind::None);
+        for axis in 0..3 {
+            let lo = u[axis] as f64 * cells.width;
+            let (t, up) = crossing_time(x[axis], v[axis], ti, lo, cells.width, t_now);
+            if t < best.0 {
+                best = (
+                    t,
+                    EventKind::Cross {
+                        axis: axis as u8,
+                        up,
+                    },
+                );
+            }
+        }
+        best
+    }
+
+    /// Enter the earlier of a collision candidate and a crossing as i's event.
+    #[inline]
+    fn schedule(&mut self, i: usize, coll: (f64, EventKind), cross: (f64, EventKind)) {
+        self.best_collision[i] = coll;
+        let e = if cross.0 < coll.0 { cross } else { coll };
+        self.events[i] = e.1;
+        self.calendar.set(i, e.0);
+    }
+
+    /// Predict particle i's earliest event from scratch and enter it in the calendar.
     fn predict(&mut self, i: usize) {
         let t_now = self.time;
-        let p = &self.p;
-        let (pi, vi, ti, si) = (p.pos[i], p.vel[i], p.time[i], p.species[i]);
-        let mut best_t = f64::INFINITY;
-        let mut best = EventKind::None;
-        let row = si as usize * self.pairs.s;
-        let sigma2 = &self.pairs.sigma2;
         let l = self.box_length;
+        let p = &self.p;
         match &self.space {
             Space::Cells(cells) => {
-                let u = cells.coord[i];
-                for axis in 0..3 {
-                    let lo = u[axis] as f64 * cells.width;
-                    let (t, up) = crossing_time(pi[axis], vi[axis], ti, lo, cells.width, t_now);
-                    if t < best_t {
-                        best_t = t;
-                        best = EventKind::Cross {
-                            axis: axis as u8,
-                            up,
-                        };
-                    }
-                }
-                cells.for_each_neighbour(i, l, |j, shift| {
-                    if j == i {
-                        return;
-                    }
-                    let s2 = sigma2[row + p.species[j] as usize];
-                    let t = pair_time(p, i, j, shift, s2, t_now);
-                    if t < best_t {
-                        best_t = t;
-                        best = EventKind::Collision {
-                            partner: j as u32,
-                            partner_count: p.count[j],
-                        };
-                    }
+                let coll = Self::earliest_collision(p, &self.pairs, i, t_now, |f| {
+                    cells.for_each_neighbour(i, l, f)
                 });
+                let cross = Self::next_crossing(p, cells, i, t_now);
+                self.schedule(i, coll, cross);
             }
             Space::AllPairs => {
                 let xi = p.position_at(i, t_now);
-                for j in 0..p.len() {
-                    if j == i {
-                        continue;
-                    }
-                    let s2 = sigma2[row + p.species[j] as usize];
-                    let xj = p.position_at(j, t_now);
-                    let mut k0 = [0.0; 3];
-                    for k in 0..3 {
-                        k0[k] = -((xj[k] - xi[k]) / l).round();
-                    }
-                    for a in -1..=1 {
-                        for b in -1..=1 {
-                            for c in -1..=1 {
-                                let shift = [
-                                    (k0[0] + a as f64) * l,
-                                    (k0[1] + b as f64) * l,
-                                    (k0[2] + c as f64) * l,
-                                ];
-                                let t = pair_time(p, i, j, shift, s2, t_now);
-                                if t < best_t {
-                                    best_t = t;
-                                    best = EventKind::Collision {
-                                        partner: j as u32,
-                                        partner_count: p.count[j],
-                                    };
+                let coll = Self::earliest_collision(p, &self.pairs, i, t_now, |f| {
+                    for j in 0..p.len() {
+                        let xj = p.position_at(j, t_now);
+                        let mut k0 = [0.0; 3];
+                        for k in 0..3 {
+                            k0[k] = -((xj[k] - xi[k]) / l).round();
+                        }
+                        // The 27 images around the nearest one.
+                        for a in -1..=1 {
+                            for b in -1..=1 {
+                                for c in -1..=1 {
+                                    let shift = [
+                                        (k0[0] + a as f64) * l,
+                                        (k0[1] + b as f64) * l,
+                                        (k0[2] + c as f64) * l,
+                                    ];
+                                    f(j, shift);
                                 }
                             }
                         }
                     }
-                }
+                });
+                self.schedule(i, coll, (f64::INFINITY, EventKind::None));
             }
         }
-        self.events[i] = best;
-        self.calendar.set(i, best_t);
+    }
+
+    /// After i moved one cell along `axis`: only the new layer of 9 cells can hold partners not
+    /// yet seen. The collision candidate of the last full scan stays valid as a lower bound for
+    /// the old neighbours: their stored states (and so their contact times with i) are unchanged
+    /// unless they collided, and then they predicted against i themselves.
+    fn predict_after_crossing(&mut self, i: usize, axis: usize, up: bool) {
+        let t_now = self.time;
+        let l = self.box_length;
+        let p = &self.p;
+        if let Space::Cells(cells) = &self.space {
+            let layer = Self::earliest_collision(p, &self.pairs, i, t_now, |f| {
+                cells.for_each_in_new_layer(i, axis, up, l, f)
+            });
+            let old = self.best_collision[i];
+            let coll = if layer.0 < old.0 { layer } else { old };
+            let cross = Self::next_crossing(p, cells, i, t_now);
+            self.schedule(i, coll, cross);
+        }
     }
 
     /// Move particle i's stored state to time t (wrapped into the box) and reset its cell.
@@ -393,7 +447,7 @@ impl<C: Calendar> World<C> {
                     u[axis as usize] += if up { 1 } else { -1 };
                     cells.move_to(i, u);
                 }
-                self.predict(i);
+                self.predict_after_crossing(i, axis as usize, up);
                 Outcome::Internal
             }
             EventKind::Collision {
@@ -473,6 +527,9 @@ impl<C: Calendar> World<C> {
             *t *= ft;
         }
         self.calendar.scale_times(ft);
+        for b in &mut self.best_collision {
+            b.0 *= ft;
+        }
         self.time *= ft;
         self.scale_exp += k;
         self.recompute_kinetic_energy();
