@@ -2,6 +2,7 @@
 
 use crate::edmd::init::VelocityInit;
 use crate::edmd::NeighbourMethod;
+use crate::theory::{Approx, Driving};
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
@@ -21,6 +22,8 @@ pub struct Cli {
 pub enum Command {
     /// Event-driven MD of a freely cooling mixture with the paper's HCS protocol (Sec. IV).
     Simulate(SimulateArgs),
+    /// Enskog kinetic theory of the temperature ratios (Sonine or Maxwellian approximation).
+    Theory(TheoryArgs),
     /// Engine throughput: collisions per second of one thread.
     Bench(BenchArgs),
 }
@@ -110,4 +113,26 @@ pub struct BenchArgs {
     /// Print {"results": [...]} as JSON.
     #[arg(long)]
     pub json: bool,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct TheoryArgs {
+    #[command(flatten)]
+    pub mixture: MixtureArgs,
+    /// The state: homogeneous cooling, Gaussian or stochastic (white-noise) thermostat.
+    #[arg(long, value_enum, default_value = "hcs")]
+    pub driving: Driving,
+    /// First Sonine approximation or Maxwellians (c_i = 0).
+    #[arg(long, value_enum, default_value = "sonine")]
+    pub approx: Approx,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+    /// Sweep one parameter: NAME=FROM:TO:STEPS, NAME one of mass-ratio, size-ratio, phi-ratio,
+    /// phi, alpha; prints a CSV table.
+    #[arg(long, value_name = "NAME=FROM:TO:STEPS")]
+    pub sweep: Option<String>,
+    /// Geometric instead of linear spacing for --sweep.
+    #[arg(long)]
+    pub log: bool,
 }

@@ -119,9 +119,7 @@ pub fn read_file(path: &Path) -> Result<FileConfig, InputError> {
         message: e.to_string(),
     })?;
     toml::from_str::<FileConfig>(&text).map_err(|e| {
-        let line = e
-            .span()
-            .map(|s| text[..s.start.min(text.len())].lines().count().max(1));
+        let line = e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1));
         let msg = e.message().replace('\n', " ");
         InputError::Config {
             path: path.display().to_string(),
@@ -133,8 +131,13 @@ pub fn read_file(path: &Path) -> Result<FileConfig, InputError> {
     })
 }
 
-/// The mixture from the file's [mixture] table and the command line.
+/// The MD mixture from the file's [mixture] table and the command line.
 pub fn resolve_mixture(file: &FileConfig, args: &MixtureArgs) -> Result<Mixture, InputError> {
+    Mixture::new(&resolve_spec(file, args)?)
+}
+
+/// The mixture spec (not yet validated) from the file's [mixture] table and the command line.
+pub fn resolve_spec(file: &FileConfig, args: &MixtureArgs) -> Result<MixtureSpec, InputError> {
     let empty = MixtureToml::default();
     let m = file.mixture.as_ref().unwrap_or(&empty);
     let phi = args.phi.or(m.phi).unwrap_or(0.1);
@@ -156,19 +159,20 @@ pub fn resolve_mixture(file: &FileConfig, args: &MixtureArgs) -> Result<Mixture,
         let s = species.len();
         let counts: Option<Vec<usize>> = species.iter().map(|sp| sp.count).collect();
         let phis: Option<Vec<f64>> = species.iter().map(|sp| sp.phi).collect();
-        let (amounts, phi) =
-            match (counts, phis) {
-                (Some(c), None) => (Amounts::Counts(c), phi),
-                (None, Some(p)) => {
-                    let total: f64 = p.iter().sum();
-                    (Amounts::PhiShares(p), total)
-                }
-                _ => return Err(InputError::range(
+        let (amounts, phi) = match (counts, phis) {
+            (Some(c), None) => (Amounts::Counts(c), phi),
+            (None, Some(p)) => {
+                let total: f64 = p.iter().sum();
+                (Amounts::PhiShares(p), total)
+            }
+            _ => {
+                return Err(InputError::range(
                     "mixture.species",
                     "mixed or missing amounts",
                     "every species needs exactly one of `count` or `phi`, the same kind for all",
-                )),
-            };
+                ))
+            }
+        };
         let alpha = alpha_matrix(s, m, args)?;
         MixtureSpec {
             masses: species.iter().map(|sp| sp.mass).collect(),
@@ -192,7 +196,7 @@ pub fn resolve_mixture(file: &FileConfig, args: &MixtureArgs) -> Result<Mixture,
             alpha[1],
         )
     };
-    Mixture::new(&spec)
+    Ok(spec)
 }
 
 /// The s × s restitution matrix: `alpha` for every pair, then single-pair overrides.
@@ -251,18 +255,12 @@ pub fn resolve_simulate(args: &SimulateArgs) -> Result<SimConfig, InputError> {
             .haff_collisions
             .or(p.haff_collisions)
             .unwrap_or(defaults.haff_collisions),
-        haff_samples: args
-            .haff_samples
-            .or(p.haff_samples)
-            .unwrap_or(defaults.haff_samples),
+        haff_samples: args.haff_samples.or(p.haff_samples).unwrap_or(defaults.haff_samples),
         gamma_collisions: args
             .gamma_collisions
             .or(p.gamma_collisions)
             .unwrap_or(defaults.gamma_collisions),
-        gamma_samples: args
-            .gamma_samples
-            .or(p.gamma_samples)
-            .unwrap_or(defaults.gamma_samples),
+        gamma_samples: args.gamma_samples.or(p.gamma_samples).unwrap_or(defaults.gamma_samples),
         haff_tolerance: args
             .haff_tolerance
             .or(p.haff_tolerance)
@@ -271,16 +269,10 @@ pub fn resolve_simulate(args: &SimulateArgs) -> Result<SimConfig, InputError> {
     protocol.validate()?;
     let e = file.engine.unwrap_or_default();
     let engine = EngineOptions {
-        neighbours: args
-            .neighbours
-            .or(e.neighbours)
-            .unwrap_or(NeighbourMethod::Cells),
+        neighbours: args.neighbours.or(e.neighbours).unwrap_or(NeighbourMethod::Cells),
         rescale: e.rescale.unwrap_or(true),
     };
-    let velocities = args
-        .velocities
-        .or(e.velocities)
-        .unwrap_or(VelocityInit::Uniform);
+    let velocities = args.velocities.or(e.velocities).unwrap_or(VelocityInit::Uniform);
     let replicas = args.replicas.or(file.replicas).unwrap_or(3);
     if replicas == 0 {
         return Err(InputError::range("replicas", 0, "at least 1 replica"));

@@ -11,3 +11,4 @@ pub mod error;
 pub mod mixture;
 pub mod output;
 pub mod protocol;
+pub mod theory;

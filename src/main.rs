@@ -11,6 +11,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Simulate(a) => commands::simulate::execute(a),
+        Command::Theory(a) => commands::theory::execute(a),
         Command::Bench(a) => commands::bench::execute(a),
     };
     match result {

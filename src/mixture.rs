@@ -66,38 +66,13 @@ impl MixtureSpec {
     }
 }
 
-/// A validated mixture with its derived quantities and pair tables.
-#[derive(Clone, Debug)]
-pub struct Mixture {
-    pub species: Vec<Species>,
-    /// α_ij, row-major s × s, symmetric.
-    pub alpha: Vec<f64>,
-    /// Edge of the periodic cubic box.
-    pub box_length: f64,
-}
-
-/// The fluid range of the total volume fraction accepted everywhere.
-pub const PHI_MAX: f64 = 0.5;
-
-fn check_positive(name: &str, v: f64) -> Result<(), InputError> {
-    if !(v.is_finite() && v > 0.0) {
-        return Err(InputError::range(name, v, "must be a finite number > 0"));
-    }
-    Ok(())
-}
-
-impl Mixture {
-    /// Validate a spec and derive N_i and the box length.
-    ///
-    /// φ_i = π n_i σ_i³ / 6 (paper Eq. 2.9bis), so N_i ∝ φ_i / σ_i³ and V = Σ N_i π σ_i³ / (6 φ).
-    pub fn new(spec: &MixtureSpec) -> Result<Self, InputError> {
+impl MixtureSpec {
+    /// Checks shared by MD and theory: species properties, shares and the α matrix.
+    pub fn validate(&self) -> Result<(), InputError> {
+        let spec = self;
         let s = spec.masses.len();
         if s == 0 {
-            return Err(InputError::range(
-                "species",
-                0,
-                "at least one species is needed",
-            ));
+            return Err(InputError::range("species", 0, "at least one species is needed"));
         }
         if spec.diameters.len() != s {
             return Err(InputError::range(
@@ -111,13 +86,6 @@ impl Mixture {
         }
         for (i, &d) in spec.diameters.iter().enumerate() {
             check_positive(&size_name(spec.binary_names, i), d)?;
-        }
-        if !(spec.phi.is_finite() && spec.phi > 0.0 && spec.phi < PHI_MAX) {
-            return Err(InputError::range(
-                "phi",
-                spec.phi,
-                "the total volume fraction must satisfy 0 < phi < 0.5 (the fluid range)",
-            ));
         }
         if spec.alpha.len() != s * s {
             return Err(InputError::range(
@@ -151,6 +119,49 @@ impl Mixture {
                 }
             }
         }
+        if let Amounts::PhiShares(shares) = &spec.amounts {
+            for (i, &w) in shares.iter().enumerate() {
+                check_positive(&phi_share_name(spec.binary_names, i), w)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A validated mixture with its derived quantities and pair tables.
+#[derive(Clone, Debug)]
+pub struct Mixture {
+    pub species: Vec<Species>,
+    /// α_ij, row-major s × s, symmetric.
+    pub alpha: Vec<f64>,
+    /// Edge of the periodic cubic box.
+    pub box_length: f64,
+}
+
+/// The fluid range of the total volume fraction accepted everywhere.
+pub const PHI_MAX: f64 = 0.5;
+
+fn check_positive(name: &str, v: f64) -> Result<(), InputError> {
+    if !(v.is_finite() && v > 0.0) {
+        return Err(InputError::range(name, v, "must be a finite number > 0"));
+    }
+    Ok(())
+}
+
+impl Mixture {
+    /// Validate a spec and derive N_i and the box length.
+    ///
+    /// φ_i = π n_i σ_i³ / 6 (paper Eq. 2.9bis), so N_i ∝ φ_i / σ_i³ and V = Σ N_i π σ_i³ / (6 φ).
+    pub fn new(spec: &MixtureSpec) -> Result<Self, InputError> {
+        let s = spec.masses.len();
+        spec.validate()?;
+        if !(spec.phi.is_finite() && spec.phi > 0.0 && spec.phi < PHI_MAX) {
+            return Err(InputError::range(
+                "phi",
+                spec.phi,
+                "the total volume fraction must satisfy 0 < phi < 0.5 (the fluid range)",
+            ));
+        }
         let counts: Vec<usize> = match &spec.amounts {
             Amounts::Counts(c) => {
                 if c.len() != s {
@@ -181,19 +192,13 @@ impl Mixture {
                     ));
                 }
                 // N_i ∝ φ_i / σ_i³.
-                let weights: Vec<f64> = (0..s)
-                    .map(|i| shares[i] / spec.diameters[i].powi(3))
-                    .collect();
+                let weights: Vec<f64> = (0..s).map(|i| shares[i] / spec.diameters[i].powi(3)).collect();
                 apportion(spec.particles, &weights)
             }
         };
         let total: usize = counts.iter().sum();
         if total < 2 {
-            return Err(InputError::range(
-                "particles",
-                total,
-                "at least 2 particles are needed",
-            ));
+            return Err(InputError::range("particles", total, "at least 2 particles are needed"));
         }
         for (i, &c) in counts.iter().enumerate() {
             if c == 0 {
@@ -337,10 +342,7 @@ mod tests {
 
     #[test]
     fn rejects_empty_species() {
-        let e = Mixture::new(&MixtureSpec::binary(
-            1.0, 4.0, 0.01, 0.1, 100, 1.0, 1.0, 1.0,
-        ))
-        .unwrap_err();
+        let e = Mixture::new(&MixtureSpec::binary(1.0, 4.0, 0.01, 0.1, 100, 1.0, 1.0, 1.0)).unwrap_err();
         assert!(e.to_string().contains("species 1"), "{e}");
     }
 }

@@ -93,14 +93,7 @@ fn config_file_is_read_and_flags_override_it() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = dir.path().join("c.toml");
     std::fs::write(&cfg, "seed = 5\nreplicas = 1\n[mixture]\nphi = 0.05\nparticles = 200\nmass_ratio = 2.0\nalpha = 0.9\n[protocol]\nhaff_samples = 20\ngamma_collisions = 2.0\ngamma_samples = 50\n").unwrap();
-    let o = granmix(&[
-        "simulate",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--alpha",
-        "1",
-        "--json",
-    ]);
+    let o = granmix(&["simulate", "--config", cfg.to_str().unwrap(), "--alpha", "1", "--json"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["replicas"], 1);
@@ -119,15 +112,8 @@ fn rejects(args: &[&str], needle: &str) {
     let o = granmix(&a);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
-    assert!(
-        err.contains(needle),
-        "{args:?}: message {err:?} lacks {needle:?}"
-    );
-    assert_eq!(
-        err.trim().lines().count(),
-        1,
-        "{args:?}: not one line: {err}"
-    );
+    assert!(err.contains(needle), "{args:?}: message {err:?} lacks {needle:?}");
+    assert_eq!(err.trim().lines().count(), 1, "{args:?}: not one line: {err}");
     assert!(!Path::new(&out).exists(), "{args:?} left an output folder");
     assert_eq!(
         std::fs::read_dir(dir.path()).unwrap().count(),
@@ -192,4 +178,54 @@ fn three_species_from_toml() {
     // the scatter of a 40-collision window (~0.01).
     let r: Vec<f64> = ratios.iter().map(|x| x.as_f64().unwrap()).collect();
     assert!(r[0] > r[1] && r[1] > 1.0, "{r:?}");
+}
+
+#[test]
+fn theory_prints_json_and_sweeps() {
+    let o = granmix(&["theory", "--mass-ratio", "8", "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for key in ["gamma", "zeta_star", "c", "chi"] {
+        assert!(v.get(key).is_some(), "missing {key}");
+    }
+    assert_eq!(v["chi"].as_array().unwrap().len(), 2);
+    let o = granmix(&[
+        "theory",
+        "--sweep",
+        "phi-ratio=0.1:10:5",
+        "--log",
+        "--driving",
+        "stochastic",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8(o.stdout).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines[0], "phi-ratio,gamma,zeta_star,c_1,c_2");
+    assert_eq!(lines.len(), 6);
+    let mid: f64 = lines[3].split(',').next().unwrap().parse().unwrap();
+    assert!((mid - 1.0).abs() < 1e-12, "geometric midpoint {mid}");
+    // The dilute limit is allowed in the theory (not in MD).
+    assert!(granmix(&["theory", "--phi", "0"]).status.success());
+}
+
+#[test]
+fn theory_rejects_bad_input() {
+    for (args, needle) in [
+        (vec!["theory", "--alpha", "0"], "alpha11 = 0"),
+        (vec!["theory", "--phi", "0.6"], "phi = 0.6"),
+        (vec!["theory", "--mass-ratio", "0"], "mass-ratio = 0"),
+        (vec!["theory", "--sweep", "colour=1:2:3"], "sweep = colour=1:2:3"),
+        (vec!["theory", "--sweep", "phi=0:0.3"], "NAME=FROM:TO:STEPS"),
+        (vec!["theory", "--sweep", "alpha=0.1:1.2:4"], "alpha11 = 1.2"),
+        (
+            vec!["theory", "--sweep", "phi=0:0.3:4", "--log"],
+            "--log needs FROM > 0",
+        ),
+    ] {
+        let o = granmix(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: {err:?} lacks {needle:?}");
+        assert_eq!(err.trim().lines().count(), 1);
+    }
 }

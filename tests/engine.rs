@@ -3,19 +3,12 @@
 
 use granmix::edmd::init::{self, VelocityInit};
 use granmix::edmd::observe::{CollisionStats, Observer};
-use granmix::edmd::{
-    Calendar, EngineOptions, NeighbourMethod, Outcome, SortedVec, TournamentTree, World,
-};
+use granmix::edmd::{Calendar, EngineOptions, NeighbourMethod, Outcome, SortedVec, TournamentTree, World};
 use granmix::mixture::{Mixture, MixtureSpec};
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
-fn world<C: Calendar>(
-    mix: &Mixture,
-    opts: EngineOptions,
-    seed: u64,
-    vel: VelocityInit,
-) -> World<C> {
+fn world<C: Calendar>(mix: &Mixture, opts: EngineOptions, seed: u64, vel: VelocityInit) -> World<C> {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
     let labels = init::species_labels(mix);
     let pos = init::positions(mix, &mut rng).unwrap();
@@ -40,10 +33,7 @@ fn sequence<C: Calendar>(w: &mut World<C>, n: usize) -> Vec<(u32, u32, u64)> {
 #[test]
 fn cell_engine_matches_brute_force_collision_sequence() {
     // An inelastic binary mixture with unequal sizes and masses, small enough for O(N²).
-    let mix = Mixture::new(&MixtureSpec::binary(
-        4.0, 1.5, 1.0, 0.2, 160, 0.9, 0.8, 0.85,
-    ))
-    .unwrap();
+    let mix = Mixture::new(&MixtureSpec::binary(4.0, 1.5, 1.0, 0.2, 160, 0.9, 0.8, 0.85)).unwrap();
     let fast_opts = EngineOptions {
         neighbours: NeighbourMethod::Cells,
         rescale: true,
@@ -68,10 +58,7 @@ fn cell_engine_matches_brute_force_collision_sequence() {
 fn rescaling_leaves_the_collision_sequence_unchanged() {
     // α = 0.7 cools fast: over 40 collisions per particle T falls by ~e^-18, so the velocities
     // are rescaled many times. Scaling by powers of two is exact: same pairs, same real times.
-    let mix = Mixture::new(&MixtureSpec::binary(
-        2.0, 1.0, 1.0, 0.15, 300, 0.7, 0.7, 0.7,
-    ))
-    .unwrap();
+    let mix = Mixture::new(&MixtureSpec::binary(2.0, 1.0, 1.0, 0.15, 300, 0.7, 0.7, 0.7)).unwrap();
     let on = EngineOptions {
         neighbours: NeighbourMethod::Cells,
         rescale: true,
@@ -95,10 +82,7 @@ fn rescaling_leaves_the_collision_sequence_unchanged() {
 #[test]
 fn elastic_mixture_conserves_energy_and_momentum_without_overlaps() {
     // m1/m2 = 8, φ = 0.1, α = 1 for every pair; 10⁶ collisions.
-    let mix = Mixture::new(&MixtureSpec::binary(
-        8.0, 1.0, 1.0, 0.1, 1000, 1.0, 1.0, 1.0,
-    ))
-    .unwrap();
+    let mix = Mixture::new(&MixtureSpec::binary(8.0, 1.0, 1.0, 0.1, 1000, 1.0, 1.0, 1.0)).unwrap();
     let mut w: World = world(&mix, EngineOptions::default(), 3, VelocityInit::Uniform);
     let e0 = w.kinetic_energy();
     let p0 = w.momentum();
@@ -156,10 +140,7 @@ fn energy_lost_in_collisions_equals_the_drop_in_kinetic_energy() {
 #[test]
 fn dense_monodisperse_start_is_made_and_stays_overlap_free() {
     // φ = 0.45 is beyond random insertion: fcc lattice, melted.
-    let mix = Mixture::new(&MixtureSpec::binary(
-        1.0, 1.0, 1.0, 0.45, 500, 1.0, 1.0, 1.0,
-    ))
-    .unwrap();
+    let mix = Mixture::new(&MixtureSpec::binary(1.0, 1.0, 1.0, 0.45, 500, 1.0, 1.0, 1.0)).unwrap();
     let mut w: World = world(&mix, EngineOptions::default(), 1, VelocityInit::Maxwell);
     assert!(w.max_overlap() < 1e-10);
     while w.collisions < 50_000 {
@@ -171,10 +152,7 @@ fn dense_monodisperse_start_is_made_and_stays_overlap_free() {
 #[test]
 fn unequal_sizes_insert_at_phi_0_3() {
     for ratio in [0.25, 4.0] {
-        let mix = Mixture::new(&MixtureSpec::binary(
-            1.0, ratio, 1.0, 0.3, 1000, 1.0, 1.0, 1.0,
-        ))
-        .unwrap();
+        let mix = Mixture::new(&MixtureSpec::binary(1.0, ratio, 1.0, 0.3, 1000, 1.0, 1.0, 1.0)).unwrap();
         let w: World = world(&mix, EngineOptions::default(), 2, VelocityInit::Uniform);
         assert!(w.max_overlap() <= 0.0, "size ratio {ratio}");
     }

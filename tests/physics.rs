@@ -23,10 +23,7 @@ fn run_to(w: &mut World, target: u64, obs: Option<&mut CollisionStats>) {
 #[test]
 fn elastic_mixture_reaches_equipartition() {
     // m1/m2 = 8, φ = 0.1, α = 1, started with γ = 8 (uniform velocities, the paper's start).
-    let mix = Mixture::new(&MixtureSpec::binary(
-        8.0, 1.0, 1.0, 0.1, 1000, 1.0, 1.0, 1.0,
-    ))
-    .unwrap();
+    let mix = Mixture::new(&MixtureSpec::binary(8.0, 1.0, 1.0, 0.1, 1000, 1.0, 1.0, 1.0)).unwrap();
     let protocol = HcsProtocol {
         gamma_collisions: 150.0,
         gamma_samples: 20_000,
@@ -51,10 +48,7 @@ fn elastic_mixture_reaches_equipartition() {
     // carries ⟨m v²⟩ = 3T(1 − m/M), M the total mass, so γ = (1 − m1/M)/(1 − m2/M) (≈ 0.9984).
     let m_total = 500.0 * 8.0 + 500.0;
     let expected = (1.0 - 8.0 / m_total) / (1.0 - 1.0 / m_total);
-    eprintln!(
-        "elastic gamma {} ± {} (expected {expected})",
-        s.gamma_mean, s.gamma_sem
-    );
+    eprintln!("elastic gamma {} ± {} (expected {expected})", s.gamma_mean, s.gamma_sem);
     let dev = (s.gamma_mean - expected).abs();
     assert!(
         dev < 3.0 * s.gamma_sem,
@@ -67,12 +61,8 @@ fn elastic_mixture_reaches_equipartition() {
 #[test]
 fn elastic_spheres_follow_carnahan_starling_and_the_enskog_collision_rate() {
     for phi in [0.1, 0.2, 0.3] {
-        let mix = Mixture::new(&MixtureSpec::binary(
-            1.0, 1.0, 1.0, phi, 1000, 1.0, 1.0, 1.0,
-        ))
-        .unwrap();
-        let mut w =
-            hcs::initial_world(&mix, VelocityInit::Maxwell, EngineOptions::default(), 4).unwrap();
+        let mix = Mixture::new(&MixtureSpec::binary(1.0, 1.0, 1.0, phi, 1000, 1.0, 1.0, 1.0)).unwrap();
+        let mut w = hcs::initial_world(&mix, VelocityInit::Maxwell, EngineOptions::default(), 4).unwrap();
         // Equilibrate the structure left by random insertion.
         run_to(&mut w, 20_000, None);
         let mut st = CollisionStats::start(&w);
@@ -82,20 +72,14 @@ fn elastic_spheres_follow_carnahan_starling_and_the_enskog_collision_rate() {
         let z_cs = 1.0 + 4.0 * phi * chi; // = (1+φ+φ²−φ³)/(1−φ)³
                                           // Tolerance 1 % (the issue's): statistical error of 6·10⁵ collisions is ~0.2 %, and the
                                           // finite-size (N = 1000) and CS errors at φ ≤ 0.3 are a few tenths of a percent.
-        assert!(
-            (z / z_cs - 1.0).abs() < 0.01,
-            "phi {phi}: Z = {z}, CS {z_cs}"
-        );
+        assert!((z / z_cs - 1.0).abs() < 0.01, "phi {phi}: Z = {z}, CS {z_cs}");
         // Enskog collision frequency per particle, ν = 4 n σ² χ √(πT/m), T constant here.
         let n = 1000.0 / mix.volume();
         let t = w.temperature();
         let nu_e = 4.0 * n * chi * (PI * t).sqrt();
         let nu = st.collision_frequency(1000);
         eprintln!("phi {phi}: Z = {z:.4} (CS {z_cs:.4}), nu = {nu:.4} (Enskog {nu_e:.4})");
-        assert!(
-            (nu / nu_e - 1.0).abs() < 0.01,
-            "phi {phi}: nu = {nu}, Enskog {nu_e}"
-        );
+        assert!((nu / nu_e - 1.0).abs() < 0.01, "phi {phi}: nu = {nu}, Enskog {nu_e}");
     }
 }
 
@@ -111,19 +95,10 @@ fn haff_slope_matches_the_sonine_cooling_rate() {
     let c = 32.0 * (1.0 - alpha) * (1.0 - 2.0 * alpha * alpha)
         / (81.0 - 17.0 * alpha + 30.0 * alpha * alpha * (1.0 - alpha));
     let expected = -(2.0 / 3.0) * (1.0 - alpha * alpha) * (1.0 + 3.0 * c / 32.0) / (1.0 - c / 32.0);
-    let mix = Mixture::new(&MixtureSpec::binary(
-        1.0, 1.0, 1.0, 0.1, 1000, alpha, alpha, alpha,
-    ))
-    .unwrap();
+    let mix = Mixture::new(&MixtureSpec::binary(1.0, 1.0, 1.0, 0.1, 1000, alpha, alpha, alpha)).unwrap();
     let mut slopes = Vec::new();
     for seed in 0..8 {
-        let mut w = hcs::initial_world(
-            &mix,
-            VelocityInit::Maxwell,
-            EngineOptions::default(),
-            100 + seed,
-        )
-        .unwrap();
+        let mut w = hcs::initial_world(&mix, VelocityInit::Maxwell, EngineOptions::default(), 100 + seed).unwrap();
         let n = w.len() as u64;
         // Let the Sonine coefficient relax from its Maxwellian start (a few collisions each).
         run_to(&mut w, 3 * n, None);

@@ -79,9 +79,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
 pub fn execute(args: &BenchArgs) -> anyhow::Result<String> {
     let results = run(args)?;
     if args.json {
-        return Ok(
-            serde_json::to_string_pretty(&serde_json::json!({ "results": results }))? + "\n",
-        );
+        return Ok(serde_json::to_string_pretty(&serde_json::json!({ "results": results }))? + "\n");
     }
     let mut s = format!(
         "{:<40} {:>9} {:>14} {:>12} {:>10}\n",

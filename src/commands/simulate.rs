@@ -15,9 +15,8 @@ use std::time::{Duration, Instant};
 /// Run all replicas; a progress bar on a terminal.
 pub fn run_replicas(cfg: &SimConfig) -> anyhow::Result<(Vec<RunResult>, f64)> {
     let n = cfg.mixture.total_particles() as f64;
-    let expected = ((cfg.protocol.haff_collisions + cfg.protocol.gamma_collisions) * n).ceil()
-        as u64
-        * cfg.replicas as u64;
+    let expected =
+        ((cfg.protocol.haff_collisions + cfg.protocol.gamma_collisions) * n).ceil() as u64 * cfg.replicas as u64;
     let done = AtomicU64::new(0);
     let finished = AtomicBool::new(false);
     let start = Instant::now();
@@ -25,10 +24,8 @@ pub fn run_replicas(cfg: &SimConfig) -> anyhow::Result<(Vec<RunResult>, f64)> {
         if std::io::stderr().is_terminal() {
             let bar = ProgressBar::new(expected);
             bar.set_style(
-                ProgressStyle::with_template(
-                    "{bar:40} {percent:>3}% collisions {human_pos}/{human_len} ETA {eta}",
-                )
-                .expect("valid template"),
+                ProgressStyle::with_template("{bar:40} {percent:>3}% collisions {human_pos}/{human_len} ETA {eta}")
+                    .expect("valid template"),
             );
             let (done, finished) = (&done, &finished);
             scope.spawn(move || {
@@ -73,9 +70,7 @@ pub fn summary_json(cfg: &SimConfig, runs: &[RunResult], wall: f64) -> serde_jso
             })
         })
         .collect();
-    let alpha: Vec<Vec<f64>> = (0..ns)
-        .map(|i| (0..ns).map(|j| mix.alpha_ij(i, j)).collect())
-        .collect();
+    let alpha: Vec<Vec<f64>> = (0..ns).map(|i| (0..ns).map(|j| mix.alpha_ij(i, j)).collect()).collect();
     let pairs: Vec<String> = (0..ns)
         .flat_map(|a| (a..ns).map(move |b| format!("{}{}", a + 1, b + 1)))
         .collect();
@@ -107,11 +102,7 @@ pub fn summary_json(cfg: &SimConfig, runs: &[RunResult], wall: f64) -> serde_jso
 
 fn write_series(path: &std::path::Path, run: &RunResult, ns: usize) -> anyhow::Result<()> {
     let mut w = csv::Writer::from_path(path)?;
-    let mut header = vec![
-        "collisions_per_particle".to_string(),
-        "time".into(),
-        "T".into(),
-    ];
+    let mut header = vec!["collisions_per_particle".to_string(), "time".into(), "T".into()];
     header.extend((1..=ns).map(|i| format!("T_{i}")));
     header.extend(["gamma".into(), "ln_T_over_T0".into(), "phase".into()]);
     w.write_record(&header)?;
@@ -122,11 +113,7 @@ fn write_series(path: &std::path::Path, run: &RunResult, ns: usize) -> anyhow::R
             s.temperature.to_string(),
         ];
         rec.extend(s.species_temperature.iter().map(|t| t.to_string()));
-        rec.extend([
-            s.gamma.to_string(),
-            s.ln_t_over_t0.to_string(),
-            s.phase.to_string(),
-        ]);
+        rec.extend([s.gamma.to_string(), s.ln_t_over_t0.to_string(), s.phase.to_string()]);
         w.write_record(&rec)?;
     }
     w.flush()?;
@@ -139,8 +126,7 @@ pub fn execute(args: &SimulateArgs) -> anyhow::Result<String> {
     let (runs, wall) = run_replicas(&cfg)?;
     let summary = summary_json(&cfg, &runs, wall);
     if let Some(dir) = config::output_dir(args) {
-        let out = OutputDir::create(&dir)
-            .with_context(|| format!("cannot create output folder {}", dir.display()))?;
+        let out = OutputDir::create(&dir).with_context(|| format!("cannot create output folder {}", dir.display()))?;
         for (k, run) in runs.iter().enumerate() {
             write_series(
                 &out.path(&format!("replica_{}.csv", k + 1)),
@@ -148,10 +134,7 @@ pub fn execute(args: &SimulateArgs) -> anyhow::Result<String> {
                 cfg.mixture.num_species(),
             )?;
         }
-        std::fs::write(
-            out.path("summary.json"),
-            serde_json::to_string_pretty(&summary)? + "\n",
-        )?;
+        std::fs::write(out.path("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
         out.commit()
             .with_context(|| format!("cannot write into {}", dir.display()))?;
     }
@@ -185,7 +168,10 @@ fn human(cfg: &SimConfig, runs: &[RunResult], wall: f64) -> String {
         );
     }
     if mix.is_elastic() {
-        let _ = writeln!(o, "  all collisions elastic: no cooling, Haff check skipped, gamma sampled over the full window");
+        let _ = writeln!(
+            o,
+            "  all collisions elastic: no cooling, Haff check skipped, gamma sampled over the full window"
+        );
     }
     for r in runs {
         let stop = match r.stopped_at_collisions_per_particle {

@@ -131,11 +131,7 @@ impl Calendar for SortedVec {
 
     fn set(&mut self, i: usize, t: f64) {
         let old = (self.times[i], i);
-        let pos = self
-            .entries
-            .iter()
-            .position(|&e| e.1 == old.1)
-            .expect("entry present");
+        let pos = self.entries.iter().position(|&e| e.1 == old.1).expect("entry present");
         self.entries.remove(pos);
         let new = (t, i);
         let at = self.entries.partition_point(|&e| Self::key_less(e, new));

@@ -17,9 +17,7 @@ use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 /// How initial velocities are drawn.
-#[derive(
-    Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
-)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum VelocityInit {
     /// Components uniform in (−1, 1) for every species (the paper's choice).
@@ -106,19 +104,11 @@ fn random_insertion<R: Rng>(mix: &Mixture, rng: &mut R) -> Option<Vec<Vec3>> {
             if attempts > max_attempts {
                 return None;
             }
-            let x = [
-                rng.gen::<f64>() * l,
-                rng.gen::<f64>() * l,
-                rng.gen::<f64>() * l,
-            ];
+            let x = [rng.gen::<f64>() * l, rng.gen::<f64>() * l, rng.gen::<f64>() * l];
             let c = [grid.cell(x[0]), grid.cell(x[1]), grid.cell(x[2])];
             let nc = grid.nc as i64;
             let mut ok = true;
-            let span = if 2 * range + 1 >= nc {
-                0..nc
-            } else {
-                -range..range + 1
-            };
+            let span = if 2 * range + 1 >= nc { 0..nc } else { -range..range + 1 };
             'search: for dz in span.clone() {
                 for dy in span.clone() {
                     for dx in span.clone() {
@@ -173,12 +163,7 @@ fn lattice_melted<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, Input
             a / 2f64.sqrt()
         )));
     }
-    let basis = [
-        [0.0, 0.0, 0.0],
-        [0.5, 0.5, 0.0],
-        [0.5, 0.0, 0.5],
-        [0.0, 0.5, 0.5],
-    ];
+    let basis = [[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [0.5, 0.0, 0.5], [0.0, 0.5, 0.5]];
     let mut sites = Vec::with_capacity(4 * m * m * m);
     for z in 0..m {
         for y in 0..m {
@@ -220,12 +205,7 @@ fn lattice_melted<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, Input
 }
 
 /// Initial velocities: total momentum zero, T = (2/3) E/N = 1.
-pub fn velocities<R: Rng>(
-    mix: &Mixture,
-    labels: &[u32],
-    kind: VelocityInit,
-    rng: &mut R,
-) -> Vec<Vec3> {
+pub fn velocities<R: Rng>(mix: &Mixture, labels: &[u32], kind: VelocityInit, rng: &mut R) -> Vec<Vec3> {
     let mass: Vec<f64> = mix.species.iter().map(|s| s.mass).collect();
     let mut v: Vec<Vec3> = labels
         .iter()

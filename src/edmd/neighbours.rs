@@ -13,9 +13,7 @@
 use super::particles::Vec3;
 
 /// Which neighbour structure a run uses.
-#[derive(
-    Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
-)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum NeighbourMethod {
     /// Cell list (falls back to all pairs if the box holds fewer than 3 cells per edge).
@@ -140,14 +138,7 @@ impl CellList {
     /// The same for the 9 cells that became neighbours when particle i moved one cell along
     /// `axis` (up or down): the layer at offset ±1 on that axis.
     #[inline]
-    pub fn for_each_in_new_layer(
-        &self,
-        i: usize,
-        axis: usize,
-        up: bool,
-        l: f64,
-        f: impl FnMut(usize, Vec3),
-    ) {
+    pub fn for_each_in_new_layer(&self, i: usize, axis: usize, up: bool, l: f64, f: impl FnMut(usize, Vec3)) {
         let mut r = [[-1, 1]; 3];
         let d = if up { 1 } else { -1 };
         r[axis] = [d, d];

@@ -29,11 +29,7 @@ pub fn contact_time(
 ) -> f64 {
     let tr = if ti > tj { ti } else { tj };
     let ri = axpy(tr - ti, vi, pi);
-    let rj = axpy(
-        tr - tj,
-        vj,
-        [pj[0] + shift[0], pj[1] + shift[1], pj[2] + shift[2]],
-    );
+    let rj = axpy(tr - tj, vj, [pj[0] + shift[0], pj[1] + shift[1], pj[2] + shift[2]]);
     let r = sub(rj, ri);
     let v = sub(vj, vi);
     let b = dot(r, v);

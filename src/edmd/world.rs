@@ -98,13 +98,7 @@ pub struct World<C: Calendar = TournamentTree> {
 
 impl<C: Calendar> World<C> {
     /// A system with the given positions (inside [0, L)³, non-overlapping) and velocities.
-    pub fn new(
-        mix: &Mixture,
-        species: Vec<u32>,
-        pos: Vec<Vec3>,
-        vel: Vec<Vec3>,
-        opts: EngineOptions,
-    ) -> Self {
+    pub fn new(mix: &Mixture, species: Vec<u32>, pos: Vec<Vec3>, vel: Vec<Vec3>, opts: EngineOptions) -> Self {
         let n = pos.len();
         assert_eq!(vel.len(), n);
         assert_eq!(species.len(), n);
@@ -328,13 +322,7 @@ impl<C: Calendar> World<C> {
             let lo = u[axis] as f64 * cells.width;
             let (t, up) = crossing_time(x[axis], v[axis], ti, lo, cells.width, t_now);
             if t < best.0 {
-                best = (
-                    t,
-                    EventKind::Cross {
-                        axis: axis as u8,
-                        up,
-                    },
-                );
+                best = (t, EventKind::Cross { axis: axis as u8, up });
             }
         }
         best
@@ -356,9 +344,7 @@ impl<C: Calendar> World<C> {
         let p = &self.p;
         match &self.space {
             Space::Cells(cells) => {
-                let coll = Self::earliest_collision(p, &self.pairs, i, t_now, |f| {
-                    cells.for_each_neighbour(i, l, f)
-                });
+                let coll = Self::earliest_collision(p, &self.pairs, i, t_now, |f| cells.for_each_neighbour(i, l, f));
                 let cross = Self::next_crossing(p, cells, i, t_now);
                 self.schedule(i, coll, cross);
             }
@@ -375,11 +361,8 @@ impl<C: Calendar> World<C> {
                         for a in -1..=1 {
                             for b in -1..=1 {
                                 for c in -1..=1 {
-                                    let shift = [
-                                        (k0[0] + a as f64) * l,
-                                        (k0[1] + b as f64) * l,
-                                        (k0[2] + c as f64) * l,
-                                    ];
+                                    let shift =
+                                        [(k0[0] + a as f64) * l, (k0[1] + b as f64) * l, (k0[2] + c as f64) * l];
                                     f(j, shift);
                                 }
                             }
@@ -450,10 +433,7 @@ impl<C: Calendar> World<C> {
                 self.predict_after_crossing(i, axis as usize, up);
                 Outcome::Internal
             }
-            EventKind::Collision {
-                partner,
-                partner_count,
-            } => {
+            EventKind::Collision { partner, partner_count } => {
                 let j = partner as usize;
                 if self.p.count[j] != partner_count {
                     self.predict(i);

@@ -207,8 +207,7 @@ pub fn run(
     // Phase one: the Haff fit.
     let haff_end = (protocol.haff_collisions * n as f64).ceil() as u64;
     for k in 1..=protocol.haff_samples {
-        let target = (k as f64 * protocol.haff_collisions * n as f64 / protocol.haff_samples as f64)
-            .ceil() as u64;
+        let target = (k as f64 * protocol.haff_collisions * n as f64 / protocol.haff_samples as f64).ceil() as u64;
         if !run_to(&mut world, target, &mut all) {
             break;
         }
@@ -229,9 +228,8 @@ pub fn run(
     let mut stopped_at = None;
     let first_gamma = series.len();
     for k in 1..=protocol.gamma_samples {
-        let target = haff_end
-            + (k as f64 * protocol.gamma_collisions * n as f64 / protocol.gamma_samples as f64)
-                .ceil() as u64;
+        let target =
+            haff_end + (k as f64 * protocol.gamma_collisions * n as f64 / protocol.gamma_samples as f64).ceil() as u64;
         let before = world.collisions;
         let ok = run_to(&mut world, target, &mut window);
         // The whole-run statistics see the window's collisions too.
@@ -305,8 +303,7 @@ pub struct Summary {
 
 pub fn summarise(runs: &[RunResult]) -> Summary {
     let g: Vec<f64> = runs.iter().map(|r| r.gamma_mean).collect();
-    let sem =
-        (runs.iter().map(|r| r.gamma_sem * r.gamma_sem).sum::<f64>()).sqrt() / runs.len() as f64;
+    let sem = (runs.iter().map(|r| r.gamma_sem * r.gamma_sem).sum::<f64>()).sqrt() / runs.len() as f64;
     Summary {
         gamma_mean: mean(&g),
         gamma_std: std_dev(&g),
