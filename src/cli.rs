@@ -24,6 +24,10 @@ pub enum Command {
     Simulate(SimulateArgs),
     /// Enskog kinetic theory of the temperature ratios (Sonine or Maxwellian approximation).
     Theory(TheoryArgs),
+    /// Reproduce Figs. 1–7 of the paper: CSV data, SVG and PNG plots, and REPORT.md.
+    Reproduce(ReproduceArgs),
+    /// Run a parameter sweep from a TOML file: parallel, resumable, shardable.
+    Sweep(SweepArgs),
     /// Engine throughput: collisions per second of one thread.
     Bench(BenchArgs),
 }
@@ -135,4 +139,30 @@ pub struct TheoryArgs {
     /// Geometric instead of linear spacing for --sweep.
     #[arg(long)]
     pub log: bool,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct SweepArgs {
+    /// The sweep file (schema in README.md).
+    #[arg(value_name = "FILE.toml")]
+    pub file: PathBuf,
+    /// Run only the K-th of N deterministic shares of the tasks (e.g. a SLURM array index).
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<String>,
+    /// Join the shard files into the sweep's output instead of running anything.
+    #[arg(long, conflicts_with = "shard")]
+    pub merge: bool,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct ReproduceArgs {
+    /// Figures to make: fig1 … fig7, or all.
+    #[arg(value_name = "FIGURE", default_values_t = vec!["all".to_string()])]
+    pub figures: Vec<String>,
+    /// Output folder.
+    #[arg(long, value_name = "DIR", default_value = "reproduction")]
+    pub out: PathBuf,
+    /// Fewer points, replicas and samples (what the tests use).
+    #[arg(long)]
+    pub quick: bool,
 }

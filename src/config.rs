@@ -46,7 +46,7 @@ use crate::protocol::hcs::HcsProtocol;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FileConfig {
     pub seed: Option<u64>,
@@ -56,7 +56,7 @@ pub struct FileConfig {
     pub engine: Option<EngineToml>,
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MixtureToml {
     pub phi: Option<f64>,
@@ -72,7 +72,7 @@ pub struct MixtureToml {
     pub species: Option<Vec<SpeciesToml>>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SpeciesToml {
     pub mass: f64,
@@ -81,7 +81,7 @@ pub struct SpeciesToml {
     pub count: Option<usize>,
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ProtocolToml {
     pub haff_collisions: Option<f64>,
@@ -91,7 +91,7 @@ pub struct ProtocolToml {
     pub haff_tolerance: Option<f64>,
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EngineToml {
     pub neighbours: Option<NeighbourMethod>,
@@ -247,9 +247,14 @@ pub fn resolve_simulate(args: &SimulateArgs) -> Result<SimConfig, InputError> {
         Some(p) => read_file(p)?,
         None => FileConfig::default(),
     };
-    let mixture = resolve_mixture(&file, &args.mixture)?;
+    resolve_simulate_from(&file, args)
+}
+
+/// The same from an already parsed file (sweeps parse theirs once).
+pub fn resolve_simulate_from(file: &FileConfig, args: &SimulateArgs) -> Result<SimConfig, InputError> {
+    let mixture = resolve_mixture(file, &args.mixture)?;
     let defaults = HcsProtocol::default();
-    let p = file.protocol.unwrap_or_default();
+    let p = file.protocol.clone().unwrap_or_default();
     let protocol = HcsProtocol {
         haff_collisions: args
             .haff_collisions
@@ -267,7 +272,7 @@ pub fn resolve_simulate(args: &SimulateArgs) -> Result<SimConfig, InputError> {
             .unwrap_or(defaults.haff_tolerance),
     };
     protocol.validate()?;
-    let e = file.engine.unwrap_or_default();
+    let e = file.engine.clone().unwrap_or_default();
     let engine = EngineOptions {
         neighbours: args.neighbours.or(e.neighbours).unwrap_or(NeighbourMethod::Cells),
         rescale: e.rescale.unwrap_or(true),

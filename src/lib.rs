@@ -8,6 +8,7 @@ pub mod commands;
 pub mod config;
 pub mod edmd;
 pub mod error;
+pub mod figures;
 pub mod mixture;
 pub mod output;
 pub mod protocol;

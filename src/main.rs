@@ -12,6 +12,8 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Simulate(a) => commands::simulate::execute(a),
         Command::Theory(a) => commands::theory::execute(a),
+        Command::Reproduce(a) => commands::reproduce::execute(a),
+        Command::Sweep(a) => commands::sweep::execute(a),
         Command::Bench(a) => commands::bench::execute(a),
     };
     match result {

@@ -2,5 +2,7 @@
 //! returns what to print.
 
 pub mod bench;
+pub mod reproduce;
 pub mod simulate;
+pub mod sweep;
 pub mod theory;

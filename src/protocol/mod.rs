@@ -2,3 +2,4 @@
 
 pub mod hcs;
 pub mod stats;
+pub mod sweep;
