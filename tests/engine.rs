@@ -55,6 +55,33 @@ fn cell_engine_matches_brute_force_collision_sequence() {
 }
 
 #[test]
+fn size_class_grids_match_brute_force_for_disparate_sizes() {
+    // σ1/σ2 = 3 (two size classes, big spheres in a coarse grid) and three sizes (three classes).
+    let binary = MixtureSpec::binary(2.0, 3.0, 1.0, 0.15, 400, 0.9, 0.9, 0.9);
+    let three = MixtureSpec {
+        masses: vec![1.0, 2.0, 4.0],
+        diameters: vec![1.0, 1.5, 2.0],
+        amounts: granmix::mixture::Amounts::Counts(vec![150, 60, 40]),
+        phi: 0.2,
+        particles: 250,
+        alpha: vec![0.9, 0.85, 0.8, 0.85, 0.9, 0.85, 0.8, 0.85, 0.9],
+        binary_names: false,
+    };
+    for spec in [binary, three] {
+        let mix = Mixture::new(&spec).unwrap();
+        let mut fast: World<TournamentTree> = world(&mix, EngineOptions::default(), 21, VelocityInit::Uniform);
+        let slow_opts = EngineOptions { neighbours: NeighbourMethod::AllPairs, rescale: true };
+        let mut slow: World<SortedVec> = world(&mix, slow_opts, 21, VelocityInit::Uniform);
+        assert!(fast.uses_cells());
+        let a = sequence(&mut fast, 10_000);
+        let b = sequence(&mut slow, 10_000);
+        for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+            assert_eq!(x, y, "collision {k} differs ({} species)", mix.num_species());
+        }
+    }
+}
+
+#[test]
 fn rescaling_leaves_the_collision_sequence_unchanged() {
     // α = 0.7 cools fast: over 40 collisions per particle T falls by ~e^-18, so the velocities
     // are rescaled many times. Scaling by powers of two is exact: same pairs, same real times.

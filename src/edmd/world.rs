@@ -25,7 +25,7 @@ use crate::mixture::Mixture;
 pub enum EventKind {
     None,
     Collision { partner: u32, partner_count: u32 },
-    Cross { axis: u8, up: bool },
+    Cross { grid: u8, axis: u8, up: bool },
 }
 
 /// What a collision did, in real units, as handed to observers.
@@ -104,10 +104,10 @@ impl<C: Calendar> World<C> {
         assert_eq!(species.len(), n);
         let l = mix.box_length;
         let pairs = PairTable::new(mix);
-        let reach = pairs.sigma.iter().cloned().fold(0.0, f64::max);
+        let diam: Vec<f64> = species.iter().map(|&sp| mix.species[sp as usize].diameter).collect();
         let space = match opts.neighbours {
-            NeighbourMethod::Cells => match CellList::cells_per_edge(l, reach) {
-                Some(nc) => Space::Cells(CellList::new(nc, l, &pos)),
+            NeighbourMethod::Cells => match CellList::new(l, &diam, &pos) {
+                Some(c) => Space::Cells(c),
                 None => Space::AllPairs,
             },
             NeighbourMethod::AllPairs => Space::AllPairs,
@@ -312,17 +312,20 @@ impl<C: Calendar> World<C> {
         best
     }
 
-    /// Earliest cell crossing of i.
+    /// Earliest cell crossing of i, over every grid and axis.
     #[inline]
     fn next_crossing(p: &Particles, cells: &CellList, i: usize, t_now: f64) -> (f64, EventKind) {
         let (x, v, ti) = (p.pos[i], p.vel[i], p.time[i]);
-        let u = cells.coord[i];
         let mut best = (f64::INFINITY, EventKind::None);
-        for axis in 0..3 {
-            let lo = u[axis] as f64 * cells.width;
-            let (t, up) = crossing_time(x[axis], v[axis], ti, lo, cells.width, t_now);
-            if t < best.0 {
-                best = (t, EventKind::Cross { axis: axis as u8, up });
+        for g in cells.grids_of(i) {
+            let grid = &cells.grids[g];
+            let u = cells.coord(i, g);
+            for axis in 0..3 {
+                let lo = u[axis] as f64 * grid.width;
+                let (t, up) = crossing_time(x[axis], v[axis], ti, lo, grid.width, t_now);
+                if t < best.0 {
+                    best = (t, EventKind::Cross { grid: g as u8, axis: axis as u8, up });
+                }
             }
         }
         best
@@ -378,13 +381,13 @@ impl<C: Calendar> World<C> {
     /// yet seen. The collision candidate of the last full scan stays valid as a lower bound for
     /// the old neighbours: their stored states (and so their contact times with i) are unchanged
     /// unless they collided, and then they predicted against i themselves.
-    fn predict_after_crossing(&mut self, i: usize, axis: usize, up: bool) {
+    fn predict_after_crossing(&mut self, i: usize, grid: usize, axis: usize, up: bool) {
         let t_now = self.time;
         let l = self.box_length;
         let p = &self.p;
         if let Space::Cells(cells) = &self.space {
             let layer = Self::earliest_collision(p, &self.pairs, i, t_now, |f| {
-                cells.for_each_in_new_layer(i, axis, up, l, f)
+                cells.for_each_in_new_layer(i, grid, axis, up, l, f)
             });
             let old = self.best_collision[i];
             let coll = if layer.0 < old.0 { layer } else { old };
@@ -404,8 +407,7 @@ impl<C: Calendar> World<C> {
         self.p.pos[i] = x;
         self.p.time[i] = t;
         if let Space::Cells(cells) = &mut self.space {
-            let u = cells.coord_of(x);
-            cells.move_to(i, u);
+            cells.relocate(i, x);
         }
     }
 
@@ -424,13 +426,14 @@ impl<C: Calendar> World<C> {
         self.time = t;
         match self.events[i] {
             EventKind::None => Outcome::Idle,
-            EventKind::Cross { axis, up } => {
+            EventKind::Cross { grid, axis, up } => {
+                let (g, a) = (grid as usize, axis as usize);
                 if let Space::Cells(cells) = &mut self.space {
-                    let mut u = cells.coord[i];
-                    u[axis as usize] += if up { 1 } else { -1 };
-                    cells.move_to(i, u);
+                    let mut u = cells.coord(i, g);
+                    u[a] += if up { 1 } else { -1 };
+                    cells.set_coord(i, g, u);
                 }
-                self.predict_after_crossing(i, axis as usize, up);
+                self.predict_after_crossing(i, g, a, up);
                 Outcome::Internal
             }
             EventKind::Collision { partner, partner_count } => {
