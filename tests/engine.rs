@@ -70,7 +70,10 @@ fn size_class_grids_match_brute_force_for_disparate_sizes() {
     for spec in [binary, three] {
         let mix = Mixture::new(&spec).unwrap();
         let mut fast: World<TournamentTree> = world(&mix, EngineOptions::default(), 21, VelocityInit::Uniform);
-        let slow_opts = EngineOptions { neighbours: NeighbourMethod::AllPairs, rescale: true };
+        let slow_opts = EngineOptions {
+            neighbours: NeighbourMethod::AllPairs,
+            rescale: true,
+        };
         let mut slow: World<SortedVec> = world(&mix, slow_opts, 21, VelocityInit::Uniform);
         assert!(fast.uses_cells());
         let a = sequence(&mut fast, 10_000);

@@ -91,7 +91,10 @@ impl CellList {
             return None;
         }
         let k = sizes.len();
-        let class: Vec<u8> = diameters.iter().map(|d| sizes.iter().position(|s| s == d).expect("size") as u8).collect();
+        let class: Vec<u8> = diameters
+            .iter()
+            .map(|d| sizes.iter().position(|s| s == d).expect("size") as u8)
+            .collect();
         let mut grids = Vec::with_capacity(k);
         for (g, &d) in sizes.iter().enumerate() {
             let members = class.iter().filter(|&&c| c as usize <= g).count();
@@ -105,9 +108,21 @@ impl CellList {
             }
             let nc = nc as i32;
             let lists = g + 1;
-            grids.push(Grid { nc, width: l / nc as f64, lists, head: vec![NIL; (nc as usize).pow(3) * lists] });
+            grids.push(Grid {
+                nc,
+                width: l / nc as f64,
+                lists,
+                head: vec![NIL; (nc as usize).pow(3) * lists],
+            });
         }
-        let mut c = CellList { grids, k, class, next: vec![NIL; n * k], prev: vec![NIL; n * k], coord: vec![[0; 3]; n * k] };
+        let mut c = CellList {
+            grids,
+            k,
+            class,
+            next: vec![NIL; n * k],
+            prev: vec![NIL; n * k],
+            coord: vec![[0; 3]; n * k],
+        };
         for (i, p) in positions.iter().enumerate() {
             for g in c.class[i] as usize..k {
                 c.coord[i * k + g] = c.grids[g].coord_of(*p);
@@ -213,7 +228,15 @@ impl CellList {
     /// The partners in the cells of grid g that became neighbours when particle i moved one cell
     /// of that grid along `axis` (up or down): the layer of 9 cells at offset ±1 on that axis.
     #[inline]
-    pub fn for_each_in_new_layer(&self, i: usize, g: usize, axis: usize, up: bool, l: f64, mut f: impl FnMut(usize, Vec3)) {
+    pub fn for_each_in_new_layer(
+        &self,
+        i: usize,
+        g: usize,
+        axis: usize,
+        up: bool,
+        l: f64,
+        mut f: impl FnMut(usize, Vec3),
+    ) {
         let mut r = [[-1, 1]; 3];
         let d = if up { 1 } else { -1 };
         r[axis] = [d, d];

@@ -324,7 +324,14 @@ impl<C: Calendar> World<C> {
                 let lo = u[axis] as f64 * grid.width;
                 let (t, up) = crossing_time(x[axis], v[axis], ti, lo, grid.width, t_now);
                 if t < best.0 {
-                    best = (t, EventKind::Cross { grid: g as u8, axis: axis as u8, up });
+                    best = (
+                        t,
+                        EventKind::Cross {
+                            grid: g as u8,
+                            axis: axis as u8,
+                            up,
+                        },
+                    );
                 }
             }
         }
