@@ -276,6 +276,7 @@ pub fn resolve_simulate_from(file: &FileConfig, args: &SimulateArgs) -> Result<S
     let engine = EngineOptions {
         neighbours: args.neighbours.or(e.neighbours).unwrap_or(NeighbourMethod::Cells),
         rescale: e.rescale.unwrap_or(true),
+        drive: crate::edmd::Drive::None,
     };
     let velocities = args.velocities.or(e.velocities).unwrap_or(VelocityInit::Uniform);
     let replicas = args.replicas.or(file.replicas).unwrap_or(3);

@@ -193,6 +193,7 @@ fn lattice_melted<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, Input
     let opts = EngineOptions {
         neighbours: NeighbourMethod::Cells,
         rescale: false,
+        drive: super::drivers::Drive::None,
     };
     let mut w: World = World::new(&elastic, labels, sites, vel, opts);
     let target = 20 * n as u64;

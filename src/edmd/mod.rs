@@ -7,6 +7,7 @@
 
 pub mod calendar;
 pub mod collide;
+pub mod drivers;
 pub mod init;
 pub mod neighbours;
 pub mod observe;
@@ -16,4 +17,5 @@ pub mod world;
 
 pub use calendar::{Calendar, SortedVec, TournamentTree};
 pub use neighbours::NeighbourMethod;
+pub use drivers::{Drive, DriveRecord};
 pub use world::{CollisionRecord, EngineOptions, Outcome, World};

@@ -77,12 +77,14 @@ pub struct CellList {
     prev: Vec<u32>,
     /// Unwrapped cell coordinate of particle i in grid g at i·K + g.
     coord: Vec<[i32; 3]>,
+    /// False with walls in z: no images and no wrap-around along z.
+    periodic_z: bool,
 }
 
 impl CellList {
     /// Grids for a box of edge `l` holding particles of the given diameters; None if some grid
     /// cannot hold 3 cells per edge.
-    pub fn new(l: f64, diameters: &[f64], positions: &[Vec3]) -> Option<Self> {
+    pub fn new(l: f64, diameters: &[f64], positions: &[Vec3], periodic_z: bool) -> Option<Self> {
         let n = positions.len();
         let mut sizes: Vec<f64> = diameters.to_vec();
         sizes.sort_by(f64::total_cmp);
@@ -122,6 +124,7 @@ impl CellList {
             next: vec![NIL; n * k],
             prev: vec![NIL; n * k],
             coord: vec![[0; 3]; n * k],
+            periodic_z,
         };
         for (i, p) in positions.iter().enumerate() {
             for g in c.class[i] as usize..k {
@@ -250,6 +253,9 @@ impl CellList {
         let nc = grid.nc;
         let classes = self.partner_lists(i, g);
         for dz in range[2][0]..=range[2][1] {
+            if !self.periodic_z && !(0..nc).contains(&(ui[2] + dz)) {
+                continue;
+            }
             for dy in range[1][0]..=range[1][1] {
                 for dx in range[0][0]..=range[0][1] {
                     let cu = [ui[0] + dx, ui[1] + dy, ui[2] + dz];

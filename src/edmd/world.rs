@@ -15,10 +15,14 @@
 
 use super::calendar::{Calendar, TournamentTree};
 use super::collide::{self, PairTable};
+use super::drivers::{Drive, DriveRecord};
 use super::neighbours::{CellList, NeighbourMethod, Space};
 use super::particles::{dot, sub, Particles, Vec3};
 use super::predict::{contact_time, crossing_time};
 use crate::mixture::Mixture;
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, Exp, StandardNormal};
+use rand_xoshiro::Xoshiro256PlusPlus;
 
 /// A particle's pending event.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -26,6 +30,10 @@ pub enum EventKind {
     None,
     Collision { partner: u32, partner_count: u32 },
     Cross { grid: u8, axis: u8, up: bool },
+    /// A white-noise kick.
+    Kick,
+    /// Reflection at the wall z = 0 (`top` false) or z = L.
+    Wall { top: bool },
 }
 
 /// What a collision did, in real units, as handed to observers.
@@ -48,6 +56,8 @@ pub struct CollisionRecord {
 #[derive(Clone, Copy, Debug)]
 pub enum Outcome {
     Collision(CollisionRecord),
+    /// A kick or a wall reflection.
+    Driven(DriveRecord),
     /// A cell crossing or a stale event: the state changed only in bookkeeping.
     Internal,
     /// No particle has any future event.
@@ -58,8 +68,10 @@ pub enum Outcome {
 #[derive(Clone, Copy, Debug)]
 pub struct EngineOptions {
     pub neighbours: NeighbourMethod,
-    /// Rescale velocities by powers of two as the system cools (on by default).
+    /// Rescale velocities by powers of two as the system cools (on by default; always off
+    /// for driven runs).
     pub rescale: bool,
+    pub drive: Drive,
 }
 
 impl Default for EngineOptions {
@@ -67,6 +79,7 @@ impl Default for EngineOptions {
         EngineOptions {
             neighbours: NeighbourMethod::Cells,
             rescale: true,
+            drive: Drive::None,
         }
     }
 }
@@ -91,7 +104,19 @@ pub struct World<C: Calendar = TournamentTree> {
     ke: Vec<f64>,
     /// Kinetic energy at the last rescaling (scaled units).
     ke_ref: f64,
+    /// Momentum per species (scaled units).
+    mom: Vec<Vec3>,
     counts: Vec<usize>,
+    drive: Drive,
+    /// Next kick time of each particle (white noise).
+    next_kick: Vec<f64>,
+    /// Standard deviation of a kick component.
+    kick_sd: f64,
+    rng: Xoshiro256PlusPlus,
+    /// Periodic in z (false with walls).
+    periodic_z: bool,
+    /// Radius of each species (wall contact).
+    radius: Vec<f64>,
     pub collisions: u64,
     pub events_processed: u64,
 }
@@ -106,7 +131,7 @@ impl<C: Calendar> World<C> {
         let pairs = PairTable::new(mix);
         let diam: Vec<f64> = species.iter().map(|&sp| mix.species[sp as usize].diameter).collect();
         let space = match opts.neighbours {
-            NeighbourMethod::Cells => match CellList::new(l, &diam, &pos) {
+            NeighbourMethod::Cells => match CellList::new(l, &diam, &pos, !opts.drive.has_walls()) {
                 Some(c) => Space::Cells(c),
                 None => Space::AllPairs,
             },
@@ -133,13 +158,31 @@ impl<C: Calendar> World<C> {
             box_length: l,
             time: 0.0,
             scale_exp: 0,
-            rescale: opts.rescale,
+            rescale: opts.rescale && opts.drive == Drive::None,
             ke: vec![0.0; mix.num_species()],
             ke_ref: 0.0,
+            mom: vec![[0.0; 3]; mix.num_species()],
             counts,
+            drive: opts.drive,
+            next_kick: vec![f64::INFINITY; n],
+            kick_sd: 0.0,
+            rng: Xoshiro256PlusPlus::seed_from_u64(match opts.drive {
+                Drive::WhiteNoise { seed, .. } => seed,
+                _ => 0,
+            }),
+            periodic_z: !opts.drive.has_walls(),
+            radius: mix.species.iter().map(|sp| 0.5 * sp.diameter).collect(),
             collisions: 0,
             events_processed: 0,
         };
+        if let Drive::WhiteNoise { d, rate, .. } = opts.drive {
+            let (d, rate): (f64, f64) = (d, rate);
+            w.kick_sd = (2.0 * d / rate).sqrt();
+            let exp = Exp::new(rate).expect("positive kick rate");
+            for k in 0..n {
+                w.next_kick[k] = exp.sample(&mut w.rng);
+            }
+        }
         w.recompute_kinetic_energy();
         w.ke_ref = w.kinetic_energy_scaled();
         for i in 0..n {
@@ -191,14 +234,37 @@ impl<C: Calendar> World<C> {
         self.counts[s]
     }
 
-    /// Kinetic temperature of species s, T_s = (2/3) E_s / N_s (k_B = 1; paper Eq. 2.1).
-    pub fn temperature_species(&self, s: usize) -> f64 {
-        2.0 * self.kinetic_energy_species(s) / (3.0 * self.counts[s] as f64)
+    /// Centre-of-mass velocity (scaled units).
+    fn cm_velocity(&self) -> Vec3 {
+        let mut p = [0.0; 3];
+        let mut m = 0.0;
+        for s in 0..self.counts.len() {
+            p = super::particles::add(p, self.mom[s]);
+            m += self.pairs.mass[s] * self.counts[s] as f64;
+        }
+        [p[0] / m, p[1] / m, p[2] / m]
     }
 
-    /// Mixture temperature T = Σ x_i T_i = (2/3) E / N.
+    /// Kinetic energy of species s about the centre-of-mass velocity u (real units):
+    /// Σ ½m(v−u)² = E_s − u·P_s + ½ N_s m_s u².
+    fn peculiar_energy(&self, s: usize, u: Vec3) -> f64 {
+        let m = self.pairs.mass[s] * self.counts[s] as f64;
+        let e = self.ke[s] - dot(u, self.mom[s]) + 0.5 * m * dot(u, u);
+        e * pow2(-2 * self.scale_exp)
+    }
+
+    /// Kinetic temperature of species s, T_s = (2/3) E_s / N_s (k_B = 1; paper Eq. 2.1), with
+    /// velocities taken about the centre of mass (which only white-noise kicks move).
+    pub fn temperature_species(&self, s: usize) -> f64 {
+        let u = self.cm_velocity();
+        2.0 * self.peculiar_energy(s, u) / (3.0 * self.counts[s] as f64)
+    }
+
+    /// Mixture temperature T = Σ x_i T_i.
     pub fn temperature(&self) -> f64 {
-        2.0 * self.kinetic_energy() / (3.0 * self.len() as f64)
+        let u = self.cm_velocity();
+        let e: f64 = (0..self.counts.len()).map(|s| self.peculiar_energy(s, u)).sum();
+        2.0 * e / (3.0 * self.len() as f64)
     }
 
     /// Total momentum in real units.
@@ -224,10 +290,20 @@ impl<C: Calendar> World<C> {
     /// Wrapped position of particle i now.
     pub fn position(&self, i: usize) -> Vec3 {
         let mut x = self.p.position_at(i, self.time);
-        for xk in &mut x {
+        for xk in &mut x[..self.periodic_axes()] {
             *xk = wrap(*xk, self.box_length);
         }
         x
+    }
+
+    /// Number of periodic axes, counted from x: 3, or 2 with walls in z.
+    #[inline]
+    fn periodic_axes(&self) -> usize {
+        if self.periodic_z {
+            3
+        } else {
+            2
+        }
     }
 
     /// Largest relative overlap 1 − r/σ_ij over all pairs now (0 if none). O(N²): for tests.
@@ -239,7 +315,7 @@ impl<C: Calendar> World<C> {
         for i in 0..n {
             for j in i + 1..n {
                 let mut d = sub(pos[j], pos[i]);
-                for dk in &mut d {
+                for dk in &mut d[..self.periodic_axes()] {
                     *dk -= l * (*dk / l).round();
                 }
                 let pair = self.pairs.index(self.p.species[i], self.p.species[j]);
@@ -276,9 +352,37 @@ impl<C: Calendar> World<C> {
         for e in &mut self.ke {
             *e = 0.0;
         }
+        for m in &mut self.mom {
+            *m = [0.0; 3];
+        }
         for i in 0..self.len() {
             let s = self.p.species[i] as usize;
-            self.ke[s] += 0.5 * self.pairs.mass[s] * dot(self.p.vel[i], self.p.vel[i]);
+            let (m, v) = (self.pairs.mass[s], self.p.vel[i]);
+            self.ke[s] += 0.5 * m * dot(v, v);
+            for k in 0..3 {
+                self.mom[s][k] += m * v[k];
+            }
+        }
+    }
+
+    /// The earliest of particle i's own events: its next kick or its next wall contact.
+    #[inline]
+    fn own_event(&self, i: usize, t_now: f64) -> (f64, EventKind) {
+        match self.drive {
+            Drive::None => (f64::INFINITY, EventKind::None),
+            Drive::WhiteNoise { .. } => (self.next_kick[i].max(t_now), EventKind::Kick),
+            Drive::Walls { .. } => {
+                let (z, vz, ti) = (self.p.pos[i][2], self.p.vel[i][2], self.p.time[i]);
+                let r = self.radius[self.p.species[i] as usize];
+                let (t, top) = if vz < 0.0 {
+                    (ti + (r - z) / vz, false)
+                } else if vz > 0.0 {
+                    (ti + (self.box_length - r - z) / vz, true)
+                } else {
+                    return (f64::INFINITY, EventKind::None);
+                };
+                (t.max(t_now), EventKind::Wall { top })
+            }
         }
     }
 
@@ -342,7 +446,9 @@ impl<C: Calendar> World<C> {
     #[inline]
     fn schedule(&mut self, i: usize, coll: (f64, EventKind), cross: (f64, EventKind)) {
         self.best_collision[i] = coll;
-        let e = if cross.0 < coll.0 { cross } else { coll };
+        let own = self.own_event(i, self.time);
+        let other = if own.0 < cross.0 { own } else { cross };
+        let e = if other.0 < coll.0 { other } else { coll };
         self.events[i] = e.1;
         self.calendar.set(i, e.0);
     }
@@ -360,17 +466,18 @@ impl<C: Calendar> World<C> {
             }
             Space::AllPairs => {
                 let xi = p.position_at(i, t_now);
+                let zr = if self.periodic_z { 1 } else { 0 };
                 let coll = Self::earliest_collision(p, &self.pairs, i, t_now, |f| {
                     for j in 0..p.len() {
                         let xj = p.position_at(j, t_now);
                         let mut k0 = [0.0; 3];
-                        for k in 0..3 {
+                        for k in 0..2 + zr as usize {
                             k0[k] = -((xj[k] - xi[k]) / l).round();
                         }
                         // The 27 images around the nearest one.
                         for a in -1..=1 {
                             for b in -1..=1 {
-                                for c in -1..=1 {
+                                for c in -zr..=zr {
                                     let shift =
                                         [(k0[0] + a as f64) * l, (k0[1] + b as f64) * l, (k0[2] + c as f64) * l];
                                     f(j, shift);
@@ -408,7 +515,7 @@ impl<C: Calendar> World<C> {
     fn advance(&mut self, i: usize, t: f64) {
         let l = self.box_length;
         let mut x = self.p.position_at(i, t);
-        for xk in &mut x {
+        for xk in &mut x[..self.periodic_axes()] {
             *xk = wrap(*xk, l);
         }
         self.p.pos[i] = x;
@@ -443,6 +550,8 @@ impl<C: Calendar> World<C> {
                 self.predict_after_crossing(i, g, a, up);
                 Outcome::Internal
             }
+            EventKind::Kick => Outcome::Driven(self.kick(i, t)),
+            EventKind::Wall { top } => Outcome::Driven(self.reflect(i, t, top)),
             EventKind::Collision { partner, partner_count } => {
                 let j = partner as usize;
                 if self.p.count[j] != partner_count {
@@ -459,10 +568,11 @@ impl<C: Calendar> World<C> {
         self.advance(j, t);
         let l = self.box_length;
         let mut r = sub(self.p.pos[j], self.p.pos[i]);
-        for rk in &mut r {
+        for rk in &mut r[..self.periodic_axes()] {
             *rk -= l * (*rk / l).round();
         }
         let (si, sj) = (self.p.species[i], self.p.species[j]);
+        let (vi0, vj0) = (self.p.vel[i], self.p.vel[j]);
         let pair = self.pairs.index(si, sj);
         let (mut vi, mut vj) = (self.p.vel[i], self.p.vel[j]);
         let (ei0, ej0) = (dot(vi, vi), dot(vj, vj));
@@ -472,6 +582,13 @@ impl<C: Calendar> World<C> {
         let (mi, mj) = (self.pairs.mass[si as usize], self.pairs.mass[sj as usize]);
         self.ke[si as usize] += 0.5 * mi * (dot(vi, vi) - ei0);
         self.ke[sj as usize] += 0.5 * mj * (dot(vj, vj) - ej0);
+        if si != sj {
+            // Momentum moves between species (the total is conserved).
+            for k in 0..3 {
+                self.mom[si as usize][k] += mi * (vi[k] - vi0[k]);
+                self.mom[sj as usize][k] += mj * (vj[k] - vj0[k]);
+            }
+        }
         self.p.count[i] = self.p.count[i].wrapping_add(1);
         self.p.count[j] = self.p.count[j].wrapping_add(1);
         self.collisions += 1;
@@ -494,11 +611,58 @@ impl<C: Calendar> World<C> {
         record
     }
 
+    /// Change particle i's velocity by `dv` (a kick or a wall), keep the sums, predict it again.
+    fn change_velocity(&mut self, i: usize, dv: Vec3, wall: bool) -> DriveRecord {
+        let s = self.p.species[i];
+        let m = self.pairs.mass[s as usize];
+        let v0 = self.p.vel[i];
+        let v = super::particles::add(v0, dv);
+        self.p.vel[i] = v;
+        let de = 0.5 * m * (dot(v, v) - dot(v0, v0));
+        self.ke[s as usize] += de;
+        for k in 0..3 {
+            self.mom[s as usize][k] += m * dv[k];
+        }
+        self.p.count[i] = self.p.count[i].wrapping_add(1);
+        self.predict(i);
+        DriveRecord { i: i as u32, species: s, energy: de * pow2(-2 * self.scale_exp), wall }
+    }
+
+    fn kick(&mut self, i: usize, t: f64) -> DriveRecord {
+        self.advance(i, t);
+        let Drive::WhiteNoise { rate, .. } = self.drive else { unreachable!("kicks need white noise") };
+        let mut dv = [0.0; 3];
+        for c in &mut dv {
+            let z: f64 = self.rng.sample(StandardNormal);
+            *c = self.kick_sd * z;
+        }
+        let wait: f64 = self.rng.sample(Exp::new(rate).expect("positive rate"));
+        self.next_kick[i] = t + wait;
+        self.change_velocity(i, dv, false)
+    }
+
+    fn reflect(&mut self, i: usize, t: f64, top: bool) -> DriveRecord {
+        self.advance(i, t);
+        let Drive::Walls { wall_speed, top_driving } = self.drive else { unreachable!("walls") };
+        let vz = self.p.vel[i][2];
+        // Sawtooth driving (DHGD02 Eq. a.6a): v_z' = −v_z ± 2 v_w; elastic: v_z' = −v_z.
+        let vw = wall_speed * pow2(self.scale_exp);
+        let new_vz = if !top {
+            -vz + 2.0 * vw
+        } else if top_driving {
+            -vz - 2.0 * vw
+        } else {
+            -vz
+        };
+        self.change_velocity(i, [0.0, 0.0, new_vz - vz], true)
+    }
+
     /// Multiply velocities by 2^k and times by 2^−k so that the kinetic energy is back near its
     /// reference value. Exact: see the module documentation.
     fn rescale_velocities(&mut self) {
         let mut k = 0;
         let mut e = self.kinetic_energy_scaled();
+        debug_assert!(self.drive == Drive::None, "driven runs are never rescaled");
         if e <= 0.0 {
             return;
         }

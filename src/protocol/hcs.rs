@@ -172,7 +172,7 @@ fn run_to(world: &mut World, target: u64, obs: &mut CollisionStats) -> bool {
     while world.collisions < target {
         match world.step() {
             Outcome::Collision(rec) => obs.on_collision(&rec, world),
-            Outcome::Internal => {}
+            Outcome::Internal | Outcome::Driven(_) => {}
             Outcome::Idle => return false,
         }
     }
