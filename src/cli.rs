@@ -2,6 +2,7 @@
 
 use crate::edmd::init::VelocityInit;
 use crate::edmd::NeighbourMethod;
+use crate::protocol::driven::Mode;
 use crate::theory::{Approx, Driving};
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
@@ -104,6 +105,36 @@ pub struct SimulateArgs {
     /// Initial velocity distribution [default: uniform]
     #[arg(long, value_enum)]
     pub velocities: Option<VelocityInit>,
+    /// The state: free cooling (the paper's protocol), Gaussian or white-noise thermostat, or a
+    /// vibrating wall [default: hcs]
+    #[arg(long, value_enum)]
+    pub driving: Option<Mode>,
+    /// White noise: strength D of the random acceleration, ⟨ξξ⟩ = 2D δ(t−t') [default: from --target-temperature]
+    #[arg(long, allow_negative_numbers = true)]
+    pub noise: Option<f64>,
+    /// White noise: temperature that fixes D through Enskog theory [default: 1]
+    #[arg(long, allow_negative_numbers = true)]
+    pub target_temperature: Option<f64>,
+    /// White noise: mean time between kicks of a particle, in mean free times [default: 0.3]
+    #[arg(long, allow_negative_numbers = true)]
+    pub kick_interval: Option<f64>,
+    /// Wall: speed v_w of the sawtooth driving wall at z = 0 [default: 1]
+    #[arg(long, allow_negative_numbers = true)]
+    pub wall_speed: Option<f64>,
+    /// Wall: the wall at z = L is elastic or also driving [default: elastic]
+    #[arg(long, value_enum)]
+    pub top_wall: Option<TopWall>,
+    /// Wall: number of z bins of the profiles [default: 20]
+    #[arg(long)]
+    pub bins: Option<usize>,
+}
+
+/// The wall at z = L in wall-driven runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TopWall {
+    Elastic,
+    Driving,
 }
 
 #[derive(Debug, Clone, Args)]

@@ -37,11 +37,12 @@
 //! rescale = true
 //! ```
 
-use crate::cli::{MixtureArgs, SimulateArgs};
+use crate::cli::{MixtureArgs, SimulateArgs, TopWall};
 use crate::edmd::init::VelocityInit;
 use crate::edmd::{EngineOptions, NeighbourMethod};
 use crate::error::InputError;
 use crate::mixture::{Amounts, Mixture, MixtureSpec};
+use crate::protocol::driven::{DriveParams, Mode};
 use crate::protocol::hcs::HcsProtocol;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -54,6 +55,21 @@ pub struct FileConfig {
     pub mixture: Option<MixtureToml>,
     pub protocol: Option<ProtocolToml>,
     pub engine: Option<EngineToml>,
+    pub drive: Option<DriveToml>,
+}
+
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriveToml {
+    pub mode: Option<Mode>,
+    pub noise: Option<f64>,
+    pub target_temperature: Option<f64>,
+    pub kick_interval: Option<f64>,
+    pub wall_speed: Option<f64>,
+    pub top_wall: Option<TopWall>,
+    pub bins: Option<usize>,
+    pub window: Option<f64>,
+    pub max_warmup: Option<f64>,
 }
 
 #[derive(Debug, Clone, Default, Deserialize)]
@@ -108,6 +124,8 @@ pub struct SimConfig {
     pub velocities: VelocityInit,
     pub seed: u64,
     pub replicas: usize,
+    pub mode: Mode,
+    pub drive: DriveParams,
 }
 
 pub const DEFAULT_SEED: u64 = 2002;
@@ -283,6 +301,40 @@ pub fn resolve_simulate_from(file: &FileConfig, args: &SimulateArgs) -> Result<S
     if replicas == 0 {
         return Err(InputError::range("replicas", 0, "at least 1 replica"));
     }
+    let d = file.drive.clone().unwrap_or_default();
+    let dd = DriveParams::default();
+    let mode = args.driving.or(d.mode).unwrap_or(Mode::Hcs);
+    let drive = DriveParams {
+        noise: args.noise.or(d.noise),
+        target_temperature: args
+            .target_temperature
+            .or(d.target_temperature)
+            .unwrap_or(dd.target_temperature),
+        kick_interval: args.kick_interval.or(d.kick_interval).unwrap_or(dd.kick_interval),
+        wall_speed: args.wall_speed.or(d.wall_speed).unwrap_or(dd.wall_speed),
+        top_driving: args
+            .top_wall
+            .or(d.top_wall)
+            .map_or(dd.top_driving, |t| t == TopWall::Driving),
+        bins: args.bins.or(d.bins).unwrap_or(dd.bins),
+        window: d.window.unwrap_or(dd.window),
+        max_warmup: d.max_warmup.unwrap_or(dd.max_warmup),
+    };
+    drive.validate()?;
+    if mode == Mode::Stochastic && drive.noise.is_none() && mixture.is_elastic() {
+        return Err(InputError::range(
+            "alpha",
+            1,
+            "white noise with elastic collisions has no steady temperature to aim at: give --noise D",
+        ));
+    }
+    if mode == Mode::Wall && mixture.phi() > 0.3 {
+        return Err(InputError::range(
+            "phi",
+            mixture.phi(),
+            "wall runs are supported up to phi = 0.3",
+        ));
+    }
     Ok(SimConfig {
         mixture,
         protocol,
@@ -290,6 +342,8 @@ pub fn resolve_simulate_from(file: &FileConfig, args: &SimulateArgs) -> Result<S
         velocities,
         seed: args.seed.or(file.seed).unwrap_or(DEFAULT_SEED),
         replicas,
+        mode,
+        drive,
     })
 }
 

@@ -36,11 +36,13 @@ fn cell_engine_matches_brute_force_collision_sequence() {
     let mix = Mixture::new(&MixtureSpec::binary(4.0, 1.5, 1.0, 0.2, 160, 0.9, 0.8, 0.85)).unwrap();
     let fast_opts = EngineOptions {
         neighbours: NeighbourMethod::Cells,
-        rescale: true, ..Default::default()
+        rescale: true,
+        ..Default::default()
     };
     let slow_opts = EngineOptions {
         neighbours: NeighbourMethod::AllPairs,
-        rescale: true, ..Default::default()
+        rescale: true,
+        ..Default::default()
     };
     let mut fast: World<TournamentTree> = world(&mix, fast_opts, 11, VelocityInit::Uniform);
     let mut slow: World<SortedVec> = world(&mix, slow_opts, 11, VelocityInit::Uniform);
@@ -72,7 +74,8 @@ fn size_class_grids_match_brute_force_for_disparate_sizes() {
         let mut fast: World<TournamentTree> = world(&mix, EngineOptions::default(), 21, VelocityInit::Uniform);
         let slow_opts = EngineOptions {
             neighbours: NeighbourMethod::AllPairs,
-            rescale: true, ..Default::default()
+            rescale: true,
+            ..Default::default()
         };
         let mut slow: World<SortedVec> = world(&mix, slow_opts, 21, VelocityInit::Uniform);
         assert!(fast.uses_cells());
@@ -91,11 +94,13 @@ fn rescaling_leaves_the_collision_sequence_unchanged() {
     let mix = Mixture::new(&MixtureSpec::binary(2.0, 1.0, 1.0, 0.15, 300, 0.7, 0.7, 0.7)).unwrap();
     let on = EngineOptions {
         neighbours: NeighbourMethod::Cells,
-        rescale: true, ..Default::default()
+        rescale: true,
+        ..Default::default()
     };
     let off = EngineOptions {
         neighbours: NeighbourMethod::Cells,
-        rescale: false, ..Default::default()
+        rescale: false,
+        ..Default::default()
     };
     let mut a: World = world(&mix, on, 5, VelocityInit::Uniform);
     let mut b: World = world(&mix, off, 5, VelocityInit::Uniform);

@@ -3,7 +3,9 @@
 use crate::cli::SimulateArgs;
 use crate::config::{self, SimConfig};
 use crate::output::OutputDir;
-use crate::protocol::hcs::{self, RunResult};
+use crate::protocol::driven::{self, DrivenResult, Mode};
+use crate::protocol::hcs::{self, RunResult, Sample};
+use crate::protocol::stats::{mean, std_dev};
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
@@ -39,14 +41,19 @@ pub fn run_replicas(cfg: &SimConfig) -> anyhow::Result<(Vec<RunResult>, f64)> {
         let r: Result<Vec<RunResult>, _> = (0..cfg.replicas)
             .into_par_iter()
             .map(|r| {
-                hcs::run(
-                    &cfg.mixture,
-                    &cfg.protocol,
-                    cfg.velocities,
-                    cfg.engine,
-                    hcs::replica_seed(cfg.seed, r),
-                    Some(&done),
-                )
+                let seed = hcs::replica_seed(cfg.seed, r);
+                if cfg.mode == Mode::Gaussian {
+                    driven::run_gaussian(&cfg.mixture, &cfg.protocol, cfg.velocities, cfg.engine, seed)
+                } else {
+                    hcs::run(
+                        &cfg.mixture,
+                        &cfg.protocol,
+                        cfg.velocities,
+                        cfg.engine,
+                        seed,
+                        Some(&done),
+                    )
+                }
             })
             .collect();
         finished.store(true, Ordering::Relaxed);
@@ -84,6 +91,7 @@ pub fn summary_json(cfg: &SimConfig, runs: &[RunResult], wall: f64) -> serde_jso
         "wall_seconds": wall,
         "collisions_per_second": s.collisions as f64 / wall,
         "seed": cfg.seed,
+        "driving": cfg.mode,
         "haff_check": if mix.is_elastic() { "skipped: every collision is elastic, nothing cools; gamma sampled over the full window" } else { "on" },
         "mixture": {
             "species": species,
@@ -101,12 +109,16 @@ pub fn summary_json(cfg: &SimConfig, runs: &[RunResult], wall: f64) -> serde_jso
 }
 
 fn write_series(path: &std::path::Path, run: &RunResult, ns: usize) -> anyhow::Result<()> {
+    write_samples(path, &run.series, ns)
+}
+
+fn write_samples(path: &std::path::Path, series: &[Sample], ns: usize) -> anyhow::Result<()> {
     let mut w = csv::Writer::from_path(path)?;
     let mut header = vec!["collisions_per_particle".to_string(), "time".into(), "T".into()];
     header.extend((1..=ns).map(|i| format!("T_{i}")));
     header.extend(["gamma".into(), "ln_T_over_T0".into(), "phase".into()]);
     w.write_record(&header)?;
-    for s in &run.series {
+    for s in series {
         let mut rec = vec![
             s.collisions_per_particle.to_string(),
             s.time.to_string(),
@@ -120,9 +132,121 @@ fn write_series(path: &std::path::Path, run: &RunResult, ns: usize) -> anyhow::R
     Ok(())
 }
 
+/// Driven replicas (white noise or walls), in parallel.
+pub fn run_driven_replicas(cfg: &SimConfig) -> anyhow::Result<(Vec<DrivenResult>, f64)> {
+    let start = Instant::now();
+    let runs: Result<Vec<DrivenResult>, _> = (0..cfg.replicas)
+        .into_par_iter()
+        .map(|r| {
+            driven::run(
+                &cfg.mixture,
+                cfg.mode,
+                &cfg.drive,
+                &cfg.protocol,
+                cfg.velocities,
+                cfg.engine,
+                hcs::replica_seed(cfg.seed, r),
+            )
+        })
+        .collect();
+    Ok((runs?, start.elapsed().as_secs_f64()))
+}
+
+fn write_profile(path: &std::path::Path, run: &DrivenResult, ns: usize) -> anyhow::Result<()> {
+    let mut w = csv::Writer::from_path(path)?;
+    let mut header = vec!["z".to_string()];
+    header.extend((1..=ns).map(|i| format!("n_{i}")));
+    header.extend((1..=ns).map(|i| format!("T_{i}")));
+    w.write_record(&header)?;
+    for b in &run.profile {
+        let mut rec = vec![b.z.to_string()];
+        rec.extend(b.density.iter().map(|v| v.to_string()));
+        rec.extend(b.temperature.iter().map(|v| v.to_string()));
+        w.write_record(&rec)?;
+    }
+    w.flush()?;
+    Ok(())
+}
+
+fn execute_driven(args: &SimulateArgs, cfg: &SimConfig) -> anyhow::Result<String> {
+    let (runs, wall) = run_driven_replicas(cfg)?;
+    let g: Vec<f64> = runs.iter().map(|r| r.gamma_mean).collect();
+    let sem = (runs.iter().map(|r| r.gamma_sem * r.gamma_sem).sum::<f64>()).sqrt() / runs.len() as f64;
+    let collisions: u64 = runs.iter().map(|r| r.collisions).sum();
+    let mut run_values = Vec::new();
+    for r in &runs {
+        let mut v = serde_json::to_value(r)?;
+        // The keys every simulate run carries; a steady state has no Haff fit and never stops early.
+        v["haff_slope"] = serde_json::Value::Null;
+        v["stopped_early"] = serde_json::Value::Bool(false);
+        run_values.push(v);
+    }
+    let mut summary = summary_json(cfg, &[], wall);
+    summary["gamma_mean"] = json!(mean(&g));
+    summary["gamma_std"] = json!(std_dev(&g));
+    summary["gamma_sem"] = json!(sem);
+    summary["replicas"] = json!(runs.len());
+    summary["stopped_early"] = json!(0);
+    summary["collisions"] = json!(collisions);
+    summary["collisions_per_second"] = json!(collisions as f64 / wall);
+    summary["haff_check"] = json!("not applicable: a steady state, detected when T is stationary");
+    summary["drive"] = serde_json::to_value(&cfg.drive)?;
+    summary["runs"] = serde_json::Value::Array(run_values);
+    let ns = cfg.mixture.num_species();
+    if let Some(dir) = config::output_dir(args) {
+        let out = OutputDir::create(&dir).with_context(|| format!("cannot create output folder {}", dir.display()))?;
+        for (k, run) in runs.iter().enumerate() {
+            write_samples(&out.path(&format!("replica_{}.csv", k + 1)), &run.series, ns)?;
+            if cfg.mode == Mode::Wall {
+                write_profile(&out.path(&format!("profile_{}.csv", k + 1)), run, ns)?;
+            }
+        }
+        std::fs::write(out.path("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
+        out.commit()
+            .with_context(|| format!("cannot write into {}", dir.display()))?;
+    }
+    if args.json {
+        return Ok(serde_json::to_string_pretty(&summary)? + "\n");
+    }
+    use std::fmt::Write;
+    let mut o = String::new();
+    let _ = writeln!(
+        o,
+        "granmix simulate --driving {:?}: {} particles, phi = {:.4}",
+        cfg.mode,
+        cfg.mixture.total_particles(),
+        cfg.mixture.phi()
+    );
+    for r in &runs {
+        let _ = writeln!(
+            o,
+            "  seed {:>20}: gamma = {:.4} ± {:.4}, T = {:.4} ± {:.4}, steady after {:.0} collisions/particle",
+            r.seed, r.gamma_mean, r.gamma_sem, r.temperature, r.temperature_sem, r.steady_at_collisions_per_particle
+        );
+        if let (Some(g), Some(th), Some(phi)) = (r.bulk_gamma, r.bulk_gamma_theory, r.bulk_phi) {
+            let _ = writeln!(
+                o,
+                "    bulk (middle half): gamma = {g:.4}, phi = {phi:.4}; white-noise Enskog at that state {th:.4}"
+            );
+        }
+    }
+    let _ = writeln!(
+        o,
+        "gamma = T1/T2 = {:.4}  (std over {} replicas {:.4})",
+        mean(&g),
+        runs.len(),
+        std_dev(&g)
+    );
+    let _ = writeln!(o, "{} collisions in {:.2} s", collisions, wall);
+    Ok(o)
+}
+
 /// The whole command: returns the text for standard output.
 pub fn execute(args: &SimulateArgs) -> anyhow::Result<String> {
     let cfg = config::resolve_simulate(args)?;
+    if matches!(cfg.mode, Mode::Stochastic | Mode::Wall) {
+        return execute_driven(args, &cfg);
+    }
     let (runs, wall) = run_replicas(&cfg)?;
     let summary = summary_json(&cfg, &runs, wall);
     if let Some(dir) = config::output_dir(args) {

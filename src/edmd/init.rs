@@ -37,7 +37,7 @@ pub fn species_labels(mix: &Mixture) -> Vec<u32> {
 
 /// Random non-overlapping positions for the particles of `species_labels(mix)`.
 pub fn positions<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, InputError> {
-    match random_insertion(mix, rng) {
+    match random_insertion(mix, rng, false) {
         Some(p) => Ok(p),
         None if mix.num_species() == 1 || mix.species.iter().all(|s| s.diameter == mix.species[0].diameter) => {
             lattice_melted(mix, rng)
@@ -77,7 +77,19 @@ impl Grid {
     }
 }
 
-fn random_insertion<R: Rng>(mix: &Mixture, rng: &mut R) -> Option<Vec<Vec3>> {
+/// Random non-overlapping positions between hard walls at z = 0 and z = L (every sphere at
+/// least its radius from each wall); random insertion only.
+pub fn positions_between_walls<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, InputError> {
+    random_insertion(mix, rng, true).ok_or_else(|| {
+        InputError::InitialState(format!(
+            "random insertion of {} spheres between walls at phi = {:.3} failed; wall runs are supported up to phi = 0.3",
+            mix.total_particles(),
+            mix.phi()
+        ))
+    })
+}
+
+fn random_insertion<R: Rng>(mix: &Mixture, rng: &mut R, walls: bool) -> Option<Vec<Vec3>> {
     let l = mix.box_length;
     let labels = species_labels(mix);
     let n = labels.len();
@@ -104,7 +116,13 @@ fn random_insertion<R: Rng>(mix: &Mixture, rng: &mut R) -> Option<Vec<Vec3>> {
             if attempts > max_attempts {
                 return None;
             }
-            let x = [rng.gen::<f64>() * l, rng.gen::<f64>() * l, rng.gen::<f64>() * l];
+            let (a, b) = (rng.gen::<f64>() * l, rng.gen::<f64>() * l);
+            let z = if walls {
+                0.5 * di + rng.gen::<f64>() * (l - di)
+            } else {
+                rng.gen::<f64>() * l
+            };
+            let x = [a, b, z];
             let c = [grid.cell(x[0]), grid.cell(x[1]), grid.cell(x[2])];
             let nc = grid.nc as i64;
             let mut ok = true;

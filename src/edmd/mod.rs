@@ -16,6 +16,6 @@ pub mod predict;
 pub mod world;
 
 pub use calendar::{Calendar, SortedVec, TournamentTree};
-pub use neighbours::NeighbourMethod;
 pub use drivers::{Drive, DriveRecord};
+pub use neighbours::NeighbourMethod;
 pub use world::{CollisionRecord, EngineOptions, Outcome, World};

@@ -17,7 +17,7 @@ use super::calendar::{Calendar, TournamentTree};
 use super::collide::{self, PairTable};
 use super::drivers::{Drive, DriveRecord};
 use super::neighbours::{CellList, NeighbourMethod, Space};
-use super::particles::{dot, sub, Particles, Vec3};
+use super::particles::{axpy, dot, sub, Particles, Vec3};
 use super::predict::{contact_time, crossing_time};
 use crate::mixture::Mixture;
 use rand::{Rng, SeedableRng};
@@ -28,12 +28,21 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum EventKind {
     None,
-    Collision { partner: u32, partner_count: u32 },
-    Cross { grid: u8, axis: u8, up: bool },
+    Collision {
+        partner: u32,
+        partner_count: u32,
+    },
+    Cross {
+        grid: u8,
+        axis: u8,
+        up: bool,
+    },
     /// A white-noise kick.
     Kick,
     /// Reflection at the wall z = 0 (`top` false) or z = L.
-    Wall { top: bool },
+    Wall {
+        top: bool,
+    },
 }
 
 /// What a collision did, in real units, as handed to observers.
@@ -359,9 +368,7 @@ impl<C: Calendar> World<C> {
             let s = self.p.species[i] as usize;
             let (m, v) = (self.pairs.mass[s], self.p.vel[i]);
             self.ke[s] += 0.5 * m * dot(v, v);
-            for k in 0..3 {
-                self.mom[s][k] += m * v[k];
-            }
+            self.mom[s] = axpy(m, v, self.mom[s]);
         }
     }
 
@@ -620,17 +627,22 @@ impl<C: Calendar> World<C> {
         self.p.vel[i] = v;
         let de = 0.5 * m * (dot(v, v) - dot(v0, v0));
         self.ke[s as usize] += de;
-        for k in 0..3 {
-            self.mom[s as usize][k] += m * dv[k];
-        }
+        self.mom[s as usize] = axpy(m, dv, self.mom[s as usize]);
         self.p.count[i] = self.p.count[i].wrapping_add(1);
         self.predict(i);
-        DriveRecord { i: i as u32, species: s, energy: de * pow2(-2 * self.scale_exp), wall }
+        DriveRecord {
+            i: i as u32,
+            species: s,
+            energy: de * pow2(-2 * self.scale_exp),
+            wall,
+        }
     }
 
     fn kick(&mut self, i: usize, t: f64) -> DriveRecord {
         self.advance(i, t);
-        let Drive::WhiteNoise { rate, .. } = self.drive else { unreachable!("kicks need white noise") };
+        let Drive::WhiteNoise { rate, .. } = self.drive else {
+            unreachable!("kicks need white noise")
+        };
         let mut dv = [0.0; 3];
         for c in &mut dv {
             let z: f64 = self.rng.sample(StandardNormal);
@@ -643,7 +655,13 @@ impl<C: Calendar> World<C> {
 
     fn reflect(&mut self, i: usize, t: f64, top: bool) -> DriveRecord {
         self.advance(i, t);
-        let Drive::Walls { wall_speed, top_driving } = self.drive else { unreachable!("walls") };
+        let Drive::Walls {
+            wall_speed,
+            top_driving,
+        } = self.drive
+        else {
+            unreachable!("walls")
+        };
         let vz = self.p.vel[i][2];
         // Sawtooth driving (DHGD02 Eq. a.6a): v_z' = −v_z ± 2 v_w; elastic: v_z' = −v_z.
         let vw = wall_speed * pow2(self.scale_exp);

@@ -147,7 +147,11 @@ pub fn initial_world(
 ) -> Result<World, InputError> {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
     let labels = init::species_labels(mix);
-    let pos = init::positions(mix, &mut rng)?;
+    let pos = if engine.drive.has_walls() {
+        init::positions_between_walls(mix, &mut rng)?
+    } else {
+        init::positions(mix, &mut rng)?
+    };
     let vel = init::velocities(mix, &labels, velocities, &mut rng);
     Ok(World::new(mix, labels, pos, vel, engine))
 }

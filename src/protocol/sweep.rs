@@ -197,6 +197,7 @@ impl Sweep {
                 mixture: file.mixture,
                 protocol: file.protocol,
                 engine: file.engine,
+                drive: None,
             },
             seed: file.seed.unwrap_or(config::DEFAULT_SEED),
             replicas,
