@@ -10,10 +10,11 @@
 pub mod plot;
 pub mod report;
 
-use crate::config::{MixtureToml, ProtocolToml};
+use crate::config::{DriveToml, MixtureToml, ProtocolToml};
 use crate::edmd::init::VelocityInit;
 use crate::edmd::EngineOptions;
 use crate::mixture::{Mixture, MixtureSpec};
+use crate::protocol::driven::Mode;
 use crate::protocol::hcs::{self, HcsProtocol, RunResult};
 use crate::protocol::stats::{mean, std_dev};
 use crate::protocol::sweep::{self, GridValues, Sweep, SweepFile, SweepKind};
@@ -28,6 +29,10 @@ use std::path::{Path, PathBuf};
 #[derive(Clone, Debug)]
 pub struct Settings {
     pub protocol: HcsProtocol,
+    /// The protocol of the MD points of Figs. 5–7 (HCS and white noise): a shorter window.
+    pub dilute_protocol: HcsProtocol,
+    /// φ of the MD points standing for the dilute limit of Figs. 5 and 6.
+    pub dilute_phi: f64,
     pub particles: usize,
     pub replicas: usize,
     pub md_points: usize,
@@ -36,10 +41,17 @@ pub struct Settings {
 }
 
 impl Settings {
-    /// The paper's protocol: N = 1000, 3 replicas, 8 MD points per curve.
+    /// The paper's protocol: N = 1000, 3 replicas, 8 MD points per curve; for Figs. 5–7 a γ
+    /// window of 100 collisions per particle.
     pub fn full() -> Self {
         Settings {
             protocol: HcsProtocol::default(),
+            dilute_protocol: HcsProtocol {
+                gamma_collisions: 100.0,
+                gamma_samples: 25_000,
+                ..HcsProtocol::default()
+            },
+            dilute_phi: 0.01,
             particles: 1000,
             replicas: 3,
             md_points: 8,
@@ -50,13 +62,16 @@ impl Settings {
 
     /// A fast preset for tests: short γ windows, 2 replicas, 4 MD points per curve.
     pub fn quick() -> Self {
+        let short = HcsProtocol {
+            haff_samples: 200,
+            gamma_collisions: 20.0,
+            gamma_samples: 2000,
+            ..HcsProtocol::default()
+        };
         Settings {
-            protocol: HcsProtocol {
-                haff_samples: 200,
-                gamma_collisions: 20.0,
-                gamma_samples: 2000,
-                ..HcsProtocol::default()
-            },
+            protocol: short.clone(),
+            dilute_protocol: short,
+            dilute_phi: 0.01,
             particles: 1000,
             replicas: 2,
             md_points: 4,
@@ -140,10 +155,12 @@ fn spaced(range: (f64, f64), n: usize, log: bool) -> Vec<f64> {
 /// The binary mixture of a figure point.
 fn spec(fixed: (f64, f64, f64), x: &str, xv: f64, phi: f64, alpha: f64) -> MixtureSpec {
     let (mut m, mut s, mut r) = fixed;
+    let mut phi = phi;
     match x {
         "mass_ratio" => m = xv,
         "size_ratio" => s = xv,
         "phi_ratio" => r = xv,
+        "phi" => phi = xv,
         _ => {}
     }
     MixtureSpec::binary(m, s, r, phi, 1000, alpha, alpha, alpha)
@@ -167,17 +184,30 @@ pub struct MdPoint {
     pub gamma_maxwell: f64,
 }
 
-/// The sweep behind a curve figure's MD points.
-fn md_sweep(fig: &CurveFigure, st: &Settings, out: &Path) -> anyhow::Result<Sweep> {
+/// The MD points of one figure and one state: a sweep over x × α (× φ).
+pub struct MdSpec {
+    /// File stem of the sweep's CSV under data/.
+    pub name: String,
+    pub x: &'static str,
+    pub xs: Vec<f64>,
+    pub fixed: (f64, f64, f64),
+    pub alphas: Vec<f64>,
+    /// Volume fractions (ignored when x is phi).
+    pub phis: Vec<f64>,
+    pub mode: Mode,
+    pub protocol: HcsProtocol,
+}
+
+/// The sweep behind a figure's MD points.
+fn md_sweep(md: &MdSpec, st: &Settings, out: &Path) -> anyhow::Result<Sweep> {
     let mut grid = BTreeMap::new();
-    grid.insert(
-        fig.x.to_string(),
-        GridValues::List(spaced(fig.range, st.md_points, fig.log_x)),
-    );
-    grid.insert("alpha".into(), GridValues::List(ALPHAS.to_vec()));
-    grid.insert("phi".into(), GridValues::List(PHIS.to_vec()));
-    let (m, s, r) = fig.fixed;
-    let p = &st.protocol;
+    grid.insert(md.x.to_string(), GridValues::List(md.xs.clone()));
+    grid.insert("alpha".into(), GridValues::List(md.alphas.clone()));
+    if md.x != "phi" {
+        grid.insert("phi".into(), GridValues::List(md.phis.clone()));
+    }
+    let (m, s, r) = md.fixed;
+    let p = &md.protocol;
     let file = SweepFile {
         kind: SweepKind::Simulate,
         output: None,
@@ -200,16 +230,23 @@ fn md_sweep(fig: &CurveFigure, st: &Settings, out: &Path) -> anyhow::Result<Swee
             haff_tolerance: Some(p.haff_tolerance),
         }),
         engine: None,
+        drive: Some(DriveToml {
+            mode: Some(md.mode),
+            ..Default::default()
+        }),
         grid,
     };
     Ok(Sweep::from_parts(
         file,
-        out.join("data").join(format!("{}_md.csv", fig.id)),
+        out.join("data").join(format!("{}.csv", md.name)),
     )?)
 }
 
-/// Group a sweep's per-replica rows into points.
-fn aggregate(fig: &CurveFigure, sw: &Sweep) -> anyhow::Result<Vec<MdPoint>> {
+/// Run (or resume) the sweep and group its per-replica rows into points, with the theory of
+/// the matching state at each.
+fn md_points(md: &MdSpec, st: &Settings, out: &Path) -> anyhow::Result<Vec<MdPoint>> {
+    let sw = md_sweep(md, st, out)?;
+    sweep::run(&sw, None, true)?;
     let mut rdr = csv::Reader::from_path(&sw.output)?;
     let headers = rdr.headers()?.clone();
     let col = |n: &str| {
@@ -218,13 +255,8 @@ fn aggregate(fig: &CurveFigure, sw: &Sweep) -> anyhow::Result<Vec<MdPoint>> {
             .position(|h| h == n)
             .ok_or_else(|| anyhow::anyhow!("column {n} missing"))
     };
-    let (cx, ca, cp, cg, cs) = (
-        col(fig.x)?,
-        col("alpha")?,
-        col("phi")?,
-        col("gamma_mean")?,
-        col("stopped_early")?,
-    );
+    let (cx, ca, cg, cs) = (col(md.x)?, col("alpha")?, col("gamma_mean")?, col("stopped_early")?);
+    let cp = if md.x == "phi" { cx } else { col("phi")? };
     let mut groups: BTreeMap<usize, (f64, f64, f64, Vec<f64>, usize)> = BTreeMap::new();
     for rec in rdr.records() {
         let rec = rec?;
@@ -237,10 +269,15 @@ fn aggregate(fig: &CurveFigure, sw: &Sweep) -> anyhow::Result<Vec<MdPoint>> {
             e.4 += 1;
         }
     }
+    let driving = if md.mode == Mode::Stochastic {
+        Driving::Stochastic
+    } else {
+        Driving::Hcs
+    };
     groups
         .into_values()
         .map(|(x, alpha, phi, g, stopped)| {
-            let sp = spec(fig.fixed, fig.x, x, phi, alpha);
+            let sp = spec(md.fixed, md.x, x, phi, alpha);
             Ok(MdPoint {
                 x,
                 alpha,
@@ -249,8 +286,8 @@ fn aggregate(fig: &CurveFigure, sw: &Sweep) -> anyhow::Result<Vec<MdPoint>> {
                 gamma_std: std_dev(&g),
                 replicas: g.len(),
                 stopped_early: stopped,
-                gamma_sonine: theory_gamma(&sp, Driving::Hcs, Approx::Sonine)?,
-                gamma_maxwell: theory_gamma(&sp, Driving::Hcs, Approx::Maxwell)?,
+                gamma_sonine: theory_gamma(&sp, driving, Approx::Sonine)?,
+                gamma_maxwell: theory_gamma(&sp, driving, Approx::Maxwell)?,
             })
         })
         .collect()
@@ -283,9 +320,17 @@ fn alpha_color(alpha: f64) -> RGBColor {
 
 /// Figs. 2–4: run (or resume) the MD sweep, compute the theory, write CSVs and plots.
 pub fn curve_figure(fig: &CurveFigure, st: &Settings, out: &Path) -> anyhow::Result<Vec<MdPoint>> {
-    let sw = md_sweep(fig, st, out)?;
-    sweep::run(&sw, None, true)?;
-    let points = aggregate(fig, &sw)?;
+    let md = MdSpec {
+        name: format!("{}_md", fig.id),
+        x: fig.x,
+        xs: spaced(fig.range, st.md_points, fig.log_x),
+        fixed: fig.fixed,
+        alphas: ALPHAS.to_vec(),
+        phis: PHIS.to_vec(),
+        mode: Mode::Hcs,
+        protocol: st.protocol.clone(),
+    };
+    let points = md_points(&md, st, out)?;
     let mut w = csv::Writer::from_path(out.join(format!("{}.csv", fig.id)))?;
     w.write_record([
         "mass_ratio",
@@ -349,20 +394,31 @@ pub fn curve_figure(fig: &CurveFigure, st: &Settings, out: &Path) -> anyhow::Res
         log_x: fig.log_x,
         ..Default::default()
     };
-    for (alpha, phi, c) in &curves {
-        // φ = 0.2 gets its own dashed line only where it differs from φ = 0.1.
-        if *phi != PHIS[0] {
-            let base = &curves
+    // φ = 0.2 gets its own dashed line only where it differs from φ = 0.1 (not in Fig. 2).
+    let same_for_both = |alpha: f64| {
+        let of = |phi: f64| {
+            &curves
                 .iter()
-                .find(|(a, p, _)| a == alpha && *p == PHIS[0])
-                .expect("φ = 0.1 curve")
-                .2;
-            if c.iter().zip(base).all(|(a, b)| (a.1 - b.1).abs() < 1e-9 * b.1.abs()) {
-                continue;
-            }
+                .find(|(a, p, _)| *a == alpha && *p == phi)
+                .expect("curve")
+                .2
+        };
+        of(PHIS[0])
+            .iter()
+            .zip(of(PHIS[1]))
+            .all(|(a, b)| (a.1 - b.1).abs() < 1e-9 * a.1.abs())
+    };
+    for (alpha, phi, c) in &curves {
+        let same = same_for_both(*alpha);
+        if *phi != PHIS[0] && same {
+            continue;
         }
         f.lines.push(Line {
-            label: format!("Enskog, α = {alpha}, φ = {phi}"),
+            label: if same {
+                format!("Enskog, α = {alpha}, both φ")
+            } else {
+                format!("Enskog, α = {alpha}, φ = {phi}")
+            },
             points: c.clone(),
             dash: if *phi == PHIS[0] { Dash::Solid } else { Dash::Dashed },
             color: alpha_color(*alpha),
@@ -513,6 +569,8 @@ pub struct TheoryFigure {
     pub phi: f64,
     /// Divide by γ at φ = 0 (Fig. 7).
     pub relative: bool,
+    /// Range of the MD points (Figs. 5–6 at φ = `Settings::dilute_phi`; Fig. 7 from that φ up).
+    pub md_range: (f64, f64),
     pub paper: &'static str,
 }
 
@@ -529,6 +587,7 @@ pub fn theory_figures() -> [TheoryFigure; 3] {
             fixed: (1.0, 1.0, 1.0),
             phi: 0.0,
             relative: false,
+            md_range: (1.0, 10.0),
             paper: "The dependence on mass ratio is considerably stronger in the driven (white-noise) state than in the HCS.",
         },
         TheoryFigure {
@@ -542,6 +601,7 @@ pub fn theory_figures() -> [TheoryFigure; 3] {
             fixed: (2.0, 1.0, 1.0),
             phi: 0.0,
             relative: false,
+            md_range: (0.1, 10.0),
             paper: "HCS and white-noise states are qualitatively similar, with only quantitative differences.",
         },
         TheoryFigure {
@@ -555,6 +615,7 @@ pub fn theory_figures() -> [TheoryFigure; 3] {
             fixed: (2.0, 2.0, 1.0),
             phi: 0.0,
             relative: true,
+            md_range: (0.01, 0.3),
             paper: "The effect of increased density is greater for the HCS than for the driven steady state.",
         },
     ]
@@ -568,9 +629,12 @@ pub type Curve = (f64, Driving, Points);
 /// (x, y) pairs of a curve.
 pub type Points = Vec<(f64, f64)>;
 
-pub fn theory_figure(fig: &TheoryFigure, st: &Settings, out: &Path) -> anyhow::Result<Vec<Curve>> {
+/// MD points of one state of a theory figure.
+pub type StatePoints = (Mode, Vec<MdPoint>);
+
+pub fn theory_figure(fig: &TheoryFigure, st: &Settings, out: &Path) -> anyhow::Result<(Vec<Curve>, Vec<StatePoints>)> {
     let xs = spaced(fig.range, st.theory_points, fig.log_x);
-    let mut w = csv::Writer::from_path(out.join(format!("{}.csv", fig.id)))?;
+    let mut w = csv::Writer::from_path(out.join(format!("{}_theory.csv", fig.id)))?;
     w.write_record([
         "mass_ratio",
         "size_ratio",
@@ -590,43 +654,28 @@ pub fn theory_figure(fig: &TheoryFigure, st: &Settings, out: &Path) -> anyhow::R
         log_x: fig.log_x,
         ..Default::default()
     };
+    let name = |d: Driving| if d == Driving::Hcs { "hcs" } else { "stochastic" };
     for &alpha in &THEORY_ALPHAS {
         for driving in [Driving::Hcs, Driving::Stochastic] {
-            let point = |x: f64| {
-                let (mut m, mut s, mut r, mut phi) = (fig.fixed.0, fig.fixed.1, fig.fixed.2, fig.phi);
-                match fig.x {
-                    "mass_ratio" => m = x,
-                    "size_ratio" => s = x,
-                    "phi_ratio" => r = x,
-                    _ => phi = x,
-                }
-                (
-                    m,
-                    s,
-                    r,
-                    phi,
-                    MixtureSpec::binary(m, s, r, phi, 1000, alpha, alpha, alpha),
-                )
-            };
             let norm = if fig.relative {
-                theory_gamma(&point(0.0).4, driving, Approx::Sonine)?
+                theory_gamma(&spec(fig.fixed, fig.x, 0.0, fig.phi, alpha), driving, Approx::Sonine)?
             } else {
                 1.0
             };
             let mut c = Vec::new();
             for &x in &xs {
-                let (m, s, r, phi, sp) = point(x);
+                let sp = spec(fig.fixed, fig.x, x, fig.phi, alpha);
                 let gs = theory_gamma(&sp, driving, Approx::Sonine)?;
                 let gm = theory_gamma(&sp, driving, Approx::Maxwell)?;
                 let y = gs / norm;
-                let d = if driving == Driving::Hcs { "hcs" } else { "stochastic" };
+                let (m, s, r) = (sp.masses[0], sp.diameters[0], phi_share(&sp));
                 w.write_record([
                     m.to_string(),
                     s.to_string(),
                     r.to_string(),
-                    phi.to_string(),
+                    sp.phi.to_string(),
                     alpha.to_string(),
-                    d.into(),
+                    name(driving).into(),
                     gs.to_string(),
                     gm.to_string(),
                     y.to_string(),
@@ -635,7 +684,7 @@ pub fn theory_figure(fig: &TheoryFigure, st: &Settings, out: &Path) -> anyhow::R
             }
             f.lines.push(Line {
                 label: format!(
-                    "{}, α = {alpha}",
+                    "Enskog {}, α = {alpha}",
                     if driving == Driving::Hcs { "HCS" } else { "white noise" }
                 ),
                 points: c.clone(),
@@ -650,8 +699,104 @@ pub fn theory_figure(fig: &TheoryFigure, st: &Settings, out: &Path) -> anyhow::R
         }
     }
     w.flush()?;
+    // MD points: the HCS protocol and the white-noise steady state, at small φ for the dilute limit.
+    let mut states = Vec::new();
+    let mut pw = csv::Writer::from_path(out.join(format!("{}.csv", fig.id)))?;
+    pw.write_record([
+        "mass_ratio",
+        "size_ratio",
+        "phi_ratio",
+        "phi",
+        "alpha",
+        "driving",
+        "gamma_md_mean",
+        "gamma_md_std",
+        "replicas",
+        "stopped_early",
+        "gamma_sonine",
+        "gamma_maxwell",
+        "y_md",
+        "y_md_err",
+    ])?;
+    for mode in [Mode::Hcs, Mode::Stochastic] {
+        let md = MdSpec {
+            name: format!("{}_md_{}", fig.id, if mode == Mode::Hcs { "hcs" } else { "stochastic" }),
+            x: fig.x,
+            xs: spaced(fig.md_range, st.md_points, fig.log_x),
+            fixed: fig.fixed,
+            alphas: THEORY_ALPHAS.to_vec(),
+            phis: vec![st.dilute_phi],
+            mode,
+            protocol: st.dilute_protocol.clone(),
+        };
+        let pts = md_points(&md, st, out)?;
+        let driving = if mode == Mode::Hcs {
+            Driving::Hcs
+        } else {
+            Driving::Stochastic
+        };
+        for &alpha in &THEORY_ALPHAS {
+            let sel: Vec<&MdPoint> = pts.iter().filter(|p| p.alpha == alpha).collect();
+            // Fig. 7: relative to the MD γ at the smallest φ, the MD stand-in for φ = 0.
+            let norm = if fig.relative {
+                sel.first().map_or(1.0, |p| p.gamma_mean)
+            } else {
+                1.0
+            };
+            for p in &sel {
+                let sp = spec(fig.fixed, fig.x, p.x, p.phi, p.alpha);
+                pw.write_record(
+                    [sp.masses[0], sp.diameters[0], phi_share(&sp), p.phi, p.alpha]
+                        .iter()
+                        .map(|v| v.to_string())
+                        .chain([name(driving).to_string()])
+                        .chain([p.gamma_mean, p.gamma_std].iter().map(|v| v.to_string()))
+                        .chain([p.replicas.to_string(), p.stopped_early.to_string()])
+                        .chain(
+                            [p.gamma_sonine, p.gamma_maxwell, p.gamma_mean / norm, p.gamma_std / norm]
+                                .iter()
+                                .map(|v| v.to_string()),
+                        ),
+                )?;
+            }
+            f.markers.push(Markers {
+                label: if fig.x == "phi" {
+                    format!(
+                        "MD {}, α = {alpha}",
+                        if mode == Mode::Hcs { "HCS" } else { "white noise" }
+                    )
+                } else {
+                    format!(
+                        "MD {}, α = {alpha}, φ = {}",
+                        if mode == Mode::Hcs { "HCS" } else { "white noise" },
+                        st.dilute_phi
+                    )
+                },
+                points: sel
+                    .iter()
+                    .map(|p| (p.x, p.gamma_mean / norm, p.gamma_std / norm))
+                    .collect(),
+                shape: if mode == Mode::Hcs {
+                    Shape::Circle
+                } else {
+                    Shape::Triangle
+                },
+                filled: mode == Mode::Hcs,
+                color: alpha_color(alpha),
+            });
+        }
+        states.push((mode, pts));
+    }
+    pw.flush()?;
     plot::write(&f, &out.join(fig.id))?;
-    Ok(curves)
+    Ok((curves, states))
+}
+
+fn phi_share(sp: &MixtureSpec) -> f64 {
+    match &sp.amounts {
+        crate::mixture::Amounts::PhiShares(w) => w[0] / w[1],
+        crate::mixture::Amounts::Counts(_) => f64::NAN,
+    }
 }
 
 /// Everything a reproduction produced, for the report.
@@ -659,7 +804,7 @@ pub fn theory_figure(fig: &TheoryFigure, st: &Settings, out: &Path) -> anyhow::R
 pub struct Results {
     pub fig1: Option<Fig1>,
     pub curves: Vec<(&'static str, Vec<MdPoint>)>,
-    pub theory: Vec<(&'static str, Vec<Curve>)>,
+    pub theory: Vec<(&'static str, Vec<Curve>, Vec<StatePoints>)>,
     pub seconds: BTreeMap<&'static str, f64>,
 }
 
@@ -675,7 +820,8 @@ pub fn reproduce(which: &[String], st: &Settings, out: &Path) -> anyhow::Result<
         } else if let Some(fig) = curve_figures().into_iter().find(|f| f.id == id) {
             res.curves.push((id, curve_figure(&fig, st, out)?));
         } else if let Some(fig) = theory_figures().into_iter().find(|f| f.id == id) {
-            res.theory.push((id, theory_figure(&fig, st, out)?));
+            let (curves, md) = theory_figure(&fig, st, out)?;
+            res.theory.push((id, curves, md));
         }
         res.seconds.insert(id, t.elapsed().as_secs_f64());
     }

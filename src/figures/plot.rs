@@ -174,23 +174,54 @@ where
                     .map(|&(x, y, e)| ErrorBar::new_vertical(x, y - e, y, y + e, ShapeStyle::from(&color), 8)),
             )
             .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        let shape = m.shape;
-        let anno = chart
-            .draw_series(pts.iter().map(move |&(x, y, _)| -> DynElement<DB, (f64, f64)> {
-                match shape {
-                    Shape::Circle => Circle::new((x, y), 6, style).into_dyn(),
-                    Shape::Triangle => TriangleMarker::new((x, y), 8, style).into_dyn(),
-                    Shape::Square => Rectangle::new([(x, y), (x, y)], style).into_dyn(),
-                }
-            }))
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        anno.label(m.label.as_str())
-            .legend(move |(x, y)| -> DynElement<DB, (i32, i32)> {
-                match shape {
-                    Shape::Circle => Circle::new((x + 12, y), 6, style).into_dyn(),
-                    _ => TriangleMarker::new((x + 12, y), 8, style).into_dyn(),
-                }
-            });
+        // Circles and squares from plotters; triangles as polygons (filled) or closed outlines
+        // (open), since plotters' triangle marker is always filled.
+        let tri = [(0, -9), (8, 5), (-8, 5), (0, -9)];
+        let label = m.label.as_str();
+        let err = |e| anyhow::anyhow!("{e:?}");
+        match (m.shape, m.filled) {
+            (Shape::Circle, _) => {
+                chart
+                    .draw_series(pts.iter().map(|&(x, y, _)| Circle::new((x, y), 6, style)))
+                    .map_err(err)?
+                    .label(label)
+                    .legend(move |(x, y)| Circle::new((x + 12, y), 6, style));
+            }
+            (Shape::Square, _) => {
+                chart
+                    .draw_series(
+                        pts.iter()
+                            .map(|&(x, y, _)| EmptyElement::at((x, y)) + Rectangle::new([(-5, -5), (5, 5)], style)),
+                    )
+                    .map_err(err)?
+                    .label(label)
+                    .legend(move |(x, y)| Rectangle::new([(x + 7, y - 5), (x + 17, y + 5)], style));
+            }
+            (Shape::Triangle, true) => {
+                chart
+                    .draw_series(
+                        pts.iter()
+                            .map(|&(x, y, _)| EmptyElement::at((x, y)) + Polygon::new(tri.to_vec(), style)),
+                    )
+                    .map_err(err)?
+                    .label(label)
+                    .legend(move |(x, y)| {
+                        Polygon::new(tri.iter().map(|&(a, b)| (x + 12 + a, y + b)).collect::<Vec<_>>(), style)
+                    });
+            }
+            (Shape::Triangle, false) => {
+                chart
+                    .draw_series(
+                        pts.iter()
+                            .map(|&(x, y, _)| EmptyElement::at((x, y)) + PathElement::new(tri.to_vec(), style)),
+                    )
+                    .map_err(err)?
+                    .label(label)
+                    .legend(move |(x, y)| {
+                        PathElement::new(tri.iter().map(|&(a, b)| (x + 12 + a, y + b)).collect::<Vec<_>>(), style)
+                    });
+            }
+        }
     }
     chart
         .configure_series_labels()

@@ -95,41 +95,107 @@ pub fn write(res: &Results, st: &Settings, out: &Path) -> anyhow::Result<PathBuf
         writeln!(o, "\nPaper: {}\n", fig.paper)?;
     }
     for fig in theory_figures() {
-        let Some((_, curves)) = res.theory.iter().find(|(id, _)| *id == fig.id) else {
+        let Some((_, curves, md)) = res.theory.iter().find(|(id, _, _)| *id == fig.id) else {
             continue;
         };
         writeln!(o, "## {}\n\n![{}]({}.png)\n", fig.title, fig.id, fig.id)?;
         writeln!(
             o,
-            "| α | HCS at {} = {} | white noise at {} = {} |",
-            fig.x_label, fig.range.1, fig.x_label, fig.range.1
+            "Lines: Enskog theory at φ = 0 (HCS solid, white noise dashed). Symbols: MD, HCS (filled circles, the \
+             paper's protocol with a {}-collision window) and white noise (open triangles, steady state), {}.\n",
+            st.dilute_protocol.gamma_collisions,
+            if fig.relative {
+                format!("each normalised by its own value at φ = {}", fig.md_range.0)
+            } else {
+                format!("at φ = {} standing for the dilute limit", st.dilute_phi)
+            }
         )?;
-        writeln!(o, "|---|---|---|")?;
-        for &alpha in &THEORY_ALPHAS {
-            let end = |d: Driving| {
-                curves
+        writeln!(
+            o,
+            "| α | state | largest \\|MD − Sonine\\| / Sonine | at {} | mean deviation | runs stopped early |",
+            fig.x_label
+        )?;
+        writeln!(o, "|---|---|---|---|---|---|")?;
+        for (mode, pts) in md {
+            for &alpha in &THEORY_ALPHAS {
+                let sel: Vec<_> = pts.iter().filter(|p| p.alpha == alpha).collect();
+                if sel.is_empty() {
+                    continue;
+                }
+                let dev = |p: &&super::MdPoint| (p.gamma_mean - p.gamma_sonine) / p.gamma_sonine;
+                let worst = sel
                     .iter()
-                    .find(|(a, dd, _)| *a == alpha && *dd == d)
-                    .and_then(|c| c.2.last())
-                    .map_or(f64::NAN, |p| p.1)
+                    .max_by(|a, b| dev(a).abs().total_cmp(&dev(b).abs()))
+                    .expect("non-empty");
+                let stopped: usize = sel.iter().map(|p| p.stopped_early).sum();
+                let runs: usize = sel.iter().map(|p| p.replicas).sum();
+                let name = if *mode == crate::protocol::driven::Mode::Hcs {
+                    "HCS"
+                } else {
+                    "white noise"
+                };
+                writeln!(
+                    o,
+                    "| {alpha} | {name} | {} | {:.3} | {} | {stopped}/{runs} |",
+                    pct(dev(worst).abs()),
+                    worst.x,
+                    pct(mean(&sel.iter().map(dev).collect::<Vec<_>>()))
+                )?;
+            }
+        }
+        // How the driven state differs from the HCS, in MD and in theory, at the end of the range.
+        writeln!(
+            o,
+            "\n| α | {} | HCS: MD / theory | white noise: MD / theory |",
+            fig.x_label
+        )?;
+        writeln!(o, "|---|---|---|---|")?;
+        for &alpha in &THEORY_ALPHAS {
+            let last = |m: crate::protocol::driven::Mode| {
+                md.iter().find(|(mm, _)| *mm == m).and_then(|(_, p)| {
+                    let sel: Vec<_> = p.iter().filter(|q| q.alpha == alpha).collect();
+                    let first = sel.first()?.gamma_mean;
+                    sel.last().map(|q| {
+                        (
+                            q.x,
+                            if fig.relative {
+                                q.gamma_mean / first
+                            } else {
+                                q.gamma_mean
+                            },
+                        )
+                    })
+                })
             };
-            writeln!(
-                o,
-                "| {alpha} | {:.4} | {:.4} |",
-                end(Driving::Hcs),
-                end(Driving::Stochastic)
-            )?;
+            let th = |d: Driving, x: f64| {
+                curves.iter().find(|(a, dd, _)| *a == alpha && *dd == d).and_then(|c| {
+                    c.2.iter()
+                        .min_by(|a, b| (a.0 - x).abs().total_cmp(&(b.0 - x).abs()))
+                        .map(|p| p.1)
+                })
+            };
+            if let (Some((x, h)), Some((_, w))) = (
+                last(crate::protocol::driven::Mode::Hcs),
+                last(crate::protocol::driven::Mode::Stochastic),
+            ) {
+                writeln!(
+                    o,
+                    "| {alpha} | {x:.3} | {h:.4} / {:.4} | {w:.4} / {:.4} |",
+                    th(Driving::Hcs, x).unwrap_or(f64::NAN),
+                    th(Driving::Stochastic, x).unwrap_or(f64::NAN)
+                )?;
+            }
         }
         writeln!(o, "\nPaper: {}\n", fig.paper)?;
         if fig.id == "fig7" {
             writeln!(
                 o,
-                "Here the relative change at φ = 0.5 is close for the two states (the table); the paper's remark \
-                 cannot be checked more closely without its curves, which are not in the source we have.\n"
+                "Here, in theory, the relative change with density is close for the two states (the table); MD, which \
+                 includes the velocity correlations Enskog theory leaves out, is the test of the remark.\n"
             )?;
         }
     }
-    writeln!(o, "## Files\n\nFor every figure: `figN.csv` (the points: parameters, MD mean and standard deviation over replicas, replicas, runs the Haff check stopped early, Sonine and Maxwellian γ), `figN_theory.csv` (the theory curves of Figs. 2–4), `figN.svg`, `figN.png`; `data/figN_md.csv` holds every MD replica (the resumable sweep).")?;
+    writeln!(o, "## Files\n\nFor every figure: `figN.csv` (the points: parameters, MD mean and standard deviation over replicas, replicas, runs the Haff check stopped early, Sonine and Maxwellian γ), `figN_theory.csv` (the theory curves), `figN.svg`, `figN.png`; `data/` holds every MD replica (the resumable sweeps).")?;
     let path = out.join("REPORT.md");
     let tmp = out.join(".REPORT.md.tmp");
     std::fs::write(&tmp, o)?;

@@ -23,6 +23,7 @@
 use crate::cli::{MixtureArgs, SimulateArgs};
 use crate::config::{self, FileConfig, MixtureToml};
 use crate::error::InputError;
+use crate::protocol::driven::{self, Mode};
 use crate::protocol::hcs::{self, RunResult};
 use crate::theory::{self, Approx, Driving};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -73,6 +74,8 @@ pub struct SweepFile {
     pub mixture: Option<MixtureToml>,
     pub protocol: Option<config::ProtocolToml>,
     pub engine: Option<config::EngineToml>,
+    /// simulate only: the driven state (`mode = "stochastic"`, …), as in simulate's config.
+    pub drive: Option<config::DriveToml>,
     pub grid: BTreeMap<String, GridValues>,
 }
 
@@ -197,7 +200,7 @@ impl Sweep {
                 mixture: file.mixture,
                 protocol: file.protocol,
                 engine: file.engine,
-                drive: None,
+                drive: file.drive,
             },
             seed: file.seed.unwrap_or(config::DEFAULT_SEED),
             replicas,
@@ -318,7 +321,35 @@ impl Sweep {
             SweepKind::Simulate => {
                 let cfg = config::resolve_simulate_from(&self.base, &self.simulate_args(&t.params))?;
                 let seed = self.task_seed(t);
-                let r: RunResult = hcs::run(&cfg.mixture, &cfg.protocol, cfg.velocities, cfg.engine, seed, None)?;
+                if matches!(cfg.mode, Mode::Stochastic | Mode::Wall) {
+                    let r = driven::run(
+                        &cfg.mixture,
+                        cfg.mode,
+                        &cfg.drive,
+                        &cfg.protocol,
+                        cfg.velocities,
+                        cfg.engine,
+                        seed,
+                    )?;
+                    // A steady state: no Haff fit, never stopped early, no compressibility kept.
+                    row.extend([
+                        seed.to_string(),
+                        r.gamma_mean.to_string(),
+                        r.gamma_sem.to_string(),
+                        r.samples.to_string(),
+                        String::new(),
+                        false.to_string(),
+                        String::new(),
+                        r.collisions.to_string(),
+                        String::new(),
+                    ]);
+                    return Ok(row);
+                }
+                let r: RunResult = if cfg.mode == Mode::Gaussian {
+                    driven::run_gaussian(&cfg.mixture, &cfg.protocol, cfg.velocities, cfg.engine, seed)?
+                } else {
+                    hcs::run(&cfg.mixture, &cfg.protocol, cfg.velocities, cfg.engine, seed, None)?
+                };
                 row.extend([
                     seed.to_string(),
                     r.gamma_mean.to_string(),
