@@ -29,6 +29,8 @@ pub enum Command {
     Reproduce(ReproduceArgs),
     /// Run a parameter sweep from a TOML file: parallel, resumable, shardable.
     Sweep(SweepArgs),
+    /// DSMC of the homogeneous Enskog equation: the exact Enskog γ and c_i.
+    Dsmc(DsmcArgs),
     /// Engine throughput: collisions per second of one thread.
     Bench(BenchArgs),
 }
@@ -196,4 +198,32 @@ pub struct ReproduceArgs {
     /// Fewer points, replicas and samples (what the tests use).
     #[arg(long)]
     pub quick: bool,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct DsmcArgs {
+    /// The mixture; -n/--particles is the number of DSMC particles [default: 100000].
+    #[command(flatten)]
+    pub mixture: MixtureArgs,
+    /// The state.
+    #[arg(long, value_enum, default_value = "hcs")]
+    pub driving: Mode,
+    /// Random seed [default: 2002]
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Time step in mean free times [default: 0.05]
+    #[arg(long, allow_negative_numbers = true)]
+    pub dt: Option<f64>,
+    /// Collisions per particle measured [default: 100]
+    #[arg(long, allow_negative_numbers = true)]
+    pub collisions: Option<f64>,
+    /// Collisions per particle discarded first [default: 20]
+    #[arg(long, allow_negative_numbers = true)]
+    pub warmup: Option<f64>,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+    /// Write the velocity histograms (CSV) and summary.json into this folder.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
 }

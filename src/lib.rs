@@ -6,6 +6,7 @@
 pub mod cli;
 pub mod commands;
 pub mod config;
+pub mod dsmc;
 pub mod edmd;
 pub mod error;
 pub mod figures;

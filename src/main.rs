@@ -14,6 +14,7 @@ fn main() -> ExitCode {
         Command::Theory(a) => commands::theory::execute(a),
         Command::Reproduce(a) => commands::reproduce::execute(a),
         Command::Sweep(a) => commands::sweep::execute(a),
+        Command::Dsmc(a) => commands::dsmc::execute(a),
         Command::Bench(a) => commands::bench::execute(a),
     };
     match result {

@@ -229,3 +229,83 @@ fn theory_rejects_bad_input() {
         assert_eq!(err.trim().lines().count(), 1);
     }
 }
+
+#[test]
+fn dsmc_prints_json_and_writes_histograms() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("d");
+    let o = granmix(&[
+        "dsmc",
+        "--mass-ratio",
+        "4",
+        "-n",
+        "3000",
+        "--collisions",
+        "10",
+        "--json",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for key in ["gamma", "gamma_sem", "c", "c_sem", "zeta_star"] {
+        assert!(v.get(key).is_some(), "missing {key}");
+    }
+    assert_eq!(v["c"].as_array().unwrap().len(), 2);
+    let h = std::fs::read_to_string(out.join("speed_distribution_1.csv")).unwrap();
+    assert_eq!(h.lines().next().unwrap(), "c,measured,sonine,maxwell");
+    let o = granmix(&["dsmc", "--dt", "0"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("dt = 0"));
+}
+
+#[test]
+fn driven_simulate_keeps_the_summary_keys_and_writes_profiles() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("w");
+    let o = granmix(&[
+        "simulate",
+        "--driving",
+        "wall",
+        "-n",
+        "300",
+        "--replicas",
+        "1",
+        "--gamma-collisions",
+        "5",
+        "--gamma-samples",
+        "200",
+        "--json",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for key in [
+        "gamma_mean",
+        "gamma_std",
+        "replicas",
+        "collisions",
+        "wall_seconds",
+        "runs",
+    ] {
+        assert!(v.get(key).is_some(), "missing {key}");
+    }
+    for key in [
+        "seed",
+        "gamma_mean",
+        "gamma_sem",
+        "samples",
+        "haff_slope",
+        "stopped_early",
+        "energy_input",
+        "bulk_gamma",
+    ] {
+        assert!(v["runs"][0].get(key).is_some(), "missing runs[].{key}");
+    }
+    let p = std::fs::read_to_string(out.join("profile_1.csv")).unwrap();
+    assert_eq!(p.lines().next().unwrap(), "z,n_1,n_2,T_1,T_2");
+    assert_eq!(p.lines().count(), 21);
+    let o = granmix(&["simulate", "--driving", "stochastic", "--alpha", "1"]);
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+}

@@ -2,6 +2,7 @@
 //! returns what to print.
 
 pub mod bench;
+pub mod dsmc;
 pub mod reproduce;
 pub mod simulate;
 pub mod sweep;

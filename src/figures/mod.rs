@@ -11,6 +11,7 @@ pub mod plot;
 pub mod report;
 
 use crate::config::{DriveToml, MixtureToml, ProtocolToml};
+use crate::dsmc::{self, DsmcParams};
 use crate::edmd::init::VelocityInit;
 use crate::edmd::EngineOptions;
 use crate::mixture::{Mixture, MixtureSpec};
@@ -33,6 +34,8 @@ pub struct Settings {
     pub dilute_protocol: HcsProtocol,
     /// φ of the MD points standing for the dilute limit of Figs. 5 and 6.
     pub dilute_phi: f64,
+    /// DSMC runs at every MD point.
+    pub dsmc: DsmcParams,
     pub particles: usize,
     pub replicas: usize,
     pub md_points: usize,
@@ -52,6 +55,13 @@ impl Settings {
                 ..HcsProtocol::default()
             },
             dilute_phi: 0.01,
+            dsmc: DsmcParams {
+                particles: 20_000,
+                collisions: 60.0,
+                warmup: 10.0,
+                samples: 400,
+                ..DsmcParams::default()
+            },
             particles: 1000,
             replicas: 3,
             md_points: 8,
@@ -72,6 +82,13 @@ impl Settings {
             protocol: short.clone(),
             dilute_protocol: short,
             dilute_phi: 0.01,
+            dsmc: DsmcParams {
+                particles: 4000,
+                collisions: 20.0,
+                warmup: 5.0,
+                samples: 200,
+                ..DsmcParams::default()
+            },
             particles: 1000,
             replicas: 2,
             md_points: 4,
@@ -182,6 +199,10 @@ pub struct MdPoint {
     pub stopped_early: usize,
     pub gamma_sonine: f64,
     pub gamma_maxwell: f64,
+    /// DSMC of the Enskog equation at the same point: the Enskog γ without the Sonine
+    /// approximation.
+    pub gamma_dsmc: f64,
+    pub gamma_dsmc_sem: f64,
 }
 
 /// The MD points of one figure and one state: a sweep over x × α (× φ).
@@ -274,11 +295,19 @@ fn md_points(md: &MdSpec, st: &Settings, out: &Path) -> anyhow::Result<Vec<MdPoi
     } else {
         Driving::Hcs
     };
+    let groups: Vec<_> = groups.into_values().collect();
     groups
-        .into_values()
+        .into_par_iter()
         .map(|(x, alpha, phi, g, stopped)| {
             let sp = spec(md.fixed, md.x, x, phi, alpha);
+            let dsmc_params = DsmcParams {
+                seed: hcs::replica_seed(st.seed, (x * 1e6) as usize),
+                ..st.dsmc.clone()
+            };
+            let d = dsmc::run(&theory::kinetic_from_spec(&sp)?, md.mode, &dsmc_params)?;
             Ok(MdPoint {
+                gamma_dsmc: d.gamma,
+                gamma_dsmc_sem: d.gamma_sem,
                 x,
                 alpha,
                 phi,
@@ -344,6 +373,8 @@ pub fn curve_figure(fig: &CurveFigure, st: &Settings, out: &Path) -> anyhow::Res
         "stopped_early",
         "gamma_sonine",
         "gamma_maxwell",
+        "gamma_dsmc",
+        "gamma_dsmc_sem",
     ])?;
     for p in &points {
         let (m, s, r) = params_of(fig, p.x);
@@ -352,7 +383,11 @@ pub fn curve_figure(fig: &CurveFigure, st: &Settings, out: &Path) -> anyhow::Res
                 .iter()
                 .map(|v| v.to_string())
                 .chain([p.replicas.to_string(), p.stopped_early.to_string()])
-                .chain([p.gamma_sonine.to_string(), p.gamma_maxwell.to_string()]),
+                .chain(
+                    [p.gamma_sonine, p.gamma_maxwell, p.gamma_dsmc, p.gamma_dsmc_sem]
+                        .iter()
+                        .map(|v| v.to_string()),
+                ),
         )?;
     }
     w.flush()?;
@@ -436,6 +471,22 @@ pub fn curve_figure(fig: &CurveFigure, st: &Settings, out: &Path) -> anyhow::Res
                 points: pts,
                 shape: if alpha > 0.9 { Shape::Circle } else { Shape::Triangle },
                 filled: phi != PHIS[0],
+                color: alpha_color(alpha),
+            });
+        }
+    }
+    // DSMC (the exact Enskog γ) beside its Sonine estimate; equal for both φ in Fig. 2.
+    for &alpha in &ALPHAS {
+        for &phi in &PHIS {
+            f.markers.push(Markers {
+                label: format!("DSMC (Enskog), α = {alpha}, φ = {phi}"),
+                points: points
+                    .iter()
+                    .filter(|p| p.alpha == alpha && p.phi == phi)
+                    .map(|p| (p.x, p.gamma_dsmc, p.gamma_dsmc_sem))
+                    .collect(),
+                shape: Shape::Square,
+                filled: false,
                 color: alpha_color(alpha),
             });
         }
@@ -717,6 +768,8 @@ pub fn theory_figure(fig: &TheoryFigure, st: &Settings, out: &Path) -> anyhow::R
         "gamma_maxwell",
         "y_md",
         "y_md_err",
+        "gamma_dsmc",
+        "gamma_dsmc_sem",
     ])?;
     for mode in [Mode::Hcs, Mode::Stochastic] {
         let md = MdSpec {
@@ -753,9 +806,16 @@ pub fn theory_figure(fig: &TheoryFigure, st: &Settings, out: &Path) -> anyhow::R
                         .chain([p.gamma_mean, p.gamma_std].iter().map(|v| v.to_string()))
                         .chain([p.replicas.to_string(), p.stopped_early.to_string()])
                         .chain(
-                            [p.gamma_sonine, p.gamma_maxwell, p.gamma_mean / norm, p.gamma_std / norm]
-                                .iter()
-                                .map(|v| v.to_string()),
+                            [
+                                p.gamma_sonine,
+                                p.gamma_maxwell,
+                                p.gamma_mean / norm,
+                                p.gamma_std / norm,
+                                p.gamma_dsmc,
+                                p.gamma_dsmc_sem,
+                            ]
+                            .iter()
+                            .map(|v| v.to_string()),
                         ),
                 )?;
             }
@@ -782,6 +842,24 @@ pub fn theory_figure(fig: &TheoryFigure, st: &Settings, out: &Path) -> anyhow::R
                     Shape::Triangle
                 },
                 filled: mode == Mode::Hcs,
+                color: alpha_color(alpha),
+            });
+            let dnorm = if fig.relative {
+                sel.first().map_or(1.0, |p| p.gamma_dsmc)
+            } else {
+                1.0
+            };
+            f.markers.push(Markers {
+                label: format!(
+                    "DSMC {}, α = {alpha}",
+                    if mode == Mode::Hcs { "HCS" } else { "white noise" }
+                ),
+                points: sel
+                    .iter()
+                    .map(|p| (p.x, p.gamma_dsmc / dnorm, p.gamma_dsmc_sem / dnorm))
+                    .collect(),
+                shape: Shape::Square,
+                filled: false,
                 color: alpha_color(alpha),
             });
         }

@@ -92,6 +92,7 @@ pub fn write(res: &Results, st: &Settings, out: &Path) -> anyhow::Result<PathBuf
                 )?;
             }
         }
+        writeln!(o, "\n{}", dsmc_line(pts))?;
         writeln!(o, "\nPaper: {}\n", fig.paper)?;
     }
     for fig in theory_figures() {
@@ -186,6 +187,8 @@ pub fn write(res: &Results, st: &Settings, out: &Path) -> anyhow::Result<PathBuf
                 )?;
             }
         }
+        let all: Vec<super::MdPoint> = md.iter().flat_map(|(_, p)| p.iter().cloned()).collect();
+        writeln!(o, "\n{}", dsmc_line(&all))?;
         writeln!(o, "\nPaper: {}\n", fig.paper)?;
         if fig.id == "fig7" {
             writeln!(
@@ -201,4 +204,34 @@ pub fn write(res: &Results, st: &Settings, out: &Path) -> anyhow::Result<PathBuf
     std::fs::write(&tmp, o)?;
     std::fs::rename(&tmp, &path)?;
     Ok(path)
+}
+
+/// The size of the Sonine error (DSMC − Sonine) beside the error of the Enskog equation
+/// (MD − DSMC), over a figure's points.
+fn dsmc_line(pts: &[super::MdPoint]) -> String {
+    let rel = |a: f64, b: f64| ((a - b) / b).abs();
+    let sonine = pts
+        .iter()
+        .map(|p| rel(p.gamma_dsmc, p.gamma_sonine))
+        .fold(0.0, f64::max);
+    let sonine_mean = mean(
+        &pts.iter()
+            .map(|p| rel(p.gamma_dsmc, p.gamma_sonine))
+            .collect::<Vec<_>>(),
+    );
+    let enskog = pts.iter().map(|p| rel(p.gamma_mean, p.gamma_dsmc)).fold(0.0, f64::max);
+    let noise = pts.iter().map(|p| p.gamma_dsmc_sem / p.gamma_dsmc).fold(0.0, f64::max);
+    format!(
+        "DSMC of the Enskog equation at the same points (relative standard error up to {}): the first Sonine \
+         approximation is off by at most {} (mean {}); MD differs from the exact Enskog γ by up to {}. {}",
+        pct(noise),
+        pct(sonine),
+        pct(sonine_mean),
+        pct(enskog),
+        if sonine < enskog {
+            "The error of the Enskog equation itself is the larger part of the MD–theory difference."
+        } else {
+            "Here the Sonine error is as large as the difference between MD and Enskog."
+        }
+    )
 }

@@ -17,15 +17,16 @@ pub fn std_dev(x: &[f64]) -> f64 {
 /// Standard error of the mean of a correlated series by block averaging
 /// (Flyvbjerg and Petersen, J. Chem. Phys. 91, 461 (1989)): the naive standard error of the
 /// block means is computed as blocks of 1, 2, 4, … samples are formed, and the largest value
-/// over the levels that keep at least 32 blocks is returned (a plateau estimate that errs on
-/// the large side when the plateau is not yet reached).
+/// over the levels that keep at least 16 blocks is returned. If the series is shorter than
+/// ~16 correlation times the plateau is not reached and the estimate is too small: runs must be
+/// long compared with the correlation time of what they measure.
 pub fn block_sem(x: &[f64]) -> f64 {
     if x.len() < 2 {
         return f64::NAN;
     }
     let mut data = x.to_vec();
     let mut best = naive_sem(&data);
-    while data.len() >= 64 {
+    while data.len() >= 32 {
         data = data.chunks_exact(2).map(|c| 0.5 * (c[0] + c[1])).collect();
         best = best.max(naive_sem(&data));
     }

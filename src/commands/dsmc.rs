@@ -1,0 +1,73 @@
+//! `granmix dsmc`: DSMC of the homogeneous Enskog equation.
+
+use crate::cli::DsmcArgs;
+use crate::config::{self, FileConfig};
+use crate::dsmc::{self, DsmcParams};
+use crate::output::OutputDir;
+use crate::theory;
+use anyhow::Context;
+
+pub fn execute(args: &DsmcArgs) -> anyhow::Result<String> {
+    let file = match &args.mixture.config {
+        Some(p) => config::read_file(p)?,
+        None => FileConfig::default(),
+    };
+    let mut mix_args = args.mixture.clone();
+    let particles = mix_args.particles.take().unwrap_or(100_000);
+    let spec = config::resolve_spec(&file, &mix_args)?;
+    let k = theory::kinetic_from_spec(&spec)?;
+    let d = DsmcParams::default();
+    let params = DsmcParams {
+        particles,
+        dt: args.dt.unwrap_or(d.dt),
+        warmup: args.warmup.unwrap_or(d.warmup),
+        collisions: args.collisions.unwrap_or(d.collisions),
+        seed: args.seed.or(file.seed).unwrap_or(config::DEFAULT_SEED),
+        ..d
+    };
+    let t = std::time::Instant::now();
+    let r = dsmc::run(&k, args.driving, &params)?;
+    let wall = t.elapsed().as_secs_f64();
+    let mut v = serde_json::to_value(&r)?;
+    v["wall_seconds"] = serde_json::json!(wall);
+    v["driving"] = serde_json::to_value(args.driving)?;
+    v["params"] = serde_json::to_value(&params)?;
+    if let Some(dir) = &args.out {
+        let out = OutputDir::create(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        for (i, h) in r.histograms.iter().enumerate() {
+            let mut w = csv::Writer::from_path(out.path(&format!("speed_distribution_{}.csv", i + 1)))?;
+            w.write_record(["c", "measured", "sonine", "maxwell"])?;
+            for (c, m, s, mx) in h {
+                w.write_record([c.to_string(), m.to_string(), s.to_string(), mx.to_string()])?;
+            }
+            w.flush()?;
+        }
+        std::fs::write(out.path("summary.json"), serde_json::to_string_pretty(&v)? + "\n")?;
+        out.commit()?;
+    }
+    if args.json {
+        return Ok(serde_json::to_string_pretty(&v)? + "\n");
+    }
+    let mut o = format!(
+        "granmix dsmc ({:?}): {} particles, {} collisions in {:.2} s\n",
+        args.driving,
+        r.particles.iter().sum::<usize>(),
+        r.collisions,
+        wall
+    );
+    o += &format!(
+        "gamma = {:.5} ± {:.5}   (first Sonine approximation {:.5})\n",
+        r.gamma, r.gamma_sem, r.gamma_sonine
+    );
+    for i in 0..r.c.len() {
+        o += &format!(
+            "c_{} = {:.5} ± {:.5}   (Sonine {:.5})\n",
+            i + 1,
+            r.c[i],
+            r.c_sem[i],
+            r.c_sonine[i]
+        );
+    }
+    o += &format!("zeta* = {:.5} ± {:.5}\n", r.zeta_star, r.zeta_star_sem);
+    Ok(o)
+}
