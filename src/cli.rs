@@ -144,9 +144,9 @@ pub struct BenchArgs {
     /// Collisions per particle timed in each state.
     #[arg(long, default_value_t = 100.0)]
     pub collisions: f64,
-    /// Particles per state (default: the states' own sizes).
-    #[arg(short = 'n', long)]
-    pub particles: Option<usize>,
+    /// System sizes N, comma separated [default: 1000], e.g. --sizes 1000,32000,1000000
+    #[arg(long, value_delimiter = ',')]
+    pub sizes: Vec<usize>,
     /// Print {"results": [...]} as JSON.
     #[arg(long)]
     pub json: bool,

@@ -1,5 +1,6 @@
 //! `granmix bench`: single-thread throughput of the engine in a few reference states.
-//! Set-up (insertion, melting, 5 collisions per particle of equilibration) is excluded.
+//! Set-up (insertion, melting, 5 collisions per particle of equilibration) is excluded; the
+//! Fig. 1 case cools, so its velocities are rescaled by the engine as in a real run.
 
 use crate::cli::BenchArgs;
 use crate::edmd::init::VelocityInit;
@@ -22,27 +23,35 @@ pub struct BenchResult {
     pub bytes_per_particle: f64,
 }
 
-fn cases(n: Option<usize>) -> Vec<(String, MixtureSpec)> {
-    let n = n.unwrap_or(1000);
-    let mono = |phi: f64| MixtureSpec::binary(1.0, 1.0, 1.0, phi, n, 1.0, 1.0, 1.0);
-    vec![
-        (format!("mono-elastic phi=0.1 N={n}"), mono(0.1)),
-        (format!("mono-elastic phi=0.2 N={n}"), mono(0.2)),
-        (format!("mono-elastic phi=0.45 N={n}"), mono(0.45)),
-        (
-            format!("binary size-ratio=4 phi=0.2 N={n}"),
+/// The states of the benchmark (issue 6): monodisperse elastic spheres at φ = 0.1, 0.2, 0.45
+/// for each size, the σ1/σ2 = 4 mixture at φ = 0.2 with φ1 = φ2, and the Fig. 1 case.
+fn cases(sizes: &[usize]) -> Vec<(String, MixtureSpec)> {
+    let mut v = Vec::new();
+    for &n in sizes {
+        let mono = |phi: f64| MixtureSpec::binary(1.0, 1.0, 1.0, phi, n, 1.0, 1.0, 1.0);
+        for phi in [0.1, 0.2, 0.45] {
+            v.push((format!("mono-elastic phi={phi}"), mono(phi)));
+        }
+        v.push((
+            "binary size-ratio=4 phi=0.2".to_string(),
             MixtureSpec::binary(1.0, 4.0, 1.0, 0.2, n, 1.0, 1.0, 1.0),
-        ),
-        (
-            format!("fig1 m1/m2=8 alpha=0.8 phi=0.1 N={n}"),
+        ));
+        v.push((
+            "fig1 m1/m2=8 alpha=0.8 phi=0.1".to_string(),
             MixtureSpec::binary(8.0, 1.0, 1.0, 0.1, n, 0.8, 0.8, 0.8),
-        ),
-    ]
+        ));
+    }
+    v
 }
 
 pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
     let mut out = Vec::new();
-    for (name, spec) in cases(args.particles) {
+    let sizes: Vec<usize> = if args.sizes.is_empty() {
+        vec![1000]
+    } else {
+        args.sizes.clone()
+    };
+    for (name, spec) in cases(&sizes) {
         let mix = Mixture::new(&spec)?;
         let mut w = initial_world(&mix, VelocityInit::Maxwell, EngineOptions::default(), 7)?;
         let n = w.len() as u64;
@@ -82,12 +91,12 @@ pub fn execute(args: &BenchArgs) -> anyhow::Result<String> {
         return Ok(serde_json::to_string_pretty(&serde_json::json!({ "results": results }))? + "\n");
     }
     let mut s = format!(
-        "{:<40} {:>9} {:>14} {:>12} {:>10}\n",
+        "{:<34} {:>9} {:>14} {:>12} {:>10}\n",
         "case", "N", "collisions/s", "events/coll", "bytes/part"
     );
     for r in &results {
         s += &format!(
-            "{:<40} {:>9} {:>14.3e} {:>12.2} {:>10.0}\n",
+            "{:<34} {:>9} {:>14.3e} {:>12.2} {:>10.0}\n",
             r.case, r.n, r.collisions_per_second, r.events_per_collision, r.bytes_per_particle
         );
     }

@@ -1,0 +1,14 @@
+//! `cargo bench`: the engine benchmark of `granmix bench` (single thread, collisions per second,
+//! events per collision, bytes per particle) at N = 1000 and 32 000.
+
+use granmix::cli::BenchArgs;
+use granmix::commands::bench;
+
+fn main() {
+    let args = BenchArgs {
+        collisions: 50.0,
+        sizes: vec![1000, 32_000],
+        json: false,
+    };
+    print!("{}", bench::execute(&args).expect("benchmark runs"));
+}
