@@ -132,19 +132,21 @@ pub const DEFAULT_SEED: u64 = 2002;
 
 /// Read and parse a TOML config file; errors are one line with the line number.
 pub fn read_file(path: &Path) -> Result<FileConfig, InputError> {
-    let text = std::fs::read_to_string(path).map_err(|e| InputError::Config {
+    read_toml(path)
+}
+
+/// Read and parse any TOML file into `T`; errors are one line, with the line number.
+pub fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, InputError> {
+    let err = |message: String| InputError::Config {
         path: path.display().to_string(),
-        message: e.to_string(),
-    })?;
-    toml::from_str::<FileConfig>(&text).map_err(|e| {
-        let line = e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1));
+        message,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
+    toml::from_str::<T>(&text).map_err(|e| {
         let msg = e.message().replace('\n', " ");
-        InputError::Config {
-            path: path.display().to_string(),
-            message: match line {
-                Some(l) => format!("line {l}: {msg}"),
-                None => msg,
-            },
+        match e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1)) {
+            Some(l) => err(format!("line {l}: {msg}")),
+            None => err(msg),
         }
     })
 }

@@ -106,9 +106,21 @@ pub struct DsmcResult {
     /// Theory (first Sonine approximation) for the same state, for comparison.
     pub gamma_sonine: f64,
     pub c_sonine: Vec<f64>,
-    /// Speed distributions per species: (c = v/√(2T_i/m_i), measured density, Sonine, Maxwell).
+    /// Speed distributions per species.
     #[serde(skip)]
-    pub histograms: Vec<Vec<(f64, f64, f64, f64)>>,
+    pub histograms: Vec<Vec<HistogramBin>>,
+}
+
+/// One bin of a species' speed distribution, c = v/√(2T_i/m_i) in [0, 4).
+#[derive(Clone, Debug)]
+pub struct HistogramBin {
+    pub c: f64,
+    /// Measured probability density of c, with its block-averaged standard error.
+    pub measured: f64,
+    pub measured_sem: f64,
+    /// The first Sonine form with the measured c_i, and the Maxwellian.
+    pub sonine: f64,
+    pub maxwell: f64,
 }
 
 struct Species {
@@ -229,8 +241,8 @@ pub fn run(k: &Kinetic, mode: Mode, p: &DsmcParams) -> Result<DsmcResult, InputE
     let mut t_now = 1.0;
     let bins = p.bins.max(1);
     let cmax = 4.0;
-    let mut hist = vec![vec![0.0f64; bins]; s];
-    let mut hist_samples = 0usize;
+    // Per sample and species, the speed histogram (for block-averaged errors per bin).
+    let mut hist: Vec<Vec<Vec<f64>>> = vec![Vec::new(); s];
     while collisions < meas_target {
         // Collisions of one step. The candidates of all pair types are processed in a random
         // interleaved order: a fixed order (11, then 12, then 22) would let one species' like
@@ -331,18 +343,18 @@ pub fn run(k: &Kinetic, mode: Mode, p: &DsmcParams) -> Result<DsmcResult, InputE
                     / counts[i] as f64;
                 let th = 2.0 * ts[i] / sp[i].mass;
                 cs[i].push(2.0 * (v4 / (3.75 * th * th) - 1.0));
-                if bins > 0 {
-                    for v in &sp[i].v {
-                        let w = [v[0] - u[0], v[1] - u[1], v[2] - u[2]];
-                        let c = ((w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) / th).sqrt();
-                        let b = (c / cmax * bins as f64) as usize;
-                        if b < bins {
-                            hist[i][b] += 1.0;
-                        }
+                let mut h = vec![0.0; bins];
+                let width = cmax / bins as f64;
+                for v in &sp[i].v {
+                    let w = [v[0] - u[0], v[1] - u[1], v[2] - u[2]];
+                    let c = ((w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) / th).sqrt();
+                    let b = (c / cmax * bins as f64) as usize;
+                    if b < bins {
+                        h[b] += 1.0 / (counts[i] as f64 * width);
                     }
                 }
+                hist[i].push(h);
             }
-            hist_samples += 1;
             gammas.push(if s >= 2 { ts[0] / ts[1] } else { 1.0 });
             zetas.push(zeta_dt / time_since);
             if noise.is_some() {
@@ -364,10 +376,16 @@ pub fn run(k: &Kinetic, mode: Mode, p: &DsmcParams) -> Result<DsmcResult, InputE
                 .map(|b| {
                     let w = cmax / bins as f64;
                     let c = (b as f64 + 0.5) * w;
-                    let measured = hist[i][b] / (hist_samples as f64 * counts[i] as f64 * w);
+                    let series: Vec<f64> = hist[i].iter().map(|h| h[b]).collect();
                     let maxwell = 4.0 / PI.sqrt() * c * c * (-c * c).exp();
                     let sonine = maxwell * (1.0 + 0.25 * c_i * (c.powi(4) - 5.0 * c * c + 3.75));
-                    (c, measured, sonine, maxwell)
+                    HistogramBin {
+                        c,
+                        measured: mean(&series),
+                        measured_sem: block_sem(&series),
+                        sonine,
+                        maxwell,
+                    }
                 })
                 .collect()
         })

@@ -253,7 +253,7 @@ fn dsmc_prints_json_and_writes_histograms() {
     }
     assert_eq!(v["c"].as_array().unwrap().len(), 2);
     let h = std::fs::read_to_string(out.join("speed_distribution_1.csv")).unwrap();
-    assert_eq!(h.lines().next().unwrap(), "c,measured,sonine,maxwell");
+    assert_eq!(h.lines().next().unwrap(), "c,measured,measured_sem,sonine,maxwell");
     let o = granmix(&["dsmc", "--dt", "0"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("dt = 0"));

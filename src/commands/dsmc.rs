@@ -36,9 +36,9 @@ pub fn execute(args: &DsmcArgs) -> anyhow::Result<String> {
         let out = OutputDir::create(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         for (i, h) in r.histograms.iter().enumerate() {
             let mut w = csv::Writer::from_path(out.path(&format!("speed_distribution_{}.csv", i + 1)))?;
-            w.write_record(["c", "measured", "sonine", "maxwell"])?;
-            for (c, m, s, mx) in h {
-                w.write_record([c.to_string(), m.to_string(), s.to_string(), mx.to_string()])?;
+            w.write_record(["c", "measured", "measured_sem", "sonine", "maxwell"])?;
+            for b in h {
+                w.write_record([b.c, b.measured, b.measured_sem, b.sonine, b.maxwell].map(|v| v.to_string()))?;
             }
             w.flush()?;
         }

@@ -108,21 +108,7 @@ fn bad(param: &str, value: impl std::fmt::Display, allowed: &str) -> InputError 
 impl Sweep {
     /// Read and validate a sweep file.
     pub fn from_file(path: &Path) -> Result<Self, InputError> {
-        let text = fs::read_to_string(path).map_err(|e| InputError::Config {
-            path: path.display().to_string(),
-            message: e.to_string(),
-        })?;
-        let file: SweepFile = toml::from_str(&text).map_err(|e| {
-            let line = e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1));
-            let msg = e.message().replace('\n', " ");
-            InputError::Config {
-                path: path.display().to_string(),
-                message: match line {
-                    Some(l) => format!("line {l}: {msg}"),
-                    None => msg,
-                },
-            }
-        })?;
+        let file: SweepFile = config::read_toml(path)?;
         let output = file.output.clone().unwrap_or_else(|| path.with_extension("csv"));
         Self::from_parts(file, output)
     }
