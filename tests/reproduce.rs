@@ -104,6 +104,15 @@ fn an_interrupted_sweep_resumes_to_the_same_csv() {
     let o = granmix(&["sweep", b.to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&o.stdout).contains("12 already done, 0 run now"));
     assert_eq!(std::fs::read_to_string(dir.path().join("b.csv")).unwrap(), full);
+    // Resuming under a different definition (here another protocol) is refused, not mixed in.
+    std::fs::write(&b, SWEEP.replace("gamma_collisions = 4.0", "gamma_collisions = 5.0")).unwrap();
+    let o = granmix(&["sweep", b.to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("different sweep"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 #[test]

@@ -12,12 +12,12 @@
 //! factor for all particles. Its trajectory is therefore the free-cooling trajectory seen with
 //! the clock dt_G = dt √(T(t)/T0) and velocities scaled by √(T0/T(t)) (DHGD02 Sec. V: "identical
 //! to the HCS in scaled variables"). granmix integrates exactly that: the same collision sequence
-//! as the HCS run of the same seed, the thermostat's clock and T ≡ T0.
+//! as the HCS run of the same seed, T ≡ T0, and the thermostat's clock integrated over the
+//! samples (T changes by ~0.1 % between samples, so the clock is good to ~10⁻⁴).
 
 use super::hcs::{self, HcsProtocol, RunResult, Sample};
 use super::stats::{block_sem, mean};
 use crate::edmd::init::VelocityInit;
-use crate::edmd::observe::{CollisionStats, Observer};
 use crate::edmd::{Drive, EngineOptions, Outcome, World};
 use crate::error::InputError;
 use crate::mixture::Mixture;
@@ -217,13 +217,12 @@ struct Energy {
     lost: f64,
 }
 
-/// Step to `target` collisions, feeding the collision statistics and the energy balance.
-fn run_to(world: &mut World, target: u64, stats: &mut CollisionStats, energy: &mut Energy) -> bool {
+/// Step to `target` collisions, keeping the energy balance.
+fn run_to(world: &mut World, target: u64, energy: &mut Energy) -> bool {
     while world.collisions < target {
         match world.step() {
             Outcome::Collision(rec) => {
                 energy.lost += rec.energy_lost;
-                stats.on_collision(&rec, world);
             }
             Outcome::Driven(d) => energy.input += d.energy,
             Outcome::Internal => {}
@@ -282,7 +281,6 @@ pub fn run(
     let mut world = hcs::initial_world(mix, velocities, engine, seed)?;
     let t0 = world.temperature();
     let elastic = mix.is_elastic();
-    let mut stats = CollisionStats::start(&world);
     let mut energy = Energy::default();
     let mut series = Vec::new();
     // Warm-up: windows until T is stationary.
@@ -294,7 +292,7 @@ pub fn run(
         let start = world.collisions;
         let mut temps = Vec::with_capacity(per_window);
         for k in 1..=per_window as u64 {
-            if !run_to(&mut world, start + k * win / per_window as u64, &mut stats, &mut energy) {
+            if !run_to(&mut world, start + k * win / per_window as u64, &mut energy) {
                 return Err(InputError::InitialState(
                     "the system ran out of events during warm-up".into(),
                 ));
@@ -325,7 +323,6 @@ pub fn run(
     let c0 = world.collisions;
     let e0 = world.kinetic_energy();
     energy = Energy::default();
-    let mut window = CollisionStats::start(&world);
     let l = mix.box_length;
     let bins = params.bins;
     let mut hist_n = vec![vec![0.0; s]; bins];
@@ -336,7 +333,7 @@ pub fn run(
     for k in 1..=protocol.gamma_samples {
         let target =
             c0 + (k as f64 * protocol.gamma_collisions * n as f64 / protocol.gamma_samples as f64).ceil() as u64;
-        if !run_to(&mut world, target, &mut window, &mut energy) {
+        if !run_to(&mut world, target, &mut energy) {
             break;
         }
         series.push(sample(&world, n, t0, 2, world.time(), 1.0));

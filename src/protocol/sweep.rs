@@ -259,6 +259,14 @@ impl Sweep {
         }
     }
 
+    /// A text that changes whenever anything that affects the results changes.
+    pub fn definition(&self) -> String {
+        format!(
+            "kind = {:?}\nseed = {}\nreplicas = {}\ndriving = {:?}\napprox = {:?}\ngrid = {:?}\nbase = {:?}\n",
+            self.kind, self.seed, self.replicas, self.driving, self.approx, self.grid, self.base
+        )
+    }
+
     /// Seed of a task: a function of the base seed, the point and the replica only.
     pub fn task_seed(&self, t: &Task) -> u64 {
         hcs::replica_seed(hcs::replica_seed(self.seed, t.point), t.replica)
@@ -458,6 +466,18 @@ pub fn run(sweep: &Sweep, shard: Option<(usize, usize)>, progress: bool) -> anyh
         .filter(|(i, _)| shard.is_none_or(|(k, n)| i % n == k - 1))
         .map(|(_, t)| t)
         .collect();
+    // The sweep's definition beside its output: resuming under a different definition (other
+    // protocol, grid or seed with the same columns) would mix results, so it is refused.
+    let spec_path = output.with_extension("spec");
+    let spec = sweep.definition();
+    match fs::read_to_string(&spec_path) {
+        Ok(old) if old != spec && output.exists() => anyhow::bail!(
+            "{} holds results of a different sweep (see {}); move both away or choose another output",
+            output.display(),
+            spec_path.display()
+        ),
+        _ => fs::write(&spec_path, &spec)?,
+    }
     let done = read_rows(&output, &header)?;
     let todo: Vec<&Task> = mine
         .iter()
