@@ -42,7 +42,7 @@ use crate::edmd::init::VelocityInit;
 use crate::edmd::{EngineOptions, NeighbourMethod};
 use crate::error::InputError;
 use crate::mixture::{Amounts, Mixture, MixtureSpec};
-use crate::protocol::driven::{DriveParams, Mode};
+use crate::protocol::driven::{self, DriveParams, Mode};
 use crate::protocol::hcs::HcsProtocol;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -126,6 +126,47 @@ pub struct SimConfig {
     pub replicas: usize,
     pub mode: Mode,
     pub drive: DriveParams,
+}
+
+impl SimConfig {
+    /// True for the steady driven states (white noise, walls); false for the cooling ones.
+    pub fn is_steady(&self) -> bool {
+        matches!(self.mode, Mode::Stochastic | Mode::Wall)
+    }
+
+    /// One replica of a cooling state: the HCS protocol, or the Gaussian thermostat (the same
+    /// trajectory on the thermostat's clock). `progress` counts collisions (HCS only).
+    pub fn run_cooling(
+        &self,
+        seed: u64,
+        progress: Option<&std::sync::atomic::AtomicU64>,
+    ) -> Result<crate::protocol::hcs::RunResult, InputError> {
+        if self.mode == Mode::Gaussian {
+            driven::run_gaussian(&self.mixture, &self.protocol, self.velocities, self.engine, seed)
+        } else {
+            crate::protocol::hcs::run(
+                &self.mixture,
+                &self.protocol,
+                self.velocities,
+                self.engine,
+                seed,
+                progress,
+            )
+        }
+    }
+
+    /// One replica of a steady driven state.
+    pub fn run_steady(&self, seed: u64) -> Result<driven::DrivenResult, InputError> {
+        driven::run(
+            &self.mixture,
+            self.mode,
+            &self.drive,
+            &self.protocol,
+            self.velocities,
+            self.engine,
+            seed,
+        )
+    }
 }
 
 pub const DEFAULT_SEED: u64 = 2002;

@@ -3,7 +3,7 @@
 use crate::cli::SimulateArgs;
 use crate::config::{self, SimConfig};
 use crate::output::OutputDir;
-use crate::protocol::driven::{self, DrivenResult, Mode};
+use crate::protocol::driven::{DrivenResult, Mode};
 use crate::protocol::hcs::{self, RunResult, Sample};
 use crate::protocol::stats::{mean, std_dev};
 use anyhow::Context;
@@ -40,21 +40,7 @@ pub fn run_replicas(cfg: &SimConfig) -> anyhow::Result<(Vec<RunResult>, f64)> {
         }
         let r: Result<Vec<RunResult>, _> = (0..cfg.replicas)
             .into_par_iter()
-            .map(|r| {
-                let seed = hcs::replica_seed(cfg.seed, r);
-                if cfg.mode == Mode::Gaussian {
-                    driven::run_gaussian(&cfg.mixture, &cfg.protocol, cfg.velocities, cfg.engine, seed)
-                } else {
-                    hcs::run(
-                        &cfg.mixture,
-                        &cfg.protocol,
-                        cfg.velocities,
-                        cfg.engine,
-                        seed,
-                        Some(&done),
-                    )
-                }
-            })
+            .map(|r| cfg.run_cooling(hcs::replica_seed(cfg.seed, r), Some(&done)))
             .collect();
         finished.store(true, Ordering::Relaxed);
         r
@@ -137,17 +123,7 @@ pub fn run_driven_replicas(cfg: &SimConfig) -> anyhow::Result<(Vec<DrivenResult>
     let start = Instant::now();
     let runs: Result<Vec<DrivenResult>, _> = (0..cfg.replicas)
         .into_par_iter()
-        .map(|r| {
-            driven::run(
-                &cfg.mixture,
-                cfg.mode,
-                &cfg.drive,
-                &cfg.protocol,
-                cfg.velocities,
-                cfg.engine,
-                hcs::replica_seed(cfg.seed, r),
-            )
-        })
+        .map(|r| cfg.run_steady(hcs::replica_seed(cfg.seed, r)))
         .collect();
     Ok((runs?, start.elapsed().as_secs_f64()))
 }
@@ -244,7 +220,7 @@ fn execute_driven(args: &SimulateArgs, cfg: &SimConfig) -> anyhow::Result<String
 /// The whole command: returns the text for standard output.
 pub fn execute(args: &SimulateArgs) -> anyhow::Result<String> {
     let cfg = config::resolve_simulate(args)?;
-    if matches!(cfg.mode, Mode::Stochastic | Mode::Wall) {
+    if cfg.is_steady() {
         return execute_driven(args, &cfg);
     }
     let (runs, wall) = run_replicas(&cfg)?;

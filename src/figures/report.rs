@@ -70,12 +70,7 @@ pub fn write(res: &Results, st: &Settings, out: &Path) -> anyhow::Result<PathBuf
                 if sel.is_empty() {
                     continue;
                 }
-                let dev = |p: &&super::MdPoint| (p.gamma_mean - p.gamma_sonine) / p.gamma_sonine;
-                let worst = sel
-                    .iter()
-                    .max_by(|a, b| dev(a).abs().total_cmp(&dev(b).abs()))
-                    .expect("non-empty");
-                let mean_dev = mean(&sel.iter().map(dev).collect::<Vec<_>>());
+                let (worst, worst_x, mean_dev) = deviations(&sel);
                 let max_m = sel
                     .iter()
                     .map(|p| ((p.gamma_mean - p.gamma_maxwell) / p.gamma_maxwell).abs())
@@ -85,8 +80,8 @@ pub fn write(res: &Results, st: &Settings, out: &Path) -> anyhow::Result<PathBuf
                 writeln!(
                     o,
                     "| {alpha} | {phi} | {} | {:.3} | {} | {} | {stopped}/{runs} |",
-                    pct(dev(worst).abs()),
-                    worst.x,
+                    pct(worst),
+                    worst_x,
                     pct(mean_dev),
                     pct(max_m)
                 )?;
@@ -123,11 +118,7 @@ pub fn write(res: &Results, st: &Settings, out: &Path) -> anyhow::Result<PathBuf
                 if sel.is_empty() {
                     continue;
                 }
-                let dev = |p: &&super::MdPoint| (p.gamma_mean - p.gamma_sonine) / p.gamma_sonine;
-                let worst = sel
-                    .iter()
-                    .max_by(|a, b| dev(a).abs().total_cmp(&dev(b).abs()))
-                    .expect("non-empty");
+                let (worst, worst_x, mean_dev) = deviations(&sel);
                 let stopped: usize = sel.iter().map(|p| p.stopped_early).sum();
                 let runs: usize = sel.iter().map(|p| p.replicas).sum();
                 let name = if *mode == crate::protocol::driven::Mode::Hcs {
@@ -138,9 +129,9 @@ pub fn write(res: &Results, st: &Settings, out: &Path) -> anyhow::Result<PathBuf
                 writeln!(
                     o,
                     "| {alpha} | {name} | {} | {:.3} | {} | {stopped}/{runs} |",
-                    pct(dev(worst).abs()),
-                    worst.x,
-                    pct(mean(&sel.iter().map(dev).collect::<Vec<_>>()))
+                    pct(worst),
+                    worst_x,
+                    pct(mean_dev)
                 )?;
             }
         }
@@ -233,5 +224,20 @@ fn dsmc_line(pts: &[super::MdPoint]) -> String {
         } else {
             "Here the Sonine error is as large as the difference between MD and Enskog."
         }
+    )
+}
+
+/// Over a state's points: the largest |MD − Sonine|/Sonine, where it is, and the mean signed
+/// deviation.
+fn deviations(sel: &[&super::MdPoint]) -> (f64, f64, f64) {
+    let dev = |p: &super::MdPoint| (p.gamma_mean - p.gamma_sonine) / p.gamma_sonine;
+    let worst = sel
+        .iter()
+        .max_by(|a, b| dev(a).abs().total_cmp(&dev(b).abs()))
+        .expect("non-empty");
+    (
+        dev(worst).abs(),
+        worst.x,
+        mean(&sel.iter().map(|p| dev(p)).collect::<Vec<_>>()),
     )
 }

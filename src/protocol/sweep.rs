@@ -23,7 +23,6 @@
 use crate::cli::{MixtureArgs, SimulateArgs};
 use crate::config::{self, FileConfig, MixtureToml};
 use crate::error::InputError;
-use crate::protocol::driven::{self, Mode};
 use crate::protocol::hcs::{self, RunResult};
 use crate::theory::{self, Approx, Driving};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -315,16 +314,8 @@ impl Sweep {
             SweepKind::Simulate => {
                 let cfg = config::resolve_simulate_from(&self.base, &self.simulate_args(&t.params))?;
                 let seed = self.task_seed(t);
-                if matches!(cfg.mode, Mode::Stochastic | Mode::Wall) {
-                    let r = driven::run(
-                        &cfg.mixture,
-                        cfg.mode,
-                        &cfg.drive,
-                        &cfg.protocol,
-                        cfg.velocities,
-                        cfg.engine,
-                        seed,
-                    )?;
+                if cfg.is_steady() {
+                    let r = cfg.run_steady(seed)?;
                     // A steady state: no Haff fit, never stopped early, no compressibility kept.
                     row.extend([
                         seed.to_string(),
@@ -339,11 +330,7 @@ impl Sweep {
                     ]);
                     return Ok(row);
                 }
-                let r: RunResult = if cfg.mode == Mode::Gaussian {
-                    driven::run_gaussian(&cfg.mixture, &cfg.protocol, cfg.velocities, cfg.engine, seed)?
-                } else {
-                    hcs::run(&cfg.mixture, &cfg.protocol, cfg.velocities, cfg.engine, seed, None)?
-                };
+                let r: RunResult = cfg.run_cooling(seed, None)?;
                 row.extend([
                     seed.to_string(),
                     r.gamma_mean.to_string(),
