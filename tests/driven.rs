@@ -166,7 +166,7 @@ fn wall_driven_run_is_steady_closed_and_balances_energy() {
         }
         for i in 0..w.len() {
             let z = w.position(i)[2];
-            let r = 0.5 * mix.species[w.p.species[i] as usize].diameter;
+            let r = 0.5 * mix.species[w.p.rec[i].species as usize].diameter;
             assert!(
                 z >= r * (1.0 - 1e-9) && z <= l - r * (1.0 - 1e-9),
                 "particle {i} at z = {z}"

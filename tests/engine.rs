@@ -122,7 +122,7 @@ fn elastic_mixture_conserves_energy_and_momentum_without_overlaps() {
     let e0 = w.kinetic_energy();
     let p0 = w.momentum();
     let scale: f64 = (0..w.len())
-        .map(|i| mix.species[w.p.species[i] as usize].mass * 1.0)
+        .map(|i| mix.species[w.p.rec[i].species as usize].mass * 1.0)
         .sum();
     for block in 1..=20u64 {
         while w.collisions < block * 50_000 {

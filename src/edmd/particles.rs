@@ -1,4 +1,4 @@
-//! Particle state in flat arrays indexed by particle number.
+//! Particle state: one 64-byte record per particle, in a flat array indexed by particle number.
 //!
 //! Positions are stored at each particle's own local time (lazy update): the position at time
 //! t is `pos + vel * (t - time)`. A particle's stored state changes only when it collides
@@ -27,31 +27,56 @@ pub fn axpy(a: f64, x: Vec3, y: Vec3) -> Vec3 {
     [y[0] + a * x[0], y[1] + a * x[1], y[2] + a * x[2]]
 }
 
-#[derive(Clone, Debug, Default)]
-pub struct Particles {
+/// Everything a prediction reads about one particle, in one 64-byte cache line: a candidate
+/// partner costs one memory access, not five.
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(C, align(64))]
+pub struct Record {
     /// Position at the particle's local time, wrapped into [0, L) at its last collision.
-    pub pos: Vec<Vec3>,
-    pub vel: Vec<Vec3>,
+    pub pos: Vec3,
+    pub vel: Vec3,
     /// Local time of the stored position.
-    pub time: Vec<f64>,
-    pub species: Vec<u32>,
+    pub time: f64,
+    pub species: u32,
     /// Event counter: incremented whenever the particle's velocity changes, so that events
     /// predicted with an older state are recognised as stale.
-    pub count: Vec<u32>,
+    pub count: u32,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct Particles {
+    pub rec: Vec<Record>,
 }
 
 impl Particles {
+    pub fn new(pos: Vec<Vec3>, vel: Vec<Vec3>, species: Vec<u32>) -> Self {
+        let rec = pos
+            .into_iter()
+            .zip(vel)
+            .zip(species)
+            .map(|((pos, vel), species)| Record {
+                pos,
+                vel,
+                time: 0.0,
+                species,
+                count: 0,
+            })
+            .collect();
+        Particles { rec }
+    }
+
     pub fn len(&self) -> usize {
-        self.pos.len()
+        self.rec.len()
     }
 
     pub fn is_empty(&self) -> bool {
-        self.pos.is_empty()
+        self.rec.is_empty()
     }
 
     /// Position of particle `i` at time `t` (not wrapped).
     #[inline]
     pub fn position_at(&self, i: usize, t: f64) -> Vec3 {
-        axpy(t - self.time[i], self.vel[i], self.pos[i])
+        let r = &self.rec[i];
+        axpy(t - r.time, r.vel, r.pos)
     }
 }

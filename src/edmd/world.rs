@@ -150,13 +150,7 @@ impl<C: Calendar> World<C> {
         for &s in &species {
             counts[s as usize] += 1;
         }
-        let p = Particles {
-            pos,
-            vel,
-            time: vec![0.0; n],
-            species,
-            count: vec![0; n],
-        };
+        let p = Particles::new(pos, vel, species);
         let mut w = World {
             pairs,
             p,
@@ -280,9 +274,9 @@ impl<C: Calendar> World<C> {
     pub fn momentum(&self) -> Vec3 {
         let mut m = [0.0; 3];
         for i in 0..self.len() {
-            let mass = self.pairs.mass[self.p.species[i] as usize];
+            let mass = self.pairs.mass[self.p.rec[i].species as usize];
             for (k, mk) in m.iter_mut().enumerate() {
-                *mk += mass * self.p.vel[i][k];
+                *mk += mass * self.p.rec[i].vel[k];
             }
         }
         let u = self.velocity_unit();
@@ -292,7 +286,7 @@ impl<C: Calendar> World<C> {
     /// Real velocity of particle i.
     pub fn velocity(&self, i: usize) -> Vec3 {
         let u = self.velocity_unit();
-        let v = self.p.vel[i];
+        let v = self.p.rec[i].vel;
         [v[0] * u, v[1] * u, v[2] * u]
     }
 
@@ -327,7 +321,7 @@ impl<C: Calendar> World<C> {
                 for dk in &mut d[..self.periodic_axes()] {
                     *dk -= l * (*dk / l).round();
                 }
-                let pair = self.pairs.index(self.p.species[i], self.p.species[j]);
+                let pair = self.pairs.index(self.p.rec[i].species, self.p.rec[j].species);
                 let r = dot(d, d).sqrt();
                 worst = worst.max(1.0 - r / self.pairs.sigma[pair]);
             }
@@ -345,15 +339,7 @@ impl<C: Calendar> World<C> {
             Space::Cells(c) => c.memory_bytes(),
             Space::AllPairs => 0,
         };
-        bytes(&p.pos)
-            + bytes(&p.vel)
-            + bytes(&p.time)
-            + bytes(&p.species)
-            + bytes(&p.count)
-            + bytes(&self.events)
-            + bytes(&self.best_collision)
-            + self.calendar.memory_bytes()
-            + cells
+        bytes(&p.rec) + bytes(&self.events) + bytes(&self.best_collision) + self.calendar.memory_bytes() + cells
     }
 
     /// Recompute the kinetic energy sums from the velocities (removes accumulated round-off).
@@ -365,8 +351,8 @@ impl<C: Calendar> World<C> {
             *m = [0.0; 3];
         }
         for i in 0..self.len() {
-            let s = self.p.species[i] as usize;
-            let (m, v) = (self.pairs.mass[s], self.p.vel[i]);
+            let s = self.p.rec[i].species as usize;
+            let (m, v) = (self.pairs.mass[s], self.p.rec[i].vel);
             self.ke[s] += 0.5 * m * dot(v, v);
             self.mom[s] = axpy(m, v, self.mom[s]);
         }
@@ -379,8 +365,8 @@ impl<C: Calendar> World<C> {
             Drive::None => (f64::INFINITY, EventKind::None),
             Drive::WhiteNoise { .. } => (self.next_kick[i].max(t_now), EventKind::Kick),
             Drive::Walls { .. } => {
-                let (z, vz, ti) = (self.p.pos[i][2], self.p.vel[i][2], self.p.time[i]);
-                let r = self.radius[self.p.species[i] as usize];
+                let (z, vz, ti) = (self.p.rec[i].pos[2], self.p.rec[i].vel[2], self.p.rec[i].time);
+                let r = self.radius[self.p.rec[i].species as usize];
                 let (t, top) = if vz < 0.0 {
                     (ti + (r - z) / vz, false)
                 } else if vz > 0.0 {
@@ -402,20 +388,20 @@ impl<C: Calendar> World<C> {
         t_now: f64,
         scan: impl FnOnce(&mut dyn FnMut(usize, Vec3)),
     ) -> (f64, EventKind) {
-        let row = p.species[i] as usize * pairs.s;
+        let row = p.rec[i].species as usize * pairs.s;
         let mut best = (f64::INFINITY, EventKind::None);
         scan(&mut |j, shift| {
             if j == i {
                 return;
             }
-            let s2 = pairs.sigma2[row + p.species[j] as usize];
+            let s2 = pairs.sigma2[row + p.rec[j].species as usize];
             let t = pair_time(p, i, j, shift, s2, t_now);
             if t < best.0 {
                 best = (
                     t,
                     EventKind::Collision {
                         partner: j as u32,
-                        partner_count: p.count[j],
+                        partner_count: p.rec[j].count,
                     },
                 );
             }
@@ -426,7 +412,7 @@ impl<C: Calendar> World<C> {
     /// Earliest cell crossing of i, over every grid and axis.
     #[inline]
     fn next_crossing(p: &Particles, cells: &CellList, i: usize, t_now: f64) -> (f64, EventKind) {
-        let (x, v, ti) = (p.pos[i], p.vel[i], p.time[i]);
+        let (x, v, ti) = (p.rec[i].pos, p.rec[i].vel, p.rec[i].time);
         let mut best = (f64::INFINITY, EventKind::None);
         for g in cells.grids_of(i) {
             let grid = &cells.grids[g];
@@ -525,8 +511,8 @@ impl<C: Calendar> World<C> {
         for xk in &mut x[..self.periodic_axes()] {
             *xk = wrap(*xk, l);
         }
-        self.p.pos[i] = x;
-        self.p.time[i] = t;
+        self.p.rec[i].pos = x;
+        self.p.rec[i].time = t;
         if let Space::Cells(cells) = &mut self.space {
             cells.relocate(i, x);
         }
@@ -561,7 +547,7 @@ impl<C: Calendar> World<C> {
             EventKind::Wall { top } => Outcome::Driven(self.reflect(i, t, top)),
             EventKind::Collision { partner, partner_count } => {
                 let j = partner as usize;
-                if self.p.count[j] != partner_count {
+                if self.p.rec[j].count != partner_count {
                     self.predict(i);
                     return Outcome::Internal;
                 }
@@ -574,18 +560,18 @@ impl<C: Calendar> World<C> {
         self.advance(i, t);
         self.advance(j, t);
         let l = self.box_length;
-        let mut r = sub(self.p.pos[j], self.p.pos[i]);
+        let mut r = sub(self.p.rec[j].pos, self.p.rec[i].pos);
         for rk in &mut r[..self.periodic_axes()] {
             *rk -= l * (*rk / l).round();
         }
-        let (si, sj) = (self.p.species[i], self.p.species[j]);
-        let (vi0, vj0) = (self.p.vel[i], self.p.vel[j]);
+        let (si, sj) = (self.p.rec[i].species, self.p.rec[j].species);
+        let (vi0, vj0) = (self.p.rec[i].vel, self.p.rec[j].vel);
         let pair = self.pairs.index(si, sj);
-        let (mut vi, mut vj) = (self.p.vel[i], self.p.vel[j]);
+        let (mut vi, mut vj) = (self.p.rec[i].vel, self.p.rec[j].vel);
         let (ei0, ej0) = (dot(vi, vi), dot(vj, vj));
         let impact = collide::apply(&self.pairs, pair, r, &mut vi, &mut vj);
-        self.p.vel[i] = vi;
-        self.p.vel[j] = vj;
+        self.p.rec[i].vel = vi;
+        self.p.rec[j].vel = vj;
         let (mi, mj) = (self.pairs.mass[si as usize], self.pairs.mass[sj as usize]);
         self.ke[si as usize] += 0.5 * mi * (dot(vi, vi) - ei0);
         self.ke[sj as usize] += 0.5 * mj * (dot(vj, vj) - ej0);
@@ -596,8 +582,8 @@ impl<C: Calendar> World<C> {
                 self.mom[sj as usize][k] += mj * (vj[k] - vj0[k]);
             }
         }
-        self.p.count[i] = self.p.count[i].wrapping_add(1);
-        self.p.count[j] = self.p.count[j].wrapping_add(1);
+        self.p.rec[i].count = self.p.rec[i].count.wrapping_add(1);
+        self.p.rec[j].count = self.p.rec[j].count.wrapping_add(1);
         self.collisions += 1;
         self.predict(i);
         self.predict(j);
@@ -620,15 +606,15 @@ impl<C: Calendar> World<C> {
 
     /// Change particle i's velocity by `dv` (a kick or a wall), keep the sums, predict it again.
     fn change_velocity(&mut self, i: usize, dv: Vec3, wall: bool) -> DriveRecord {
-        let s = self.p.species[i];
+        let s = self.p.rec[i].species;
         let m = self.pairs.mass[s as usize];
-        let v0 = self.p.vel[i];
+        let v0 = self.p.rec[i].vel;
         let v = super::particles::add(v0, dv);
-        self.p.vel[i] = v;
+        self.p.rec[i].vel = v;
         let de = 0.5 * m * (dot(v, v) - dot(v0, v0));
         self.ke[s as usize] += de;
         self.mom[s as usize] = axpy(m, dv, self.mom[s as usize]);
-        self.p.count[i] = self.p.count[i].wrapping_add(1);
+        self.p.rec[i].count = self.p.rec[i].count.wrapping_add(1);
         self.predict(i);
         DriveRecord {
             i: i as u32,
@@ -662,7 +648,7 @@ impl<C: Calendar> World<C> {
         else {
             unreachable!("walls")
         };
-        let vz = self.p.vel[i][2];
+        let vz = self.p.rec[i].vel[2];
         // Sawtooth driving (DHGD02 Eq. a.6a): v_z' = −v_z ± 2 v_w; elastic: v_z' = −v_z.
         let vw = wall_speed * pow2(self.scale_exp);
         let new_vz = if !top {
@@ -690,13 +676,11 @@ impl<C: Calendar> World<C> {
         }
         let fv = pow2(k);
         let ft = pow2(-k);
-        for v in &mut self.p.vel {
-            for vk in v.iter_mut() {
+        for r in &mut self.p.rec {
+            for vk in r.vel.iter_mut() {
                 *vk *= fv;
             }
-        }
-        for t in &mut self.p.time {
-            *t *= ft;
+            r.time *= ft;
         }
         self.calendar.scale_times(ft);
         for b in &mut self.best_collision {
@@ -712,15 +696,12 @@ impl<C: Calendar> World<C> {
 /// first so that the number does not depend on which of the two particles asks.
 #[inline]
 fn pair_time(p: &Particles, i: usize, j: usize, shift: Vec3, sigma2: f64, t_now: f64) -> f64 {
+    let (a, b) = (&p.rec[i], &p.rec[j]);
     if i < j {
-        contact_time(
-            p.pos[i], p.vel[i], p.time[i], p.pos[j], p.vel[j], p.time[j], shift, sigma2, t_now,
-        )
+        contact_time(a.pos, a.vel, a.time, b.pos, b.vel, b.time, shift, sigma2, t_now)
     } else {
         let back = [-shift[0], -shift[1], -shift[2]];
-        contact_time(
-            p.pos[j], p.vel[j], p.time[j], p.pos[i], p.vel[i], p.time[i], back, sigma2, t_now,
-        )
+        contact_time(b.pos, b.vel, b.time, a.pos, a.vel, a.time, back, sigma2, t_now)
     }
 }
 

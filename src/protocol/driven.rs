@@ -342,7 +342,7 @@ pub fn run(
             for i in 0..n {
                 let z = world.position(i)[2];
                 let b = ((z / l * bins as f64) as usize).min(bins - 1);
-                let sp = world.p.species[i] as usize;
+                let sp = world.p.rec[i].species as usize;
                 let v = world.velocity(i);
                 hist_n[b][sp] += 1.0;
                 hist_e[b][sp] += world.pairs.mass[sp] * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
