@@ -21,7 +21,7 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 #[allow(clippy::large_enum_variant)] // parsed once; boxing buys nothing
 pub enum Command {
-    /// Event-driven MD of a freely cooling mixture with the paper's HCS protocol (Sec. IV).
+    /// Event-driven MD: the paper's HCS protocol (Sec. IV), or a driven steady state (--driving).
     Simulate(SimulateArgs),
     /// Enskog kinetic theory of the temperature ratios (Sonine or Maxwellian approximation).
     Theory(TheoryArgs),
