@@ -164,17 +164,7 @@ pub fn run(k: &Kinetic, mode: Mode, p: &DsmcParams) -> Result<DsmcResult, InputE
     remove_momentum(&mut sp);
     rescale_to(&mut sp, 1.0);
     // Mean free time at T = 1 (mole-fraction average of the Enskog frequencies).
-    let nu: f64 = (0..s)
-        .map(|i| {
-            let nui: f64 = (0..s)
-                .map(|j| {
-                    let (mi, mj) = (k.mass[i], k.mass[j]);
-                    4.0 * k.weight(i, j) * (PI * (mi + mj) / (2.0 * mi * mj)).sqrt()
-                })
-                .sum();
-            k.n[i] / n_tot * nui
-        })
-        .sum();
+    let nu = k.collision_frequency(1.0);
     let dt = p.dt / nu;
     let driving = match mode {
         Mode::Hcs | Mode::Gaussian => Driving::Hcs,

@@ -322,16 +322,6 @@ fn md_points(md: &MdSpec, st: &Settings, out: &Path) -> anyhow::Result<Vec<MdPoi
         .collect()
 }
 
-fn params_of(fig: &CurveFigure, x: f64) -> (f64, f64, f64) {
-    let (mut m, mut s, mut r) = fig.fixed;
-    match fig.x {
-        "mass_ratio" => m = x,
-        "size_ratio" => s = x,
-        _ => r = x,
-    }
-    (m, s, r)
-}
-
 const BLUE: RGBColor = RGBColor(31, 90, 180);
 const RED: RGBColor = RGBColor(200, 40, 40);
 const GREEN: RGBColor = RGBColor(30, 140, 60);
@@ -377,7 +367,8 @@ pub fn curve_figure(fig: &CurveFigure, st: &Settings, out: &Path) -> anyhow::Res
         "gamma_dsmc_sem",
     ])?;
     for p in &points {
-        let (m, s, r) = params_of(fig, p.x);
+        let sp = spec(fig.fixed, fig.x, p.x, p.phi, p.alpha);
+        let (m, s, r) = (sp.masses[0], sp.diameters[0], phi_share(&sp));
         w.write_record(
             [m, s, r, p.phi, p.alpha, p.gamma_mean, p.gamma_std]
                 .iter()
@@ -414,7 +405,7 @@ pub fn curve_figure(fig: &CurveFigure, st: &Settings, out: &Path) -> anyhow::Res
                     theory_gamma(&sp, Driving::Hcs, Approx::Sonine)?,
                     theory_gamma(&sp, Driving::Hcs, Approx::Maxwell)?,
                 );
-                let (m, s, r) = params_of(fig, x);
+                let (m, s, r) = (sp.masses[0], sp.diameters[0], phi_share(&sp));
                 tw.write_record([m, s, r, phi, alpha, gs, gm].iter().map(|v| v.to_string()))?;
                 c.push((x, gs));
             }

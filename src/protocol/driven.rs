@@ -143,23 +143,9 @@ pub struct ProfileBin {
     pub temperature: Vec<f64>,
 }
 
-/// Enskog collision frequency per particle, averaged over species:
-/// ν_i = Σ_j 4 n_j χ_ij σ_ij² √(π T / (2 m_ij)), m_ij the reduced mass (one component: 4nσ²χ√(πT/m)).
+/// Enskog collision frequency per particle at temperature `t` (see `Kinetic::collision_frequency`).
 pub fn collision_frequency(mix: &Mixture, t: f64) -> f64 {
-    let k = kinetic(mix);
-    let s = mix.num_species();
-    let n_tot: f64 = k.n.iter().sum();
-    (0..s)
-        .map(|i| {
-            let nu: f64 = (0..s)
-                .map(|j| {
-                    let (mi, mj) = (k.mass[i], k.mass[j]);
-                    4.0 * k.weight(i, j) * (PI * t * (mi + mj) / (2.0 * mi * mj)).sqrt()
-                })
-                .sum();
-            k.n[i] / n_tot * nu
-        })
-        .sum()
+    kinetic(mix).collision_frequency(t)
 }
 
 fn kinetic(mix: &Mixture) -> Kinetic {

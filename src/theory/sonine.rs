@@ -136,6 +136,24 @@ impl Kinetic {
         c.iter().all(|v| v.is_finite()).then_some(c)
     }
 
+    /// Enskog collision frequency per particle at mixture temperature `t` (equal species
+    /// temperatures), averaged over species: ν_i = Σ_j 4 n_j χ_ij σ_ij² √(πT/(2m_ij)), m_ij the
+    /// reduced mass; one component: 4nσ²χ√(πT/m). Sets time scales (kick rates, DSMC steps).
+    pub fn collision_frequency(&self, t: f64) -> f64 {
+        let n_tot: f64 = self.n.iter().sum();
+        (0..self.s)
+            .map(|i| {
+                let nu: f64 = (0..self.s)
+                    .map(|j| {
+                        let (mi, mj) = (self.mass[i], self.mass[j]);
+                        4.0 * self.weight(i, j) * (std::f64::consts::PI * t * (mi + mj) / (2.0 * mi * mj)).sqrt()
+                    })
+                    .sum();
+                self.n[i] / n_tot * nu
+            })
+            .sum()
+    }
+
     /// A positive collision-frequency scale of species i, Σ_j w_ij √(2T_i/m_i + 2T_j/m_j),
     /// used to make residuals dimensionless.
     pub fn frequency_scale(&self, i: usize, t: &[f64]) -> f64 {
