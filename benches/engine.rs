@@ -8,6 +8,9 @@ fn main() {
     let args = BenchArgs {
         collisions: 50.0,
         sizes: vec![1000, 32_000],
+        case: None,
+        neighbours: None,
+        shell: None,
         json: false,
     };
     print!("{}", bench::execute(&args).expect("benchmark runs"));

@@ -101,9 +101,13 @@ pub struct SimulateArgs {
     /// Largest relative departure of ln(T/T0) from the Haff fit [default: 0.05]
     #[arg(long, allow_negative_numbers = true)]
     pub haff_tolerance: Option<f64>,
-    /// Neighbour structure [default: cells]
+    /// Neighbour structure: cell grids, neighbour lists with a shell, or brute force
+    /// [default: auto = cells below φ = 0.35, lists from there on]
     #[arg(long, value_enum)]
     pub neighbours: Option<NeighbourMethod>,
+    /// Neighbour-list shell width relative to the diameter, > 0 [default: 0.08/φ within 0.1–0.5]
+    #[arg(long)]
+    pub shell: Option<f64>,
     /// Initial velocity distribution [default: uniform]
     #[arg(long, value_enum)]
     pub velocities: Option<VelocityInit>,
@@ -147,6 +151,15 @@ pub struct BenchArgs {
     /// System sizes N, comma separated [default: 1000], e.g. --sizes 1000,32000,1000000
     #[arg(long, value_delimiter = ',')]
     pub sizes: Vec<usize>,
+    /// Only the states whose name contains this text, e.g. --case "phi=0.45"
+    #[arg(long)]
+    pub case: Option<String>,
+    /// Neighbour structure [default: the engine's choice for each state]
+    #[arg(long, value_enum)]
+    pub neighbours: Option<NeighbourMethod>,
+    /// Shell width of the neighbour lists relative to the diameter [default: the engine's choice]
+    #[arg(long)]
+    pub shell: Option<f64>,
     /// Print {"results": [...]} as JSON.
     #[arg(long)]
     pub json: bool,

@@ -32,7 +32,8 @@
 //! haff_tolerance = 0.05
 //!
 //! [engine]
-//! neighbours = "cells"  # or "all-pairs"
+//! neighbours = "auto"   # or "cells", "lists", "all-pairs"
+//! shell = 0.2           # neighbour-list shell / diameter [default: 0.08/φ within 0.1–0.5]
 //! velocities = "uniform" # or "maxwell"
 //! rescale = true
 //! ```
@@ -111,6 +112,7 @@ pub struct ProtocolToml {
 #[serde(deny_unknown_fields)]
 pub struct EngineToml {
     pub neighbours: Option<NeighbourMethod>,
+    pub shell: Option<f64>,
     pub velocities: Option<VelocityInit>,
     pub rescale: Option<bool>,
 }
@@ -335,10 +337,23 @@ pub fn resolve_simulate_from(file: &FileConfig, args: &SimulateArgs) -> Result<S
     protocol.validate()?;
     let e = file.engine.clone().unwrap_or_default();
     let engine = EngineOptions {
-        neighbours: args.neighbours.or(e.neighbours).unwrap_or(NeighbourMethod::Cells),
+        neighbours: args
+            .neighbours
+            .or(e.neighbours)
+            .unwrap_or(EngineOptions::default().neighbours),
+        shell: args.shell.or(e.shell),
         rescale: e.rescale.unwrap_or(true),
         drive: crate::edmd::Drive::None,
     };
+    if let Some(sh) = engine.shell {
+        if !(sh > 0.0 && sh.is_finite()) {
+            return Err(InputError::range(
+                "shell",
+                sh,
+                "a positive number (shell width / diameter)",
+            ));
+        }
+    }
     let velocities = args.velocities.or(e.velocities).unwrap_or(VelocityInit::Uniform);
     let replicas = args.replicas.or(file.replicas).unwrap_or(3);
     if replicas == 0 {

@@ -71,7 +71,11 @@ fn size_class_grids_match_brute_force_for_disparate_sizes() {
     };
     for spec in [binary, three] {
         let mix = Mixture::new(&spec).unwrap();
-        let mut fast: World<TournamentTree> = world(&mix, EngineOptions::default(), 21, VelocityInit::Uniform);
+        let cells = EngineOptions {
+            neighbours: NeighbourMethod::Cells,
+            ..Default::default()
+        };
+        let mut fast: World<TournamentTree> = world(&mix, cells, 21, VelocityInit::Uniform);
         let slow_opts = EngineOptions {
             neighbours: NeighbourMethod::AllPairs,
             rescale: true,
@@ -84,6 +88,55 @@ fn size_class_grids_match_brute_force_for_disparate_sizes() {
         for (k, (x, y)) in a.iter().zip(&b).enumerate() {
             assert_eq!(x, y, "collision {k} differs ({} species)", mix.num_species());
         }
+    }
+}
+
+#[test]
+fn shell_lists_match_brute_force_collision_sequence() {
+    // Neighbour lists with shells of several widths, for equal and unequal sizes and a dense
+    // fluid: the lists only decide which pairs are predicted, so a missed pair would show up as
+    // a different collision sequence (or an overlap) against the O(N²) reference.
+    let three = MixtureSpec {
+        masses: vec![1.0, 2.0, 4.0],
+        diameters: vec![1.0, 1.5, 2.0],
+        amounts: granmix::mixture::Amounts::Counts(vec![150, 60, 40]),
+        phi: 0.2,
+        particles: 250,
+        alpha: vec![0.9, 0.85, 0.8, 0.85, 0.9, 0.85, 0.8, 0.85, 0.9],
+        binary_names: false,
+    };
+    let cases = [
+        (MixtureSpec::binary(4.0, 1.5, 1.0, 0.2, 160, 0.9, 0.8, 0.85), 0.2),
+        (MixtureSpec::binary(1.0, 1.0, 1.0, 0.45, 256, 1.0, 1.0, 1.0), 0.1),
+        (MixtureSpec::binary(2.0, 3.0, 1.0, 0.15, 400, 0.9, 0.9, 0.9), 0.1),
+        (MixtureSpec::binary(1.0, 1.0, 1.0, 0.05, 400, 0.9, 0.9, 0.9), 0.8),
+        (three, 0.25),
+    ];
+    for (spec, shell) in cases {
+        let mix = Mixture::new(&spec).unwrap();
+        let opts = EngineOptions {
+            neighbours: NeighbourMethod::Lists,
+            shell: Some(shell),
+            ..Default::default()
+        };
+        let slow_opts = EngineOptions {
+            neighbours: NeighbourMethod::AllPairs,
+            ..Default::default()
+        };
+        let mut fast: World<TournamentTree> = world(&mix, opts, 31, VelocityInit::Uniform);
+        let mut slow: World<SortedVec> = world(&mix, slow_opts, 31, VelocityInit::Uniform);
+        assert!(
+            fast.uses_lists(),
+            "phi {} shell {shell}: the test must exercise the lists",
+            mix.phi()
+        );
+        let a = sequence(&mut fast, 10_000);
+        let b = sequence(&mut slow, 10_000);
+        assert!(fast.rebuilds > 1000, "lists must have been rebuilt ({})", fast.rebuilds);
+        for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+            assert_eq!(x, y, "phi {} shell {shell}: collision {k} differs", mix.phi());
+        }
+        assert!(fast.max_overlap() < 1e-10);
     }
 }
 

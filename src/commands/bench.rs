@@ -5,6 +5,7 @@
 use crate::cli::BenchArgs;
 use crate::edmd::init::VelocityInit;
 use crate::edmd::{EngineOptions, Outcome};
+use crate::error::InputError;
 use crate::mixture::{Mixture, MixtureSpec};
 use crate::protocol::hcs::initial_world;
 use serde::Serialize;
@@ -19,6 +20,10 @@ pub struct BenchResult {
     pub seconds: f64,
     pub collisions_per_second: f64,
     pub events_per_collision: f64,
+    /// Neighbour-list rebuilds per collision (0 with cell grids).
+    pub rebuilds_per_collision: f64,
+    /// Events found stale when due, per collision.
+    pub stale_per_collision: f64,
     /// Heap bytes of the engine's arrays per particle.
     pub bytes_per_particle: f64,
 }
@@ -45,6 +50,11 @@ fn cases(sizes: &[usize]) -> Vec<(String, MixtureSpec)> {
 }
 
 pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
+    if let Some(sh) = args.shell {
+        if !(sh > 0.0 && sh.is_finite()) {
+            return Err(InputError::range("shell", sh, "a positive number (shell width / diameter)").into());
+        }
+    }
     let mut out = Vec::new();
     let sizes: Vec<usize> = if args.sizes.is_empty() {
         vec![1000]
@@ -53,7 +63,17 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
     };
     for (name, spec) in cases(&sizes) {
         let mix = Mixture::new(&spec)?;
-        let mut w = initial_world(&mix, VelocityInit::Maxwell, EngineOptions::default(), 7)?;
+        if let Some(c) = &args.case {
+            if !name.contains(c.as_str()) {
+                continue;
+            }
+        }
+        let mut opts = EngineOptions::default();
+        if let Some(m) = args.neighbours {
+            opts.neighbours = m;
+        }
+        opts.shell = args.shell;
+        let mut w = initial_world(&mix, VelocityInit::Maxwell, opts, 7)?;
         let n = w.len() as u64;
         let warm = 5 * n;
         while w.collisions < warm {
@@ -61,7 +81,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
                 break;
             }
         }
-        let (c0, e0) = (w.collisions, w.events_processed);
+        let (c0, e0, r0, s0) = (w.collisions, w.events_processed, w.rebuilds, w.stale_events);
         let target = c0 + (args.collisions * n as f64) as u64;
         let t = Instant::now();
         while w.collisions < target {
@@ -79,6 +99,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
             seconds: secs,
             collisions_per_second: dc as f64 / secs,
             events_per_collision: (w.events_processed - e0) as f64 / dc as f64,
+            rebuilds_per_collision: (w.rebuilds - r0) as f64 / dc as f64,
+            stale_per_collision: (w.stale_events - s0) as f64 / dc as f64,
             bytes_per_particle: w.memory_bytes() as f64 / n as f64,
         });
     }
@@ -91,13 +113,19 @@ pub fn execute(args: &BenchArgs) -> anyhow::Result<String> {
         return Ok(serde_json::to_string_pretty(&serde_json::json!({ "results": results }))? + "\n");
     }
     let mut s = format!(
-        "{:<34} {:>9} {:>14} {:>12} {:>10}\n",
-        "case", "N", "collisions/s", "events/coll", "bytes/part"
+        "{:<34} {:>9} {:>14} {:>12} {:>10} {:>10} {:>10}\n",
+        "case", "N", "collisions/s", "events/coll", "rebuild/c", "stale/c", "bytes/part"
     );
     for r in &results {
         s += &format!(
-            "{:<34} {:>9} {:>14.3e} {:>12.2} {:>10.0}\n",
-            r.case, r.n, r.collisions_per_second, r.events_per_collision, r.bytes_per_particle
+            "{:<34} {:>9} {:>14.3e} {:>12.2} {:>10.2} {:>10.2} {:>10.0}\n",
+            r.case,
+            r.n,
+            r.collisions_per_second,
+            r.events_per_collision,
+            r.rebuilds_per_collision,
+            r.stale_per_collision,
+            r.bytes_per_particle
         );
     }
     Ok(s)

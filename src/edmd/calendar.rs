@@ -82,10 +82,16 @@ impl Calendar for TournamentTree {
     #[inline]
     fn set(&mut self, i: usize, t: f64) {
         self.times[i] = t;
+        let me = i as u32;
         let mut k = (i + self.size) >> 1;
         while k >= 1 {
             let w = self.better(self.child_winner(2 * k), self.child_winner(2 * k + 1));
+            let old = self.winner[k];
             self.winner[k] = w;
+            // Above a node whose winner is unchanged and is not i, nothing changed.
+            if w == old && w != me {
+                break;
+            }
             k >>= 1;
         }
     }

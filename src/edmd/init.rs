@@ -210,6 +210,7 @@ fn lattice_melted<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, Input
     let vel = velocities(mix, &labels, VelocityInit::Maxwell, rng);
     let opts = EngineOptions {
         neighbours: NeighbourMethod::Cells,
+        shell: None,
         rescale: false,
         drive: super::drivers::Drive::None,
     };

@@ -13,6 +13,7 @@ pub mod neighbours;
 pub mod observe;
 pub mod particles;
 pub mod predict;
+pub mod shell_lists;
 pub mod world;
 
 pub use calendar::{Calendar, SortedVec, TournamentTree};

@@ -23,10 +23,36 @@ use super::particles::Vec3;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum NeighbourMethod {
+    /// Cell grids below φ = 0.35, neighbour lists from there on (the faster of the two in
+    /// `granmix bench`; docs/PERFORMANCE.md).
+    Auto,
+    /// Per-particle neighbour lists with a shell, rebuilt as events (see `shell_lists.rs`).
+    Lists,
     /// Cell grids (fall back to all pairs if the box is too small for them).
     Cells,
     /// Brute force over all pairs: O(N) per prediction; for tests and tiny systems.
     AllPairs,
+}
+
+impl NeighbourMethod {
+    /// Packing fraction from which `Auto` uses neighbour lists.
+    pub const LISTS_FROM_PHI: f64 = 0.35;
+
+    /// The concrete method for a system at packing fraction `phi`.
+    pub fn resolve(self, phi: f64) -> NeighbourMethod {
+        match self {
+            NeighbourMethod::Auto if phi >= Self::LISTS_FROM_PHI - 1e-9 => NeighbourMethod::Lists,
+            NeighbourMethod::Auto => NeighbourMethod::Cells,
+            m => m,
+        }
+    }
+}
+
+/// Default relative shell width of the neighbour lists at packing fraction φ: 0.08/φ within
+/// [0.1, 0.5] (best widths measured with `granmix bench --shell`: ≈ 0.15–0.2 at φ = 0.45,
+/// ≈ 0.25 at φ = 0.35; wider shells mean fewer rebuilds but longer lists).
+pub fn default_shell(phi: f64) -> f64 {
+    (0.08 / phi).clamp(0.1, 0.5)
 }
 
 const NIL: u32 = u32::MAX;
@@ -252,24 +278,45 @@ impl CellList {
         let ui = self.coord(i, g);
         let nc = grid.nc;
         let classes = self.partner_lists(i, g);
+        // Integer image index of a coordinate difference that is a multiple of nc; the common
+        // cases without a division.
+        let image = |q: i32| -> f64 {
+            if q == 0 {
+                0.0
+            } else if q == nc {
+                l
+            } else if q == -nc {
+                -l
+            } else {
+                (q / nc) as f64 * l
+            }
+        };
+        let wrap = |x: i32| -> usize {
+            if (0..nc).contains(&x) {
+                x as usize
+            } else {
+                x.rem_euclid(nc) as usize
+            }
+        };
+        let ncu = nc as usize;
         for dz in range[2][0]..=range[2][1] {
-            if !self.periodic_z && !(0..nc).contains(&(ui[2] + dz)) {
+            let cz = ui[2] + dz;
+            if !self.periodic_z && !(0..nc).contains(&cz) {
                 continue;
             }
+            let rz = wrap(cz) * ncu;
             for dy in range[1][0]..=range[1][1] {
+                let cy = ui[1] + dy;
+                let ry = (rz + wrap(cy)) * ncu;
                 for dx in range[0][0]..=range[0][1] {
-                    let cu = [ui[0] + dx, ui[1] + dy, ui[2] + dz];
-                    let base = grid.cell_index(cu) * grid.lists;
+                    let cx = ui[0] + dx;
+                    let base = (ry + wrap(cx)) * grid.lists;
                     for c in classes.clone() {
                         let mut j = grid.head[base + c];
                         while j != NIL {
                             let uj = self.coord(j as usize, g);
                             // (cu − uj) is a multiple of nc: the image index per axis.
-                            let shift = [
-                                ((cu[0] - uj[0]) / nc) as f64 * l,
-                                ((cu[1] - uj[1]) / nc) as f64 * l,
-                                ((cu[2] - uj[2]) / nc) as f64 * l,
-                            ];
+                            let shift = [image(cx - uj[0]), image(cy - uj[1]), image(cz - uj[2])];
                             f(j as usize, shift);
                             j = self.next[j as usize * self.k + g];
                         }
@@ -283,6 +330,7 @@ impl CellList {
 /// The neighbour structure of a run.
 #[derive(Clone, Debug)]
 pub enum Space {
+    Lists(super::shell_lists::ShellLists),
     Cells(CellList),
     AllPairs,
 }

@@ -27,6 +27,29 @@ pub fn axpy(a: f64, x: Vec3, y: Vec3) -> Vec3 {
     [y[0] + a * x[0], y[1] + a * x[1], y[2] + a * x[2]]
 }
 
+/// The multiple of the box length `l` to add to a coordinate difference `d` for its nearest
+/// periodic image: 0 or ±l in all but freak cases, decided without a call to `round` (which
+/// is a library call on baseline x86-64).
+#[inline(always)]
+pub fn image_shift(d: f64, l: f64) -> f64 {
+    let h = 0.5 * l;
+    if d.abs() <= h {
+        0.0
+    } else if d > h && d <= 3.0 * h {
+        -l
+    } else if d < -h && d >= -3.0 * h {
+        l
+    } else {
+        far_image_shift(d, l)
+    }
+}
+
+#[cold]
+#[inline(never)]
+fn far_image_shift(d: f64, l: f64) -> f64 {
+    -(d / l).round() * l
+}
+
 /// Everything a prediction reads about one particle, in one 64-byte cache line: a candidate
 /// partner costs one memory access, not five.
 #[derive(Clone, Copy, Debug, Default)]

@@ -6,6 +6,7 @@
 //! fast engine and the brute-force reference predict bit-identical times.
 
 use super::particles::{axpy, dot, sub, Vec3};
+use std::hint::select_unpredictable;
 
 /// Contact time of particles i and j (j displaced by the periodic image `shift`), or +∞.
 ///
@@ -14,7 +15,7 @@ use super::particles::{axpy, dot, sub, Vec3};
 /// (no cancellation for b < 0). Only approaching pairs (b < 0) are predicted, so a pair that
 /// just collided (b > 0 afterwards) is never predicted to collide again, whatever the round-off.
 /// An approaching pair that overlaps by round-off (r² < σ²) collides at once (`t_now`).
-#[inline]
+#[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub fn contact_time(
     pi: Vec3,
@@ -33,24 +34,17 @@ pub fn contact_time(
     let r = sub(rj, ri);
     let v = sub(vj, vi);
     let b = dot(r, v);
-    if b >= 0.0 {
-        return f64::INFINITY;
-    }
     let q = dot(r, r) - sigma2;
-    if q <= 0.0 {
-        return t_now;
-    }
     let v2 = dot(v, v);
     let disc = b * b - v2 * q;
-    if disc <= 0.0 {
-        return f64::INFINITY;
-    }
-    let t = tr + q / (disc.sqrt() - b);
-    if t > t_now {
-        t
-    } else {
-        t_now
-    }
+    // Written without branches on the pair's geometry (whether it approaches, overlaps, or
+    // misses is a coin toss for the branch predictor): every candidate computes the root, and
+    // the outcome is selected at the end. The value of a hit is the same either way.
+    let root = tr + q / (disc.max(0.0).sqrt() - b);
+    let overlap = q <= 0.0;
+    let at = select_unpredictable(overlap | (root <= t_now), t_now, root);
+    let hit = (b < 0.0) & (overlap | (disc > 0.0));
+    select_unpredictable(hit, at, f64::INFINITY)
 }
 
 /// Time at which coordinate `x` (stored at time `t0`, speed `v`) reaches the boundary of the cell

@@ -16,9 +16,10 @@
 use super::calendar::{Calendar, TournamentTree};
 use super::collide::{self, PairTable};
 use super::drivers::{Drive, DriveRecord};
-use super::neighbours::{CellList, NeighbourMethod, Space};
-use super::particles::{axpy, dot, sub, Particles, Vec3};
+use super::neighbours::{default_shell, CellList, NeighbourMethod, Space};
+use super::particles::{axpy, dot, image_shift, sub, Particles, Vec3};
 use super::predict::{contact_time, crossing_time};
+use super::shell_lists::ShellLists;
 use crate::mixture::Mixture;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Exp, StandardNormal};
@@ -43,6 +44,8 @@ pub enum EventKind {
     Wall {
         top: bool,
     },
+    /// The particle leaves its neighbour-list shell: rebuild its list.
+    Rebuild,
 }
 
 /// What a collision did, in real units, as handed to observers.
@@ -77,6 +80,9 @@ pub enum Outcome {
 #[derive(Clone, Copy, Debug)]
 pub struct EngineOptions {
     pub neighbours: NeighbourMethod,
+    /// Shell width of the neighbour lists relative to each diameter (δ_i = shell·d_i);
+    /// None: `default_shell(φ)`.
+    pub shell: Option<f64>,
     /// Rescale velocities by powers of two as the system cools (on by default; always off
     /// for driven runs).
     pub rescale: bool,
@@ -86,7 +92,8 @@ pub struct EngineOptions {
 impl Default for EngineOptions {
     fn default() -> Self {
         EngineOptions {
-            neighbours: NeighbourMethod::Cells,
+            neighbours: NeighbourMethod::Auto,
+            shell: None,
             rescale: true,
             drive: Drive::None,
         }
@@ -128,6 +135,10 @@ pub struct World<C: Calendar = TournamentTree> {
     radius: Vec<f64>,
     pub collisions: u64,
     pub events_processed: u64,
+    /// Events that came due with a partner changed since the prediction.
+    pub stale_events: u64,
+    /// Neighbour-list rebuilds (shell exits).
+    pub rebuilds: u64,
 }
 
 impl<C: Calendar> World<C> {
@@ -139,11 +150,22 @@ impl<C: Calendar> World<C> {
         let l = mix.box_length;
         let pairs = PairTable::new(mix);
         let diam: Vec<f64> = species.iter().map(|&sp| mix.species[sp as usize].diameter).collect();
-        let space = match opts.neighbours {
-            NeighbourMethod::Cells => match CellList::new(l, &diam, &pos, !opts.drive.has_walls()) {
-                Some(c) => Space::Cells(c),
-                None => Space::AllPairs,
-            },
+        let periodic_z = !opts.drive.has_walls();
+        let cells = || match CellList::new(l, &diam, &pos, periodic_z) {
+            Some(c) => Space::Cells(c),
+            None => Space::AllPairs,
+        };
+        let space = match opts.neighbours.resolve(mix.phi()) {
+            NeighbourMethod::Lists => {
+                let d: Vec<f64> = mix.species.iter().map(|sp| sp.diameter).collect();
+                let shell = opts.shell.unwrap_or_else(|| default_shell(mix.phi()));
+                // A box too small for lists of this shell may still hold cell grids.
+                match ShellLists::new(l, &species, &d, &pairs.sigma, shell, &pos, periodic_z) {
+                    Some(c) => Space::Lists(c),
+                    None => cells(),
+                }
+            }
+            NeighbourMethod::Cells | NeighbourMethod::Auto => cells(),
             NeighbourMethod::AllPairs => Space::AllPairs,
         };
         let mut counts = vec![0; mix.num_species()];
@@ -177,6 +199,8 @@ impl<C: Calendar> World<C> {
             radius: mix.species.iter().map(|sp| 0.5 * sp.diameter).collect(),
             collisions: 0,
             events_processed: 0,
+            stale_events: 0,
+            rebuilds: 0,
         };
         if let Drive::WhiteNoise { d, rate, .. } = opts.drive {
             let (d, rate): (f64, f64) = (d, rate);
@@ -208,6 +232,19 @@ impl<C: Calendar> World<C> {
 
     pub fn uses_cells(&self) -> bool {
         matches!(self.space, Space::Cells(_))
+    }
+
+    pub fn uses_lists(&self) -> bool {
+        matches!(self.space, Space::Lists(_))
+    }
+
+    /// The neighbour structure in use.
+    pub fn neighbour_method(&self) -> NeighbourMethod {
+        match self.space {
+            Space::Lists(_) => NeighbourMethod::Lists,
+            Space::Cells(_) => NeighbourMethod::Cells,
+            Space::AllPairs => NeighbourMethod::AllPairs,
+        }
     }
 
     /// Real time since the start.
@@ -337,6 +374,7 @@ impl<C: Calendar> World<C> {
         let p = &self.p;
         let cells = match &self.space {
             Space::Cells(c) => c.memory_bytes(),
+            Space::Lists(c) => c.memory_bytes(),
             Space::AllPairs => 0,
         };
         bytes(&p.rec) + bytes(&self.events) + bytes(&self.best_collision) + self.calendar.memory_bytes() + cells
@@ -377,36 +415,6 @@ impl<C: Calendar> World<C> {
                 (t.max(t_now), EventKind::Wall { top })
             }
         }
-    }
-
-    /// Earliest collision of i with the particles `scan` visits, as (time, event).
-    #[inline]
-    fn earliest_collision(
-        p: &Particles,
-        pairs: &PairTable,
-        i: usize,
-        t_now: f64,
-        scan: impl FnOnce(&mut dyn FnMut(usize, Vec3)),
-    ) -> (f64, EventKind) {
-        let row = p.rec[i].species as usize * pairs.s;
-        let mut best = (f64::INFINITY, EventKind::None);
-        scan(&mut |j, shift| {
-            if j == i {
-                return;
-            }
-            let s2 = pairs.sigma2[row + p.rec[j].species as usize];
-            let t = pair_time(p, i, j, shift, s2, t_now);
-            if t < best.0 {
-                best = (
-                    t,
-                    EventKind::Collision {
-                        partner: j as u32,
-                        partner_count: p.rec[j].count,
-                    },
-                );
-            }
-        });
-        best
     }
 
     /// Earliest cell crossing of i, over every grid and axis.
@@ -452,15 +460,31 @@ impl<C: Calendar> World<C> {
         let l = self.box_length;
         let p = &self.p;
         match &self.space {
+            Space::Lists(nl) => {
+                let rec = &p.rec[i];
+                let xi = axpy(t_now - rec.time, rec.vel, rec.pos);
+                let mut best = Earliest::new(p, &self.pairs, i, t_now);
+                for &j in nl.of(i) {
+                    let j = j as usize;
+                    best.consider(j, nl.image(xi, p.position_at(j, t_now)));
+                }
+                let coll = best.best;
+                let exit = (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild);
+                self.schedule(i, coll, exit);
+            }
             Space::Cells(cells) => {
-                let coll = Self::earliest_collision(p, &self.pairs, i, t_now, |f| cells.for_each_neighbour(i, l, f));
+                let mut best = Earliest::new(p, &self.pairs, i, t_now);
+                cells.for_each_neighbour(i, l, |j, shift| best.consider(j, shift));
+                let coll = best.best;
                 let cross = Self::next_crossing(p, cells, i, t_now);
                 self.schedule(i, coll, cross);
             }
             Space::AllPairs => {
                 let xi = p.position_at(i, t_now);
                 let zr = if self.periodic_z { 1 } else { 0 };
-                let coll = Self::earliest_collision(p, &self.pairs, i, t_now, |f| {
+                let mut best = Earliest::new(p, &self.pairs, i, t_now);
+                {
+                    let mut f = |j, shift| best.consider(j, shift);
                     for j in 0..p.len() {
                         let xj = p.position_at(j, t_now);
                         let mut k0 = [0.0; 3];
@@ -478,7 +502,8 @@ impl<C: Calendar> World<C> {
                             }
                         }
                     }
-                });
+                }
+                let coll = best.best;
                 self.schedule(i, coll, (f64::INFINITY, EventKind::None));
             }
         }
@@ -493,9 +518,9 @@ impl<C: Calendar> World<C> {
         let l = self.box_length;
         let p = &self.p;
         if let Space::Cells(cells) = &self.space {
-            let layer = Self::earliest_collision(p, &self.pairs, i, t_now, |f| {
-                cells.for_each_in_new_layer(i, grid, axis, up, l, f)
-            });
+            let mut best = Earliest::new(p, &self.pairs, i, t_now);
+            cells.for_each_in_new_layer(i, grid, axis, up, l, |j, shift| best.consider(j, shift));
+            let layer = best.best;
             let old = self.best_collision[i];
             let coll = if layer.0 < old.0 { layer } else { old };
             let cross = Self::next_crossing(p, cells, i, t_now);
@@ -543,11 +568,25 @@ impl<C: Calendar> World<C> {
                 self.predict_after_crossing(i, g, a, up);
                 Outcome::Internal
             }
+            EventKind::Rebuild => {
+                let mut x = self.p.position_at(i, t);
+                let l = self.box_length;
+                for xk in &mut x[..self.periodic_axes()] {
+                    *xk = wrap(*xk, l);
+                }
+                if let Space::Lists(nl) = &mut self.space {
+                    nl.rebuild(i, x);
+                }
+                self.rebuilds += 1;
+                self.predict(i);
+                Outcome::Internal
+            }
             EventKind::Kick => Outcome::Driven(self.kick(i, t)),
             EventKind::Wall { top } => Outcome::Driven(self.reflect(i, t, top)),
             EventKind::Collision { partner, partner_count } => {
                 let j = partner as usize;
                 if self.p.rec[j].count != partner_count {
+                    self.stale_events += 1;
                     self.predict(i);
                     return Outcome::Internal;
                 }
@@ -562,7 +601,7 @@ impl<C: Calendar> World<C> {
         let l = self.box_length;
         let mut r = sub(self.p.rec[j].pos, self.p.rec[i].pos);
         for rk in &mut r[..self.periodic_axes()] {
-            *rk -= l * (*rk / l).round();
+            *rk += image_shift(*rk, l);
         }
         let (si, sj) = (self.p.rec[i].species, self.p.rec[j].species);
         let (vi0, vj0) = (self.p.rec[i].vel, self.p.rec[j].vel);
@@ -692,17 +731,60 @@ impl<C: Calendar> World<C> {
     }
 }
 
+/// The earliest collision of particle i among the candidates offered to `consider`.
+struct Earliest<'a> {
+    p: &'a Particles,
+    pairs: &'a PairTable,
+    i: usize,
+    row: usize,
+    t_now: f64,
+    best: (f64, EventKind),
+}
+
+impl<'a> Earliest<'a> {
+    #[inline]
+    fn new(p: &'a Particles, pairs: &'a PairTable, i: usize, t_now: f64) -> Self {
+        Earliest {
+            p,
+            pairs,
+            i,
+            row: p.rec[i].species as usize * pairs.s,
+            t_now,
+            best: (f64::INFINITY, EventKind::None),
+        }
+    }
+
+    /// Offer candidate j, displaced by the periodic image `shift` (j = i is skipped).
+    #[inline(always)]
+    fn consider(&mut self, j: usize, shift: Vec3) {
+        if j == self.i {
+            return;
+        }
+        let rec = &self.p.rec[j];
+        let s2 = self.pairs.sigma2[self.row + rec.species as usize];
+        let t = pair_time(self.p, self.i, j, shift, s2, self.t_now);
+        if t < self.best.0 {
+            self.best = (
+                t,
+                EventKind::Collision {
+                    partner: j as u32,
+                    partner_count: rec.count,
+                },
+            );
+        }
+    }
+}
+
 /// Contact time of i and j (j displaced by `shift`), always evaluated with the lower index
 /// first so that the number does not depend on which of the two particles asks.
-#[inline]
+#[inline(always)]
 fn pair_time(p: &Particles, i: usize, j: usize, shift: Vec3, sigma2: f64, t_now: f64) -> f64 {
-    let (a, b) = (&p.rec[i], &p.rec[j]);
-    if i < j {
-        contact_time(a.pos, a.vel, a.time, b.pos, b.vel, b.time, shift, sigma2, t_now)
-    } else {
-        let back = [-shift[0], -shift[1], -shift[2]];
-        contact_time(b.pos, b.vel, b.time, a.pos, a.vel, a.time, back, sigma2, t_now)
-    }
+    // Which of the two comes first is a coin toss for the branch predictor: select, don't branch.
+    let swap = j < i;
+    let (a, b) = std::hint::select_unpredictable(swap, (&p.rec[j], &p.rec[i]), (&p.rec[i], &p.rec[j]));
+    let sgn = std::hint::select_unpredictable(swap, -1.0, 1.0);
+    let sh = [sgn * shift[0], sgn * shift[1], sgn * shift[2]];
+    contact_time(a.pos, a.vel, a.time, b.pos, b.vel, b.time, sh, sigma2, t_now)
 }
 
 #[inline]

@@ -1,0 +1,260 @@
+//! Per-particle neighbour lists with a shell (Smallenburg, Eur. Phys. J. E 45, 22 (2022)).
+//!
+//! Each particle i has an *anchor* a_i, its position when its list was last built, and a shell
+//! radius δ_i = s·d_i (s the relative shell width, d_i its diameter). Until its next rebuild
+//! the particle stays within δ_i of a_i; leaving that sphere is an event (`Rebuild`). The lists
+//! are symmetric and hold every pair with
+//!
+//!   |a_j − a_i| < σ_ij + δ_i + δ_j,
+//!
+//! so a pair not listed is at least σ_ij apart while both stay in their shells: it cannot
+//! collide before one of them is rebuilt, and a rebuild lists it again if needed. There are no
+//! cell crossings: the anchors sit in cell grids (the size-class grids of `neighbours.rs`, with
+//! each diameter widened to d + 2δ) that change only at rebuilds.
+//!
+//! Rebuilding i removes i from its old neighbours' lists, moves its anchor, and adds i to the
+//! lists of the particles near the new anchor; nobody's trajectory changes, so no other
+//! particle needs predicting again.
+
+use super::neighbours::CellList;
+use super::particles::{dot, image_shift, sub, Vec3};
+
+/// Anchor of one particle with its species (what a rebuild reads about a candidate).
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(C)]
+struct Anchor {
+    x: Vec3,
+    species: u32,
+}
+
+#[derive(Clone, Debug)]
+pub struct ShellLists {
+    anchor: Vec<Anchor>,
+    /// Shell radius δ per species.
+    delta: Vec<f64>,
+    /// (σ_ij + δ_i + δ_j)² per species pair, row-major.
+    reach2: Vec<f64>,
+    s: usize,
+    cells: CellList,
+    /// List capacity per particle (grown when a list overflows).
+    stride: usize,
+    len: Vec<u32>,
+    list: Vec<u32>,
+    l: f64,
+    periodic_z: bool,
+}
+
+impl ShellLists {
+    /// Lists for particles at `pos` (wrapped, t = 0) with species `species`, species diameters
+    /// `diameter`, contact distances `sigma` (row-major s × s) and relative shell width `shell`.
+    /// None if the box is too small for the anchor grids (3 cells per edge) or for the nearest
+    /// image to be unambiguous (L/2 > σ_ij + 2δ_i + 2δ_j), or if `shell` is not positive.
+    pub fn new(
+        l: f64,
+        species: &[u32],
+        diameter: &[f64],
+        sigma: &[f64],
+        shell: f64,
+        pos: &[Vec3],
+        periodic_z: bool,
+    ) -> Option<Self> {
+        if !(shell > 0.0 && shell.is_finite()) {
+            return None;
+        }
+        let s = diameter.len();
+        let delta: Vec<f64> = diameter.iter().map(|d| shell * d).collect();
+        for a in 0..s {
+            for b in 0..s {
+                if sigma[a * s + b] + 2.0 * (delta[a] + delta[b]) >= 0.5 * l {
+                    return None;
+                }
+            }
+        }
+        let mut reach2 = vec![0.0; s * s];
+        for a in 0..s {
+            for b in 0..s {
+                // A hair wider than the bound, so that round-off never drops a needed pair.
+                let r = (sigma[a * s + b] + delta[a] + delta[b]) * (1.0 + 1e-9);
+                reach2[a * s + b] = r * r;
+            }
+        }
+        let widened: Vec<f64> = species
+            .iter()
+            .map(|&sp| diameter[sp as usize] + 2.0 * delta[sp as usize])
+            .collect();
+        let cells = CellList::new(l, &widened, pos, periodic_z)?;
+        let n = pos.len();
+        let mut nl = ShellLists {
+            anchor: pos
+                .iter()
+                .zip(species)
+                .map(|(&x, &species)| Anchor { x, species })
+                .collect(),
+            delta,
+            reach2,
+            s,
+            cells,
+            stride: 16,
+            len: vec![0; n],
+            list: vec![0; 16 * n],
+            l,
+            periodic_z,
+        };
+        for i in 0..n {
+            let (x, row) = (nl.anchor[i].x, nl.anchor[i].species as usize * s);
+            let mut found = Vec::new();
+            nl.cells.for_each_neighbour(i, l, |j, shift| {
+                if j > i {
+                    let a = &nl.anchor[j];
+                    let d = [
+                        a.x[0] + shift[0] - x[0],
+                        a.x[1] + shift[1] - x[1],
+                        a.x[2] + shift[2] - x[2],
+                    ];
+                    if dot(d, d) < nl.reach2[row + a.species as usize] {
+                        found.push(j);
+                    }
+                }
+            });
+            for j in found {
+                nl.push(i, j as u32);
+                nl.push(j, i as u32);
+            }
+        }
+        Some(nl)
+    }
+
+    /// The neighbours of particle i.
+    #[inline]
+    pub fn of(&self, i: usize) -> &[u32] {
+        let b = i * self.stride;
+        &self.list[b..b + self.len[i] as usize]
+    }
+
+    /// Periodic image displacement to add to particle j's position (at `xj`) to bring it next to
+    /// i (at `xi`), both taken at the same time. Exact for listed pairs, which are never more
+    /// than σ_ij + 2(δ_i + δ_j) < L/2 apart.
+    #[inline]
+    pub fn image(&self, xi: Vec3, xj: Vec3) -> Vec3 {
+        let l = self.l;
+        [
+            image_shift(xj[0] - xi[0], l),
+            image_shift(xj[1] - xi[1], l),
+            if self.periodic_z {
+                image_shift(xj[2] - xi[2], l)
+            } else {
+                0.0
+            },
+        ]
+    }
+
+    /// Time at which a particle now at `x` (time `t_now`) with velocity `v` leaves its shell:
+    /// the later root of |d + v t|² = δ², d = x − a_i (nearest image).
+    #[inline]
+    pub fn exit_time(&self, i: usize, x: Vec3, v: Vec3, t_now: f64) -> f64 {
+        let a = &self.anchor[i];
+        let mut d = sub(x, a.x);
+        let shift = self.image(a.x, x);
+        for k in 0..3 {
+            d[k] += shift[k];
+        }
+        let delta = self.delta[a.species as usize];
+        let v2 = dot(v, v);
+        if v2 == 0.0 {
+            return f64::INFINITY;
+        }
+        let b = dot(d, v);
+        let c = delta * delta - dot(d, d);
+        if c <= 0.0 {
+            return t_now;
+        }
+        let disc = (b * b + v2 * c).sqrt();
+        // Stable form of (−b + √(b² + v²c)) / v² for either sign of b.
+        let t = if b > 0.0 { c / (b + disc) } else { (disc - b) / v2 };
+        t_now + t
+    }
+
+    /// Rebuild particle i's list around its new anchor `x` (wrapped into the box).
+    pub fn rebuild(&mut self, i: usize, x: Vec3) {
+        // Leave the old neighbours' lists.
+        let b = i * self.stride;
+        for k in 0..self.len[i] as usize {
+            let j = self.list[b + k] as usize;
+            self.remove(j, i as u32);
+        }
+        self.len[i] = 0;
+        self.anchor[i].x = x;
+        self.cells.relocate(i, x);
+        let row = self.anchor[i].species as usize * self.s;
+        let (anchor, reach2, cells, l) = (&self.anchor, &self.reach2, &self.cells, self.l);
+        let (list, len, stride) = (&mut self.list, &mut self.len, self.stride);
+        let mut overflow = false;
+        cells.for_each_neighbour(i, l, |j, shift| {
+            if j == i {
+                return;
+            }
+            let a = &anchor[j];
+            let d = [
+                a.x[0] + shift[0] - x[0],
+                a.x[1] + shift[1] - x[1],
+                a.x[2] + shift[2] - x[2],
+            ];
+            if dot(d, d) < reach2[row + a.species as usize] {
+                if (len[i] as usize) < stride && (len[j] as usize) < stride {
+                    list[i * stride + len[i] as usize] = j as u32;
+                    len[i] += 1;
+                    list[j * stride + len[j] as usize] = i as u32;
+                    len[j] += 1;
+                } else {
+                    overflow = true;
+                }
+            }
+        });
+        if overflow {
+            // Rare: grow every list and build i's again.
+            self.grow();
+            self.rebuild(i, x);
+        }
+    }
+
+    fn push(&mut self, i: usize, j: u32) {
+        if self.len[i] as usize == self.stride {
+            self.grow();
+        }
+        self.list[i * self.stride + self.len[i] as usize] = j;
+        self.len[i] += 1;
+    }
+
+    #[inline]
+    fn remove(&mut self, j: usize, i: u32) {
+        let b = j * self.stride;
+        let n = self.len[j] as usize;
+        let row = &mut self.list[b..b + n];
+        if let Some(k) = row.iter().position(|&x| x == i) {
+            row[k] = row[n - 1];
+            self.len[j] -= 1;
+        }
+    }
+
+    /// Double the capacity of every list.
+    fn grow(&mut self) {
+        let (old, new) = (self.stride, 2 * self.stride);
+        let mut list = vec![0; new * self.len.len()];
+        for (i, &n) in self.len.iter().enumerate() {
+            list[i * new..i * new + n as usize].copy_from_slice(&self.list[i * old..i * old + n as usize]);
+        }
+        self.list = list;
+        self.stride = new;
+    }
+
+    pub fn memory_bytes(&self) -> usize {
+        std::mem::size_of::<Anchor>() * self.anchor.len()
+            + 4 * (self.len.len() + self.list.len())
+            + self.cells.memory_bytes()
+    }
+
+    /// Largest list length (for diagnostics).
+    pub fn max_len(&self) -> usize {
+        self.len.iter().copied().max().unwrap_or(0) as usize
+    }
+}
