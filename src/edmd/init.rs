@@ -35,13 +35,21 @@ pub fn species_labels(mix: &Mixture) -> Vec<u32> {
     out
 }
 
+/// Packing fraction above which equal spheres start from a melted lattice.
+const LATTICE_ABOVE_PHI: f64 = 0.3;
+
 /// Random non-overlapping positions for the particles of `species_labels(mix)`.
 pub fn positions<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, InputError> {
+    let equal = mix.num_species() == 1 || mix.species.iter().all(|s| s.diameter == mix.species[0].diameter);
+    // Random insertion of equal spheres jams near φ = 0.38 and slows long before: above
+    // φ = 0.3 start from the melted lattice at once (N = 10⁶ at φ = 0.45 would otherwise spend
+    // 2·10⁹ failed attempts first).
+    if equal && mix.phi() > LATTICE_ABOVE_PHI {
+        return lattice_melted(mix, rng);
+    }
     match random_insertion(mix, rng, false) {
         Some(p) => Ok(p),
-        None if mix.num_species() == 1 || mix.species.iter().all(|s| s.diameter == mix.species[0].diameter) => {
-            lattice_melted(mix, rng)
-        }
+        None if equal => lattice_melted(mix, rng),
         None => Err(InputError::InitialState(format!(
             "random insertion of {} spheres at phi = {:.3} failed; mixtures of unequal sizes are supported up to phi = 0.3 \
              (equal diameters up to phi < 0.5)",
@@ -209,7 +217,7 @@ fn lattice_melted<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, Input
     }
     let vel = velocities(mix, &labels, VelocityInit::Maxwell, rng);
     let opts = EngineOptions {
-        neighbours: NeighbourMethod::Cells,
+        neighbours: NeighbourMethod::Auto,
         shell: None,
         rescale: false,
         drive: super::drivers::Drive::None,
