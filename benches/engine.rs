@@ -8,6 +8,7 @@ fn main() {
     let args = BenchArgs {
         collisions: 50.0,
         sizes: vec![1000, 32_000],
+        repeat: 3,
         case: None,
         neighbours: None,
         shell: None,

@@ -145,12 +145,15 @@ pub enum TopWall {
 
 #[derive(Debug, Clone, Args)]
 pub struct BenchArgs {
-    /// Collisions per particle timed in each state.
-    #[arg(long, default_value_t = 100.0)]
+    /// Collisions per particle timed in each segment.
+    #[arg(long, default_value_t = 50.0)]
     pub collisions: f64,
     /// System sizes N, comma separated [default: 1000], e.g. --sizes 1000,32000,1000000
     #[arg(long, value_delimiter = ',')]
     pub sizes: Vec<usize>,
+    /// Timed segments per state (consecutive, same run): the median is reported, and the best
+    #[arg(long, default_value_t = 3)]
+    pub repeat: usize,
     /// Only the states whose name contains this text, e.g. --case "phi=0.45"
     #[arg(long)]
     pub case: Option<String>,

@@ -4,7 +4,7 @@
 
 use crate::cli::BenchArgs;
 use crate::edmd::init::VelocityInit;
-use crate::edmd::{EngineOptions, Outcome};
+use crate::edmd::{EngineOptions, NeighbourMethod, Outcome};
 use crate::error::InputError;
 use crate::mixture::{Mixture, MixtureSpec};
 use crate::protocol::hcs::initial_world;
@@ -16,9 +16,14 @@ pub struct BenchResult {
     pub case: String,
     pub n: usize,
     pub phi: f64,
+    /// The neighbour structure the engine chose (or was told to use).
+    pub neighbours: NeighbourMethod,
     pub collisions: u64,
     pub seconds: f64,
+    /// Median over the repeated segments.
     pub collisions_per_second: f64,
+    /// Best segment.
+    pub collisions_per_second_best: f64,
     pub events_per_collision: f64,
     /// Neighbour-list rebuilds per collision (0 with cell grids).
     pub rebuilds_per_collision: f64,
@@ -50,6 +55,17 @@ fn cases(sizes: &[usize]) -> Vec<(String, MixtureSpec)> {
 }
 
 pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
+    if args.repeat == 0 {
+        return Err(InputError::range("repeat", 0, "at least 1 timed segment").into());
+    }
+    if !(args.collisions > 0.0 && args.collisions.is_finite()) {
+        return Err(InputError::range(
+            "collisions",
+            args.collisions,
+            "a positive number of collisions per particle",
+        )
+        .into());
+    }
     if let Some(sh) = args.shell {
         if !(sh > 0.0 && sh.is_finite()) {
             return Err(InputError::range("shell", sh, "a positive number (shell width / diameter)").into());
@@ -82,22 +98,34 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
             }
         }
         let (c0, e0, r0, s0) = (w.collisions, w.events_processed, w.rebuilds, w.stale_events);
-        let target = c0 + (args.collisions * n as f64) as u64;
-        let t = Instant::now();
-        while w.collisions < target {
-            if let Outcome::Idle = w.step() {
-                break;
+        // `repeat` consecutive segments of the same run; the machine is shared, so the median
+        // segment is the figure and the best one shows what the code does when left alone.
+        let per_segment = ((args.collisions * n as f64) as u64).max(1);
+        let mut rates = Vec::with_capacity(args.repeat);
+        let mut secs = 0.0;
+        for _ in 0..args.repeat {
+            let (c_start, t) = (w.collisions, Instant::now());
+            let target = c_start + per_segment;
+            while w.collisions < target {
+                if let Outcome::Idle = w.step() {
+                    break;
+                }
             }
+            let dt = t.elapsed().as_secs_f64();
+            secs += dt;
+            rates.push((w.collisions - c_start) as f64 / dt);
         }
-        let secs = t.elapsed().as_secs_f64();
+        rates.sort_by(f64::total_cmp);
         let dc = w.collisions - c0;
         out.push(BenchResult {
             case: name,
             n: n as usize,
             phi: mix.phi(),
+            neighbours: w.neighbour_method(),
             collisions: dc,
             seconds: secs,
-            collisions_per_second: dc as f64 / secs,
+            collisions_per_second: rates[rates.len() / 2],
+            collisions_per_second_best: rates[rates.len() - 1],
             events_per_collision: (w.events_processed - e0) as f64 / dc as f64,
             rebuilds_per_collision: (w.rebuilds - r0) as f64 / dc as f64,
             stale_per_collision: (w.stale_events - s0) as f64 / dc as f64,
@@ -113,15 +141,17 @@ pub fn execute(args: &BenchArgs) -> anyhow::Result<String> {
         return Ok(serde_json::to_string_pretty(&serde_json::json!({ "results": results }))? + "\n");
     }
     let mut s = format!(
-        "{:<34} {:>9} {:>14} {:>12} {:>10} {:>10} {:>10}\n",
-        "case", "N", "collisions/s", "events/coll", "rebuild/c", "stale/c", "bytes/part"
+        "{:<34} {:>9} {:>7} {:>14} {:>12} {:>12} {:>10} {:>10} {:>10}\n",
+        "case", "N", "nbrs", "collisions/s", "best", "events/coll", "rebuild/c", "stale/c", "bytes/part"
     );
     for r in &results {
         s += &format!(
-            "{:<34} {:>9} {:>14.3e} {:>12.2} {:>10.2} {:>10.2} {:>10.0}\n",
+            "{:<34} {:>9} {:>7} {:>14.3e} {:>12.3e} {:>12.2} {:>10.2} {:>10.2} {:>10.0}\n",
             r.case,
             r.n,
+            format!("{:?}", r.neighbours).to_lowercase(),
             r.collisions_per_second,
+            r.collisions_per_second_best,
             r.events_per_collision,
             r.rebuilds_per_collision,
             r.stale_per_collision,

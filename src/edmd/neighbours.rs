@@ -1,16 +1,18 @@
 //! Spatial structures that limit the partners a particle's prediction looks at.
 //!
-//! * `Space::Cells`: cell grids, one per size class (the distinct diameters d_1 < d_2 < …),
-//!   grid g with cells at least d_g wide. A pair of classes (a, b) is looked up in the grid of
-//!   the larger of the two, whose cells are at least as wide as the contact distance
-//!   σ_ab ≤ max(d_a, d_b), so the 27 cells around a particle hold all its possible partners of
-//!   that class. A particle of class c is therefore listed (in the list of its class) in grids
-//!   c, c+1, …, knows its cell in each, and leaves cells of each as an event. Every pair is found
-//!   the same way from both sides, in the same grid: the argument of the one-grid cell list holds
-//!   pair type by pair type. With equal sizes this is the plain 27-cell list; with σ1/σ2 = 4 the
-//!   small spheres meet each other in cells of their own size instead of cells sized for the
-//!   big ones. With at least 3 cells per edge every searched cell is distinct, and the periodic
-//!   image of a partner follows exactly from the cell coordinates.
+//! * `Space::Cells`: cell grids, one per pair of size classes (the distinct diameters
+//!   d_1 < d_2 < …). The grid of classes (a, b) has cells at least σ_ab = (d_a + d_b)/2 wide and
+//!   holds the particles of both classes, one list per class in each cell; a particle of class a
+//!   finds its class-b partners in the 27 cells around it in that grid. A particle is therefore
+//!   listed in K grids (one per partner class), knows its cell in each, and leaves cells of
+//!   each as an event ("slot" b of a particle of class c is the grid of (c, b)). Every pair is
+//!   found the same way from both sides, in the same grid: the argument of the one-grid cell list
+//!   holds pair type by pair type. With equal sizes this is the plain 27-cell list; with
+//!   σ1/σ2 = 4 the small spheres meet each other in cells of their own size and the big ones in
+//!   cells 2.5 small diameters wide, instead of cells sized for two big spheres (a big sphere
+//!   then scans ~80 small ones instead of ~330). With at least 3 cells per edge every searched
+//!   cell is distinct, and the periodic image of a partner follows exactly from the cell
+//!   coordinates.
 //! * `Space::AllPairs`: every other particle, in each of its 27 nearest periodic images; the
 //!   O(N²) brute-force reference, and the fallback for boxes too small for a grid.
 //!
@@ -57,14 +59,17 @@ pub fn default_shell(phi: f64) -> f64 {
 
 const NIL: u32 = u32::MAX;
 
-/// The grid of one size class: per cell, one list head for each class up to its own.
+/// The grid of one pair of size classes (a, b), a ≤ b: per cell, one list head per class
+/// (one list when a = b).
 #[derive(Clone, Debug)]
 pub struct Grid {
     /// Cells per edge.
     pub nc: i32,
     /// Cell width L / nc.
     pub width: f64,
-    /// Lists per cell: classes 0..=g.
+    /// The two classes (equal for a grid of one class).
+    classes: [u8; 2],
+    /// Lists per cell: 1 or 2.
     lists: usize,
     head: Vec<u32>,
 }
@@ -88,28 +93,40 @@ impl Grid {
         }
         u
     }
+
+    /// Which list of a cell holds class c.
+    #[inline]
+    fn list_of(&self, c: usize) -> usize {
+        if c == self.classes[0] as usize {
+            0
+        } else {
+            self.lists - 1
+        }
+    }
 }
 
-/// Size-class cell grids with intrusive doubly linked lists (O(1) insert and remove).
+/// Pair-type cell grids with intrusive doubly linked lists (O(1) insert and remove).
 #[derive(Clone, Debug)]
 pub struct CellList {
     pub grids: Vec<Grid>,
     /// Number of size classes K.
     k: usize,
+    /// Grid of the class pair (a, b) at a·K + b (symmetric).
+    pair_grid: Vec<usize>,
     /// Class of each particle.
     class: Vec<u8>,
-    /// List links of particle i in grid g at i·K + g.
+    /// List links of particle i in its slot b (the grid of its class with class b) at i·K + b.
     next: Vec<u32>,
     prev: Vec<u32>,
-    /// Unwrapped cell coordinate of particle i in grid g at i·K + g.
+    /// Unwrapped cell coordinate of particle i in slot b at i·K + b.
     coord: Vec<[i32; 3]>,
     /// False with walls in z: no images and no wrap-around along z.
     periodic_z: bool,
 }
 
 impl CellList {
-    /// Grids for a box of edge `l` holding particles of the given diameters; None if some grid
-    /// cannot hold 3 cells per edge.
+    /// Grids for a box of edge `l` holding particles of the given diameters (additive contact
+    /// distances); None if some grid cannot hold 3 cells per edge.
     pub fn new(l: f64, diameters: &[f64], positions: &[Vec3], periodic_z: bool) -> Option<Self> {
         let n = positions.len();
         let mut sizes: Vec<f64> = diameters.to_vec();
@@ -123,29 +140,45 @@ impl CellList {
             .iter()
             .map(|d| sizes.iter().position(|s| s == d).expect("size") as u8)
             .collect();
-        let mut grids = Vec::with_capacity(k);
-        for (g, &d) in sizes.iter().enumerate() {
-            let members = class.iter().filter(|&&c| c as usize <= g).count();
-            // A hair wider than d so that rounding in L/nc never makes a cell too narrow; at most
-            // ~8 cells per member (memory).
-            let fine = (l / (d * (1.0 + 1e-9))).floor();
-            let cap = ((8 * members + 64) as f64).cbrt().floor();
-            let nc = fine.min(cap);
-            if nc < 3.0 {
-                return None;
+        let mut per_class = vec![0usize; k];
+        for &c in &class {
+            per_class[c as usize] += 1;
+        }
+        let mut grids = Vec::new();
+        let mut pair_grid = vec![0; k * k];
+        for a in 0..k {
+            for b in a..k {
+                let sigma = 0.5 * (sizes[a] + sizes[b]);
+                let members = if a == b {
+                    per_class[a]
+                } else {
+                    per_class[a] + per_class[b]
+                };
+                // A hair wider than σ_ab so that rounding in L/nc never makes a cell too narrow;
+                // at most ~8 cells per member (memory).
+                let fine = (l / (sigma * (1.0 + 1e-9))).floor();
+                let cap = ((8 * members + 64) as f64).cbrt().floor();
+                let nc = fine.min(cap);
+                if nc < 3.0 {
+                    return None;
+                }
+                let nc = nc as i32;
+                let lists = if a == b { 1 } else { 2 };
+                pair_grid[a * k + b] = grids.len();
+                pair_grid[b * k + a] = grids.len();
+                grids.push(Grid {
+                    nc,
+                    width: l / nc as f64,
+                    classes: [a as u8, b as u8],
+                    lists,
+                    head: vec![NIL; (nc as usize).pow(3) * lists],
+                });
             }
-            let nc = nc as i32;
-            let lists = g + 1;
-            grids.push(Grid {
-                nc,
-                width: l / nc as f64,
-                lists,
-                head: vec![NIL; (nc as usize).pow(3) * lists],
-            });
         }
         let mut c = CellList {
             grids,
             k,
+            pair_grid,
             class,
             next: vec![NIL; n * k],
             prev: vec![NIL; n * k],
@@ -153,9 +186,9 @@ impl CellList {
             periodic_z,
         };
         for (i, p) in positions.iter().enumerate() {
-            for g in c.class[i] as usize..k {
-                c.coord[i * k + g] = c.grids[g].coord_of(*p);
-                c.insert(i, g);
+            for b in 0..k {
+                c.coord[i * k + b] = c.grid(i, b).coord_of(*p);
+                c.insert(i, b);
             }
         }
         Some(c)
@@ -168,80 +201,79 @@ impl CellList {
             + 12 * self.coord.len()
     }
 
-    /// Grids particle i lives in: its own class's and every larger one.
+    /// The slots of particle i: one per partner class.
     #[inline]
-    pub fn grids_of(&self, i: usize) -> std::ops::Range<usize> {
-        self.class[i] as usize..self.k
+    pub fn grids_of(&self, _i: usize) -> std::ops::Range<usize> {
+        0..self.k
     }
 
-    /// Coordinate of particle i in grid g (g ≥ its class).
+    /// The grid of particle i's slot b.
     #[inline]
-    pub fn coord(&self, i: usize, g: usize) -> [i32; 3] {
-        self.coord[i * self.k + g]
+    pub fn grid(&self, i: usize, b: usize) -> &Grid {
+        &self.grids[self.pair_grid[self.class[i] as usize * self.k + b]]
+    }
+
+    /// Coordinate of particle i in slot b.
+    #[inline]
+    pub fn coord(&self, i: usize, b: usize) -> [i32; 3] {
+        self.coord[i * self.k + b]
     }
 
     #[inline]
-    fn slot(&self, i: usize, g: usize) -> usize {
-        let grid = &self.grids[g];
-        grid.cell_index(self.coord[i * self.k + g]) * grid.lists + self.class[i] as usize
+    fn slot(&self, i: usize, b: usize) -> usize {
+        let grid = self.grid(i, b);
+        grid.cell_index(self.coord[i * self.k + b]) * grid.lists + grid.list_of(self.class[i] as usize)
     }
 
-    fn insert(&mut self, i: usize, g: usize) {
-        let s = self.slot(i, g);
+    fn insert(&mut self, i: usize, b: usize) {
+        let s = self.slot(i, b);
+        let g = self.pair_grid[self.class[i] as usize * self.k + b];
         let h = self.grids[g].head[s];
-        let k = i * self.k + g;
-        self.next[k] = h;
-        self.prev[k] = NIL;
+        let x = i * self.k + b;
+        self.next[x] = h;
+        self.prev[x] = NIL;
         if h != NIL {
-            self.prev[h as usize * self.k + g] = i as u32;
+            // Members of one list share a class, hence a slot.
+            self.prev[h as usize * self.k + b] = i as u32;
         }
         self.grids[g].head[s] = i as u32;
     }
 
-    fn remove(&mut self, i: usize, g: usize) {
-        let k = i * self.k + g;
-        let (p, n) = (self.prev[k], self.next[k]);
+    fn remove(&mut self, i: usize, b: usize) {
+        let x = i * self.k + b;
+        let (p, n) = (self.prev[x], self.next[x]);
         if p != NIL {
-            self.next[p as usize * self.k + g] = n;
+            self.next[p as usize * self.k + b] = n;
         } else {
-            let s = self.slot(i, g);
+            let s = self.slot(i, b);
+            let g = self.pair_grid[self.class[i] as usize * self.k + b];
             self.grids[g].head[s] = n;
         }
         if n != NIL {
-            self.prev[n as usize * self.k + g] = p;
+            self.prev[n as usize * self.k + b] = p;
         }
     }
 
-    /// Set particle i's coordinate in grid g, moving it between cell lists if needed.
+    /// Set particle i's coordinate in slot b, moving it between cell lists if needed.
     #[inline]
-    pub fn set_coord(&mut self, i: usize, g: usize, u: [i32; 3]) {
-        let k = i * self.k + g;
-        if self.grids[g].cell_index(u) != self.grids[g].cell_index(self.coord[k]) {
-            self.remove(i, g);
-            self.coord[k] = u;
-            self.insert(i, g);
+    pub fn set_coord(&mut self, i: usize, b: usize, u: [i32; 3]) {
+        let x = i * self.k + b;
+        let grid = self.grid(i, b);
+        if grid.cell_index(u) != grid.cell_index(self.coord[x]) {
+            self.remove(i, b);
+            self.coord[x] = u;
+            self.insert(i, b);
         } else {
-            self.coord[k] = u;
+            self.coord[x] = u;
         }
     }
 
     /// Reset every coordinate of particle i from its wrapped position.
     #[inline]
     pub fn relocate(&mut self, i: usize, p: Vec3) {
-        for g in self.grids_of(i) {
-            let u = self.grids[g].coord_of(p);
-            self.set_coord(i, g, u);
-        }
-    }
-
-    /// The classes particle i looks up in grid g: all classes up to g in its own grid, class g in
-    /// a larger one.
-    #[inline]
-    fn partner_lists(&self, i: usize, g: usize) -> std::ops::Range<usize> {
-        if g == self.class[i] as usize {
-            0..g + 1
-        } else {
-            g..g + 1
+        for b in self.grids_of(i) {
+            let u = self.grid(i, b).coord_of(p);
+            self.set_coord(i, b, u);
         }
     }
 
@@ -249,18 +281,19 @@ impl CellList {
     /// `shift` the periodic image displacement to add to j's position.
     #[inline]
     pub fn for_each_neighbour(&self, i: usize, l: f64, mut f: impl FnMut(usize, Vec3)) {
-        for g in self.grids_of(i) {
-            self.for_each_in(i, g, l, [[-1, 1]; 3], &mut f);
+        for b in self.grids_of(i) {
+            self.for_each_in(i, b, l, [[-1, 1]; 3], &mut f);
         }
     }
 
-    /// The partners in the cells of grid g that became neighbours when particle i moved one cell
-    /// of that grid along `axis` (up or down): the layer of 9 cells at offset ±1 on that axis.
+    /// The partners in the cells of slot b's grid that became neighbours when particle i moved
+    /// one cell of that grid along `axis` (up or down): the layer of 9 cells at offset ±1 on that
+    /// axis.
     #[inline]
     pub fn for_each_in_new_layer(
         &self,
         i: usize,
-        g: usize,
+        b: usize,
         axis: usize,
         up: bool,
         l: f64,
@@ -269,15 +302,17 @@ impl CellList {
         let mut r = [[-1, 1]; 3];
         let d = if up { 1 } else { -1 };
         r[axis] = [d, d];
-        self.for_each_in(i, g, l, r, &mut f);
+        self.for_each_in(i, b, l, r, &mut f);
     }
 
     #[inline]
-    fn for_each_in(&self, i: usize, g: usize, l: f64, range: [[i32; 2]; 3], f: &mut impl FnMut(usize, Vec3)) {
-        let grid = &self.grids[g];
-        let ui = self.coord(i, g);
+    fn for_each_in(&self, i: usize, b: usize, l: f64, range: [[i32; 2]; 3], f: &mut impl FnMut(usize, Vec3)) {
+        let grid = self.grid(i, b);
+        let ui = self.coord(i, b);
         let nc = grid.nc;
-        let classes = self.partner_lists(i, g);
+        // Partners: the class-b list; their own slot in this grid is i's class.
+        let list = grid.list_of(b);
+        let kj = self.class[i] as usize;
         // Integer image index of a coordinate difference that is a multiple of nc; the common
         // cases without a division.
         let image = |q: i32| -> f64 {
@@ -310,16 +345,13 @@ impl CellList {
                 let ry = (rz + wrap(cy)) * ncu;
                 for dx in range[0][0]..=range[0][1] {
                     let cx = ui[0] + dx;
-                    let base = (ry + wrap(cx)) * grid.lists;
-                    for c in classes.clone() {
-                        let mut j = grid.head[base + c];
-                        while j != NIL {
-                            let uj = self.coord(j as usize, g);
-                            // (cu − uj) is a multiple of nc: the image index per axis.
-                            let shift = [image(cx - uj[0]), image(cy - uj[1]), image(cz - uj[2])];
-                            f(j as usize, shift);
-                            j = self.next[j as usize * self.k + g];
-                        }
+                    let mut j = grid.head[(ry + wrap(cx)) * grid.lists + list];
+                    while j != NIL {
+                        let uj = self.coord(j as usize, kj);
+                        // (cu − uj) is a multiple of nc: the image index per axis.
+                        let shift = [image(cx - uj[0]), image(cy - uj[1]), image(cz - uj[2])];
+                        f(j as usize, shift);
+                        j = self.next[j as usize * self.k + kj];
                     }
                 }
             }

@@ -423,7 +423,7 @@ impl<C: Calendar> World<C> {
         let (x, v, ti) = (p.rec[i].pos, p.rec[i].vel, p.rec[i].time);
         let mut best = (f64::INFINITY, EventKind::None);
         for g in cells.grids_of(i) {
-            let grid = &cells.grids[g];
+            let grid = cells.grid(i, g);
             let u = cells.coord(i, g);
             for axis in 0..3 {
                 let lo = u[axis] as f64 * grid.width;
