@@ -8,6 +8,7 @@ fn main() {
     let args = BenchArgs {
         collisions: 50.0,
         sizes: vec![1000, 32_000],
+        warmup: 5.0,
         repeat: 3,
         case: None,
         neighbours: None,

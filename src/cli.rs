@@ -151,6 +151,9 @@ pub struct BenchArgs {
     /// System sizes N, comma separated [default: 1000], e.g. --sizes 1000,32000,1000000
     #[arg(long, value_delimiter = ',')]
     pub sizes: Vec<usize>,
+    /// Collisions per particle run before timing (after the set-up)
+    #[arg(long, default_value_t = 5.0)]
+    pub warmup: f64,
     /// Timed segments per state (consecutive, same run): the median is reported, and the best
     #[arg(long, default_value_t = 3)]
     pub repeat: usize,

@@ -1,6 +1,7 @@
 //! `granmix bench`: single-thread throughput of the engine in a few reference states.
-//! Set-up (insertion, melting, 5 collisions per particle of equilibration) is excluded; the
-//! Fig. 1 case cools, so its velocities are rescaled by the engine as in a real run.
+//! Set-up (insertion or lattice and melting, then `--warmup` collisions per particle of
+//! equilibration) is excluded; the Fig. 1 case cools, so its velocities are rescaled by the
+//! engine as in a real run, and each of its segments starts from a fresh state.
 
 use crate::cli::BenchArgs;
 use crate::edmd::init::VelocityInit;
@@ -55,6 +56,9 @@ fn cases(sizes: &[usize]) -> Vec<(String, MixtureSpec)> {
 }
 
 pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
+    if !(args.warmup >= 0.0 && args.warmup.is_finite()) {
+        return Err(InputError::range("warmup", args.warmup, "a number of collisions per particle >= 0").into());
+    }
     if args.repeat == 0 {
         return Err(InputError::range("repeat", 0, "at least 1 timed segment").into());
     }
@@ -89,23 +93,34 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
             opts.neighbours = m;
         }
         opts.shell = args.shell;
-        let mut w = initial_world(&mix, VelocityInit::Maxwell, opts, 7)?;
-        let n = w.len() as u64;
-        let warm = 5 * n;
-        while w.collisions < warm {
-            if let Outcome::Idle = w.step() {
-                break;
+        // A cooling state is only homogeneous for a few hundred collisions per particle (then
+        // clusters and shear modes form and the collision rate collapses): each of its timed
+        // segments starts again from a fresh state. Elastic states just go on.
+        let fresh = |seed: u64| -> anyhow::Result<crate::edmd::World> {
+            let mut w = initial_world(&mix, VelocityInit::Maxwell, opts, seed)?;
+            let warm = (args.warmup * w.len() as f64) as u64;
+            while w.collisions < warm {
+                if let Outcome::Idle = w.step() {
+                    break;
+                }
             }
-        }
-        let (c0, e0, r0, s0) = (w.collisions, w.events_processed, w.rebuilds, w.stale_events);
-        // `repeat` consecutive segments of the same run; the machine is shared, so the median
-        // segment is the figure and the best one shows what the code does when left alone.
+            Ok(w)
+        };
+        let restart = !mix.is_elastic();
+        let mut w = fresh(7)?;
+        let n = w.len() as u64;
         let per_segment = ((args.collisions * n as f64) as u64).max(1);
         let mut rates = Vec::with_capacity(args.repeat);
-        let mut secs = 0.0;
-        for _ in 0..args.repeat {
-            let (c_start, t) = (w.collisions, Instant::now());
-            let target = c_start + per_segment;
+        let (mut secs, mut dc, mut de, mut dr, mut ds) = (0.0, 0, 0, 0, 0);
+        // `repeat` segments; the machine is shared, so the median segment is the figure and the
+        // best one shows what the code does when left alone.
+        for k in 0..args.repeat {
+            if restart && k > 0 {
+                w = fresh(7 + k as u64)?;
+            }
+            let (c0, e0, r0, s0) = (w.collisions, w.events_processed, w.rebuilds, w.stale_events);
+            let t = Instant::now();
+            let target = c0 + per_segment;
             while w.collisions < target {
                 if let Outcome::Idle = w.step() {
                     break;
@@ -113,10 +128,13 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
             }
             let dt = t.elapsed().as_secs_f64();
             secs += dt;
-            rates.push((w.collisions - c_start) as f64 / dt);
+            rates.push((w.collisions - c0) as f64 / dt);
+            dc += w.collisions - c0;
+            de += w.events_processed - e0;
+            dr += w.rebuilds - r0;
+            ds += w.stale_events - s0;
         }
         rates.sort_by(f64::total_cmp);
-        let dc = w.collisions - c0;
         out.push(BenchResult {
             case: name,
             n: n as usize,
@@ -126,9 +144,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
             seconds: secs,
             collisions_per_second: rates[rates.len() / 2],
             collisions_per_second_best: rates[rates.len() - 1],
-            events_per_collision: (w.events_processed - e0) as f64 / dc as f64,
-            rebuilds_per_collision: (w.rebuilds - r0) as f64 / dc as f64,
-            stale_per_collision: (w.stale_events - s0) as f64 / dc as f64,
+            events_per_collision: de as f64 / dc as f64,
+            rebuilds_per_collision: dr as f64 / dc as f64,
+            stale_per_collision: ds as f64 / dc as f64,
             bytes_per_particle: w.memory_bytes() as f64 / n as f64,
         });
     }

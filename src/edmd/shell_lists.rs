@@ -42,6 +42,9 @@ pub struct ShellLists {
     list: Vec<u32>,
     l: f64,
     periodic_z: bool,
+    /// Scratch: the list before the last rebuild, and the neighbours that rebuild added.
+    old: Vec<u32>,
+    added: Vec<u32>,
 }
 
 impl ShellLists {
@@ -99,6 +102,8 @@ impl ShellLists {
             list: vec![0; 16 * n],
             l,
             periodic_z,
+            old: Vec::new(),
+            added: Vec::new(),
         };
         for i in 0..n {
             let (x, row) = (nl.anchor[i].x, nl.anchor[i].species as usize * s);
@@ -174,10 +179,18 @@ impl ShellLists {
         t_now + t
     }
 
+    /// The neighbours the last rebuild added (not in the list before it).
+    #[inline]
+    pub fn added(&self) -> &[u32] {
+        &self.added
+    }
+
     /// Rebuild particle i's list around its new anchor `x` (wrapped into the box).
     pub fn rebuild(&mut self, i: usize, x: Vec3) {
         // Leave the old neighbours' lists.
         let b = i * self.stride;
+        self.old.clear();
+        self.old.extend_from_slice(&self.list[b..b + self.len[i] as usize]);
         for k in 0..self.len[i] as usize {
             let j = self.list[b + k] as usize;
             self.remove(j, i as u32);
@@ -211,9 +224,21 @@ impl ShellLists {
             }
         });
         if overflow {
-            // Rare: grow every list and build i's again.
+            // Rare: grow every list and build i's again (i's list is then complete, and
+            // everything in it counts as added).
             self.grow();
             self.rebuild(i, x);
+            let b = i * self.stride;
+            self.added.clear();
+            self.added.extend_from_slice(&self.list[b..b + self.len[i] as usize]);
+            return;
+        }
+        self.added.clear();
+        let b = i * self.stride;
+        for &j in &self.list[b..b + self.len[i] as usize] {
+            if !self.old.contains(&j) {
+                self.added.push(j);
+            }
         }
     }
 

@@ -105,9 +105,9 @@ pub struct World<C: Calendar = TournamentTree> {
     pub pairs: PairTable,
     pub p: Particles,
     events: Vec<EventKind>,
-    /// Earliest collision candidate found by the last scan of each particle (kept across its
-    /// cell crossings).
-    best_collision: Vec<(f64, EventKind)>,
+    /// The two earliest collision candidates found by the last scan of each particle (kept
+    /// across its cell crossings; the second replaces a first that went stale).
+    best_collision: Vec<Candidates>,
     calendar: C,
     space: Space,
     box_length: f64,
@@ -177,7 +177,7 @@ impl<C: Calendar> World<C> {
             pairs,
             p,
             events: vec![EventKind::None; n],
-            best_collision: vec![(f64::INFINITY, EventKind::None); n],
+            best_collision: vec![Candidates::NONE; n],
             calendar: C::with_len(n),
             space,
             box_length: l,
@@ -189,7 +189,12 @@ impl<C: Calendar> World<C> {
             mom: vec![[0.0; 3]; mix.num_species()],
             counts,
             drive: opts.drive,
-            next_kick: vec![f64::INFINITY; n],
+            // Only white noise has kicks.
+            next_kick: if matches!(opts.drive, Drive::WhiteNoise { .. }) {
+                vec![f64::INFINITY; n]
+            } else {
+                Vec::new()
+            },
             kick_sd: 0.0,
             rng: Xoshiro256PlusPlus::seed_from_u64(match opts.drive {
                 Drive::WhiteNoise { seed, .. } => seed,
@@ -377,7 +382,12 @@ impl<C: Calendar> World<C> {
             Space::Lists(c) => c.memory_bytes(),
             Space::AllPairs => 0,
         };
-        bytes(&p.rec) + bytes(&self.events) + bytes(&self.best_collision) + self.calendar.memory_bytes() + cells
+        bytes(&p.rec)
+            + bytes(&self.events)
+            + bytes(&self.best_collision)
+            + bytes(&self.next_kick)
+            + self.calendar.memory_bytes()
+            + cells
     }
 
     /// Recompute the kinetic energy sums from the velocities (removes accumulated round-off).
@@ -445,8 +455,9 @@ impl<C: Calendar> World<C> {
 
     /// Enter the earlier of a collision candidate and a crossing as i's event.
     #[inline]
-    fn schedule(&mut self, i: usize, coll: (f64, EventKind), cross: (f64, EventKind)) {
-        self.best_collision[i] = coll;
+    fn schedule(&mut self, i: usize, cands: Candidates, cross: (f64, EventKind)) {
+        self.best_collision[i] = cands;
+        let coll = cands.first();
         let own = self.own_event(i, self.time);
         let other = if own.0 < cross.0 { own } else { cross };
         let e = if other.0 < coll.0 { other } else { coll };
@@ -468,14 +479,14 @@ impl<C: Calendar> World<C> {
                     let j = j as usize;
                     best.consider(j, nl.image(xi, p.position_at(j, t_now)));
                 }
-                let coll = best.best;
+                let coll = best.c;
                 let exit = (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild);
                 self.schedule(i, coll, exit);
             }
             Space::Cells(cells) => {
                 let mut best = Earliest::new(p, &self.pairs, i, t_now);
                 cells.for_each_neighbour(i, l, |j, shift| best.consider(j, shift));
-                let coll = best.best;
+                let coll = best.c;
                 let cross = Self::next_crossing(p, cells, i, t_now);
                 self.schedule(i, coll, cross);
             }
@@ -503,7 +514,7 @@ impl<C: Calendar> World<C> {
                         }
                     }
                 }
-                let coll = best.best;
+                let coll = best.c;
                 self.schedule(i, coll, (f64::INFINITY, EventKind::None));
             }
         }
@@ -520,12 +531,55 @@ impl<C: Calendar> World<C> {
         if let Space::Cells(cells) = &self.space {
             let mut best = Earliest::new(p, &self.pairs, i, t_now);
             cells.for_each_in_new_layer(i, grid, axis, up, l, |j, shift| best.consider(j, shift));
-            let layer = best.best;
-            let old = self.best_collision[i];
-            let coll = if layer.0 < old.0 { layer } else { old };
+            let mut coll = best.c;
+            coll.merge(&self.best_collision[i]);
             let cross = Self::next_crossing(p, cells, i, t_now);
             self.schedule(i, coll, cross);
         }
+    }
+
+    /// After i's list was rebuilt: i's trajectory is unchanged, so the candidates of its last
+    /// scan stay valid as lower bounds for the neighbours it keeps (as after a cell crossing);
+    /// only the neighbours the rebuild added need testing.
+    fn predict_after_rebuild(&mut self, i: usize) {
+        let t_now = self.time;
+        let p = &self.p;
+        if let Space::Lists(nl) = &self.space {
+            let rec = &p.rec[i];
+            let xi = axpy(t_now - rec.time, rec.vel, rec.pos);
+            let mut best = Earliest::new(p, &self.pairs, i, t_now);
+            for &j in nl.added() {
+                let j = j as usize;
+                best.consider(j, nl.image(xi, p.position_at(j, t_now)));
+            }
+            let mut coll = best.c;
+            coll.merge(&self.best_collision[i]);
+            let exit = (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild);
+            self.schedule(i, coll, exit);
+        }
+    }
+
+    /// Particle i's first collision candidate went stale: its second one, if still valid, is the
+    /// earliest of all the pairs of the last scan whose partners have not changed since (those
+    /// that changed predicted against i themselves). Otherwise predict i from scratch.
+    fn predict_after_stale(&mut self, i: usize) {
+        let c = self.best_collision[i];
+        let k = c.partner[1];
+        if k == NO_PARTNER || self.p.rec[k as usize].count != c.count[1] {
+            self.predict(i);
+            return;
+        }
+        let t_now = self.time;
+        let rec = &self.p.rec[i];
+        let other = match &self.space {
+            Space::Lists(nl) => {
+                let xi = axpy(t_now - rec.time, rec.vel, rec.pos);
+                (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild)
+            }
+            Space::Cells(cells) => Self::next_crossing(&self.p, cells, i, t_now),
+            Space::AllPairs => (f64::INFINITY, EventKind::None),
+        };
+        self.schedule(i, c.without_first(), other);
     }
 
     /// Move particle i's stored state to time t (wrapped into the box) and reset its cell.
@@ -578,7 +632,7 @@ impl<C: Calendar> World<C> {
                     nl.rebuild(i, x);
                 }
                 self.rebuilds += 1;
-                self.predict(i);
+                self.predict_after_rebuild(i);
                 Outcome::Internal
             }
             EventKind::Kick => Outcome::Driven(self.kick(i, t)),
@@ -587,7 +641,7 @@ impl<C: Calendar> World<C> {
                 let j = partner as usize;
                 if self.p.rec[j].count != partner_count {
                     self.stale_events += 1;
-                    self.predict(i);
+                    self.predict_after_stale(i);
                     return Outcome::Internal;
                 }
                 Outcome::Collision(self.collide(i, j, t))
@@ -723,7 +777,8 @@ impl<C: Calendar> World<C> {
         }
         self.calendar.scale_times(ft);
         for b in &mut self.best_collision {
-            b.0 *= ft;
+            b.t[0] *= ft;
+            b.t[1] *= ft;
         }
         self.time *= ft;
         self.scale_exp += k;
@@ -731,14 +786,85 @@ impl<C: Calendar> World<C> {
     }
 }
 
-/// The earliest collision of particle i among the candidates offered to `consider`.
+const NO_PARTNER: u32 = u32::MAX;
+
+/// A particle's two earliest collision candidates (time, partner, partner's event counter at
+/// the prediction), earliest first; absent ones at +∞ with partner `NO_PARTNER`.
+#[derive(Clone, Copy, Debug)]
+struct Candidates {
+    t: [f64; 2],
+    partner: [u32; 2],
+    count: [u32; 2],
+}
+
+impl Candidates {
+    const NONE: Candidates = Candidates {
+        t: [f64::INFINITY; 2],
+        partner: [NO_PARTNER; 2],
+        count: [0; 2],
+    };
+
+    #[inline(always)]
+    fn offer(&mut self, t: f64, partner: u32, count: u32) {
+        if t < self.t[1] {
+            if t < self.t[0] {
+                self.t[1] = self.t[0];
+                self.partner[1] = self.partner[0];
+                self.count[1] = self.count[0];
+                self.t[0] = t;
+                self.partner[0] = partner;
+                self.count[0] = count;
+            } else {
+                self.t[1] = t;
+                self.partner[1] = partner;
+                self.count[1] = count;
+            }
+        }
+    }
+
+    /// Add the candidates of another scan (of other partners).
+    #[inline]
+    fn merge(&mut self, o: &Candidates) {
+        for k in 0..2 {
+            if o.partner[k] != NO_PARTNER {
+                self.offer(o.t[k], o.partner[k], o.count[k]);
+            }
+        }
+    }
+
+    #[inline]
+    fn first(&self) -> (f64, EventKind) {
+        if self.partner[0] == NO_PARTNER {
+            (f64::INFINITY, EventKind::None)
+        } else {
+            (
+                self.t[0],
+                EventKind::Collision {
+                    partner: self.partner[0],
+                    partner_count: self.count[0],
+                },
+            )
+        }
+    }
+
+    #[inline]
+    fn without_first(&self) -> Candidates {
+        Candidates {
+            t: [self.t[1], f64::INFINITY],
+            partner: [self.partner[1], NO_PARTNER],
+            count: [self.count[1], 0],
+        }
+    }
+}
+
+/// The earliest collisions of particle i among the candidates offered to `consider`.
 struct Earliest<'a> {
     p: &'a Particles,
     pairs: &'a PairTable,
     i: usize,
     row: usize,
     t_now: f64,
-    best: (f64, EventKind),
+    c: Candidates,
 }
 
 impl<'a> Earliest<'a> {
@@ -750,7 +876,7 @@ impl<'a> Earliest<'a> {
             i,
             row: p.rec[i].species as usize * pairs.s,
             t_now,
-            best: (f64::INFINITY, EventKind::None),
+            c: Candidates::NONE,
         }
     }
 
@@ -763,15 +889,7 @@ impl<'a> Earliest<'a> {
         let rec = &self.p.rec[j];
         let s2 = self.pairs.sigma2[self.row + rec.species as usize];
         let t = pair_time(self.p, self.i, j, shift, s2, self.t_now);
-        if t < self.best.0 {
-            self.best = (
-                t,
-                EventKind::Collision {
-                    partner: j as u32,
-                    partner_count: rec.count,
-                },
-            );
-        }
+        self.c.offer(t, j as u32, rec.count);
     }
 }
 
