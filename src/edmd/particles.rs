@@ -103,3 +103,19 @@ impl Particles {
         axpy(t - r.time, r.vel, r.pos)
     }
 }
+
+/// Ask the memory system for `x`'s cache line ahead of its use. Neighbour records are reached
+/// in random order; issuing all of a particle's prefetches before its pair tests lets their
+/// cache misses overlap instead of queueing behind each ~150-instruction test.
+#[inline(always)]
+pub fn prefetch<T>(x: &T) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        // SAFETY: a prefetch is only a hint; it never faults and never reads into a value, and the
+        // address comes from a valid reference.
+        unsafe { _mm_prefetch::<_MM_HINT_T0>((x as *const T).cast::<i8>()) };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = x;
+}

@@ -15,6 +15,7 @@ use std::hint::select_unpredictable;
 /// (no cancellation for b < 0). Only approaching pairs (b < 0) are predicted, so a pair that
 /// just collided (b > 0 afterwards) is never predicted to collide again, whatever the round-off.
 /// An approaching pair that overlaps by round-off (r² < σ²) collides at once (`t_now`).
+/// Symmetric bit for bit: `contact_time(j, i, −shift)` is `contact_time(i, j, shift)`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub fn contact_time(
@@ -30,8 +31,11 @@ pub fn contact_time(
 ) -> f64 {
     let tr = if ti > tj { ti } else { tj };
     let ri = axpy(tr - ti, vi, pi);
-    let rj = axpy(tr - tj, vj, [pj[0] + shift[0], pj[1] + shift[1], pj[2] + shift[2]]);
-    let r = sub(rj, ri);
+    let rj = axpy(tr - tj, vj, pj);
+    // The image shift is added to the difference, so that swapping i and j (and negating the
+    // shift) negates r and v exactly and gives the same number: no need to order the pair.
+    let d = sub(rj, ri);
+    let r = [d[0] + shift[0], d[1] + shift[1], d[2] + shift[2]];
     let v = sub(vj, vi);
     let b = dot(r, v);
     let q = dot(r, r) - sigma2;
@@ -126,6 +130,30 @@ mod tests {
             5.0,
         );
         assert_eq!(t, 5.0);
+    }
+
+    #[test]
+    fn prediction_is_symmetric_bit_for_bit() {
+        let (pi, vi, ti) = ([0.3, 0.7, 0.1], [1.0, 0.2, -0.3], 0.25);
+        let (pj, vj, tj) = ([2.9, 0.4, 0.6], [-1.1, 0.05, 0.2], 0.5);
+        let shift = [-3.0, 0.0, 0.0];
+        let a = contact_time(pi, vi, ti, pj, vj, tj, [0.0; 3], 1.0, 0.5);
+        let b = contact_time(pj, vj, tj, pi, vi, ti, [0.0; 3], 1.0, 0.5);
+        assert!(a.is_finite());
+        assert_eq!(a.to_bits(), b.to_bits());
+        let c = contact_time(pi, vi, ti, [pj[0] + 3.0, pj[1], pj[2]], vj, tj, shift, 1.0, 0.5);
+        let d = contact_time(
+            [pj[0] + 3.0, pj[1], pj[2]],
+            vj,
+            tj,
+            pi,
+            vi,
+            ti,
+            [3.0, 0.0, 0.0],
+            1.0,
+            0.5,
+        );
+        assert_eq!(c.to_bits(), d.to_bits());
     }
 
     #[test]

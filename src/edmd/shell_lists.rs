@@ -35,7 +35,7 @@ pub struct ShellLists {
     /// (σ_ij + δ_i + δ_j)² per species pair, row-major.
     reach2: Vec<f64>,
     s: usize,
-    cells: CellList,
+    index: AnchorIndex,
     /// List capacity per particle (grown when a list overflows).
     stride: usize,
     len: Vec<u32>,
@@ -85,8 +85,13 @@ impl ShellLists {
             .iter()
             .map(|&sp| diameter[sp as usize] + 2.0 * delta[sp as usize])
             .collect();
-        let cells = CellList::new(l, &widened, pos, periodic_z)?;
         let n = pos.len();
+        let equal = widened.iter().all(|&w| w == widened[0]);
+        let index = if equal && n > 0 {
+            AnchorIndex::Slots(SlotGrid::new(l, reach2[0].sqrt(), pos, periodic_z)?)
+        } else {
+            AnchorIndex::Cells(CellList::new(l, &widened, pos, periodic_z)?)
+        };
         let mut nl = ShellLists {
             anchor: pos
                 .iter()
@@ -96,7 +101,7 @@ impl ShellLists {
             delta,
             reach2,
             s,
-            cells,
+            index,
             stride: 16,
             len: vec![0; n],
             list: vec![0; 16 * n],
@@ -105,23 +110,16 @@ impl ShellLists {
             old: Vec::new(),
             added: Vec::new(),
         };
+        let mut found = Vec::new();
         for i in 0..n {
-            let (x, row) = (nl.anchor[i].x, nl.anchor[i].species as usize * s);
-            let mut found = Vec::new();
-            nl.cells.for_each_neighbour(i, l, |j, shift| {
-                if j > i {
-                    let a = &nl.anchor[j];
-                    let d = [
-                        a.x[0] + shift[0] - x[0],
-                        a.x[1] + shift[1] - x[1],
-                        a.x[2] + shift[2] - x[2],
-                    ];
-                    if dot(d, d) < nl.reach2[row + a.species as usize] {
+            found.clear();
+            nl.index
+                .for_each_within(i, nl.anchor[i].x, &nl.anchor, &nl.reach2, s, l, |j| {
+                    if j > i {
                         found.push(j);
                     }
-                }
-            });
-            for j in found {
+                });
+            for &j in &found {
                 nl.push(i, j as u32);
                 nl.push(j, i as u32);
             }
@@ -197,30 +195,18 @@ impl ShellLists {
         }
         self.len[i] = 0;
         self.anchor[i].x = x;
-        self.cells.relocate(i, x);
-        let row = self.anchor[i].species as usize * self.s;
-        let (anchor, reach2, cells, l) = (&self.anchor, &self.reach2, &self.cells, self.l);
+        self.index.relocate(i, x);
+        let (anchor, reach2, index, l, s) = (&self.anchor, &self.reach2, &self.index, self.l, self.s);
         let (list, len, stride) = (&mut self.list, &mut self.len, self.stride);
         let mut overflow = false;
-        cells.for_each_neighbour(i, l, |j, shift| {
-            if j == i {
-                return;
-            }
-            let a = &anchor[j];
-            let d = [
-                a.x[0] + shift[0] - x[0],
-                a.x[1] + shift[1] - x[1],
-                a.x[2] + shift[2] - x[2],
-            ];
-            if dot(d, d) < reach2[row + a.species as usize] {
-                if (len[i] as usize) < stride && (len[j] as usize) < stride {
-                    list[i * stride + len[i] as usize] = j as u32;
-                    len[i] += 1;
-                    list[j * stride + len[j] as usize] = i as u32;
-                    len[j] += 1;
-                } else {
-                    overflow = true;
-                }
+        index.for_each_within(i, x, anchor, reach2, s, l, |j| {
+            if (len[i] as usize) < stride && (len[j] as usize) < stride {
+                list[i * stride + len[i] as usize] = j as u32;
+                len[i] += 1;
+                list[j * stride + len[j] as usize] = i as u32;
+                len[j] += 1;
+            } else {
+                overflow = true;
             }
         });
         if overflow {
@@ -275,11 +261,229 @@ impl ShellLists {
     pub fn memory_bytes(&self) -> usize {
         std::mem::size_of::<Anchor>() * self.anchor.len()
             + 4 * (self.len.len() + self.list.len())
-            + self.cells.memory_bytes()
+            + self.index.memory_bytes()
     }
 
     /// Largest list length (for diagnostics).
     pub fn max_len(&self) -> usize {
         self.len.iter().copied().max().unwrap_or(0) as usize
+    }
+}
+
+/// Where the anchors are looked up at a rebuild.
+#[derive(Clone, Debug)]
+enum AnchorIndex {
+    /// Equal spheres: cells of fixed capacity holding copies of the anchors.
+    Slots(SlotGrid),
+    /// Several sizes: the pair-type cell grids of `neighbours.rs` over the widened diameters.
+    Cells(CellList),
+}
+
+impl AnchorIndex {
+    fn relocate(&mut self, i: usize, x: Vec3) {
+        match self {
+            AnchorIndex::Slots(g) => {
+                g.remove(i);
+                g.insert(i, x);
+            }
+            AnchorIndex::Cells(c) => c.relocate(i, x),
+        }
+    }
+
+    /// Call `f(j)` for every j ≠ i whose anchor may be within reach of i's anchor `x`: every one
+    /// that is, perhaps a few more (the slot grid's single-precision test has a margin).
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn for_each_within(
+        &self,
+        i: usize,
+        x: Vec3,
+        anchor: &[Anchor],
+        reach2: &[f64],
+        s: usize,
+        l: f64,
+        mut f: impl FnMut(usize),
+    ) {
+        match self {
+            AnchorIndex::Slots(g) => g.for_each_near(x, |j| {
+                if j as usize != i {
+                    f(j as usize)
+                }
+            }),
+            AnchorIndex::Cells(cells) => {
+                let row = anchor[i].species as usize * s;
+                cells.for_each_neighbour(i, l, |j, shift| {
+                    if j == i {
+                        return;
+                    }
+                    let a = &anchor[j];
+                    let d = [
+                        a.x[0] + shift[0] - x[0],
+                        a.x[1] + shift[1] - x[1],
+                        a.x[2] + shift[2] - x[2],
+                    ];
+                    if dot(d, d) < reach2[row + a.species as usize] {
+                        f(j);
+                    }
+                });
+            }
+        }
+    }
+
+    fn memory_bytes(&self) -> usize {
+        match self {
+            AnchorIndex::Slots(g) => g.memory_bytes(),
+            AnchorIndex::Cells(c) => c.memory_bytes(),
+        }
+    }
+}
+
+/// A copy of one anchor in a cell: single precision, with the particle number.
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(C)]
+struct Slot {
+    x: [f32; 3],
+    idx: u32,
+}
+
+/// Anchors of equal spheres in cells at least one reach wide, each cell an array of `cap`
+/// slots: a rebuild reads 27 cells, three runs of adjacent memory, instead of chasing a linked
+/// list and two more arrays per candidate (the rebuild was the engine's main source of cache
+/// misses at N = 10⁶). The distance test is in single precision with a margin well above its
+/// round-off, so it never drops a pair within reach (it may keep one just outside, which is
+/// harmless: lists may hold extra pairs).
+#[derive(Clone, Debug)]
+struct SlotGrid {
+    nc: i32,
+    width: f64,
+    l: f64,
+    periodic_z: bool,
+    /// (reach + margin)² in single precision.
+    reach2: f32,
+    cap: usize,
+    count: Vec<u32>,
+    slot: Vec<Slot>,
+    cell_of: Vec<u32>,
+}
+
+impl SlotGrid {
+    fn new(l: f64, reach: f64, pos: &[Vec3], periodic_z: bool) -> Option<Self> {
+        // f32 positions in [0, L) are off by at most L·2⁻²⁴; distances by a few times that.
+        let margin = (1e-4 * reach).max(64.0 * f32::EPSILON as f64 * l);
+        let r = reach + margin;
+        let n = pos.len();
+        // Cells at least r wide, and at most ~2 cells per particle (memory).
+        let fine = (l / (r * (1.0 + 1e-9))).floor();
+        let cap_cells = ((2 * n + 64) as f64).cbrt().floor();
+        let nc = fine.min(cap_cells);
+        if nc < 3.0 {
+            return None;
+        }
+        let nc = nc as i32;
+        let cells = (nc as usize).pow(3);
+        let mut g = SlotGrid {
+            nc,
+            width: l / nc as f64,
+            l,
+            periodic_z,
+            reach2: (r * r) as f32,
+            cap: 8,
+            count: vec![0; cells],
+            slot: vec![Slot::default(); cells * 8],
+            cell_of: vec![0; n],
+        };
+        for (i, &x) in pos.iter().enumerate() {
+            g.insert(i, x);
+        }
+        Some(g)
+    }
+
+    #[inline]
+    fn coord(&self, x: f64) -> i32 {
+        ((x / self.width).floor() as i32).clamp(0, self.nc - 1)
+    }
+
+    #[inline]
+    fn cell(&self, u: [i32; 3]) -> usize {
+        let nc = self.nc as usize;
+        (u[2] as usize * nc + u[1] as usize) * nc + u[0] as usize
+    }
+
+    fn insert(&mut self, i: usize, x: Vec3) {
+        let c = self.cell([self.coord(x[0]), self.coord(x[1]), self.coord(x[2])]);
+        if self.count[c] as usize == self.cap {
+            self.grow();
+        }
+        let k = c * self.cap + self.count[c] as usize;
+        self.slot[k] = Slot {
+            x: [x[0] as f32, x[1] as f32, x[2] as f32],
+            idx: i as u32,
+        };
+        self.count[c] += 1;
+        self.cell_of[i] = c as u32;
+    }
+
+    fn remove(&mut self, i: usize) {
+        let c = self.cell_of[i] as usize;
+        let (b, n) = (c * self.cap, self.count[c] as usize);
+        if let Some(k) = self.slot[b..b + n].iter().position(|s| s.idx == i as u32) {
+            self.slot[b + k] = self.slot[b + n - 1];
+            self.count[c] -= 1;
+        }
+    }
+
+    /// Double the capacity of every cell.
+    fn grow(&mut self) {
+        let (old, new) = (self.cap, 2 * self.cap);
+        let mut slot = vec![Slot::default(); self.count.len() * new];
+        for (c, &n) in self.count.iter().enumerate() {
+            slot[c * new..c * new + n as usize].copy_from_slice(&self.slot[c * old..c * old + n as usize]);
+        }
+        self.slot = slot;
+        self.cap = new;
+    }
+
+    /// Call `f(j)` for every anchor within reach of `x` (and perhaps a few just outside).
+    #[inline]
+    fn for_each_near(&self, x: Vec3, mut f: impl FnMut(u32)) {
+        let nc = self.nc;
+        let u = [self.coord(x[0]), self.coord(x[1]), self.coord(x[2])];
+        let xf = [x[0] as f32, x[1] as f32, x[2] as f32];
+        let l = self.l as f32;
+        // Wrapped cell index and the image shift of its anchors, per offset.
+        let side = |c: i32| -> (i32, f32) {
+            if c < 0 {
+                (c + nc, -l)
+            } else if c >= nc {
+                (c - nc, l)
+            } else {
+                (c, 0.0)
+            }
+        };
+        for dz in -1..=1 {
+            let cz = u[2] + dz;
+            if !self.periodic_z && !(0..nc).contains(&cz) {
+                continue;
+            }
+            let (wz, sz) = side(cz);
+            for dy in -1..=1 {
+                let (wy, sy) = side(u[1] + dy);
+                for dx in -1..=1 {
+                    let (wx, sx) = side(u[0] + dx);
+                    let c = self.cell([wx, wy, wz]);
+                    let b = c * self.cap;
+                    for s in &self.slot[b..b + self.count[c] as usize] {
+                        let d = [s.x[0] + sx - xf[0], s.x[1] + sy - xf[1], s.x[2] + sz - xf[2]];
+                        if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < self.reach2 {
+                            f(s.idx);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    fn memory_bytes(&self) -> usize {
+        4 * self.count.len() + std::mem::size_of::<Slot>() * self.slot.len() + 4 * self.cell_of.len()
     }
 }

@@ -17,7 +17,7 @@ use super::calendar::{Calendar, TournamentTree};
 use super::collide::{self, PairTable};
 use super::drivers::{Drive, DriveRecord};
 use super::neighbours::{default_shell, CellList, NeighbourMethod, Space};
-use super::particles::{axpy, dot, image_shift, sub, Particles, Vec3};
+use super::particles::{axpy, dot, image_shift, prefetch, sub, Particles, Vec3};
 use super::predict::{contact_time, crossing_time};
 use super::shell_lists::ShellLists;
 use crate::mixture::Mixture;
@@ -476,6 +476,9 @@ impl<C: Calendar> World<C> {
                 let xi = axpy(t_now - rec.time, rec.vel, rec.pos);
                 let mut best = Earliest::new(p, &self.pairs, i, t_now);
                 for &j in nl.of(i) {
+                    prefetch(&p.rec[j as usize]);
+                }
+                for &j in nl.of(i) {
                     let j = j as usize;
                     best.consider(j, nl.image(xi, p.position_at(j, t_now)));
                 }
@@ -893,16 +896,12 @@ impl<'a> Earliest<'a> {
     }
 }
 
-/// Contact time of i and j (j displaced by `shift`), always evaluated with the lower index
-/// first so that the number does not depend on which of the two particles asks.
+/// Contact time of i and j (j displaced by `shift`); the same number whichever of the two asks
+/// (`contact_time` is symmetric).
 #[inline(always)]
 fn pair_time(p: &Particles, i: usize, j: usize, shift: Vec3, sigma2: f64, t_now: f64) -> f64 {
-    // Which of the two comes first is a coin toss for the branch predictor: select, don't branch.
-    let swap = j < i;
-    let (a, b) = std::hint::select_unpredictable(swap, (&p.rec[j], &p.rec[i]), (&p.rec[i], &p.rec[j]));
-    let sgn = std::hint::select_unpredictable(swap, -1.0, 1.0);
-    let sh = [sgn * shift[0], sgn * shift[1], sgn * shift[2]];
-    contact_time(a.pos, a.vel, a.time, b.pos, b.vel, b.time, sh, sigma2, t_now)
+    let (a, b) = (&p.rec[i], &p.rec[j]);
+    contact_time(a.pos, a.vel, a.time, b.pos, b.vel, b.time, shift, sigma2, t_now)
 }
 
 #[inline]
