@@ -141,6 +141,44 @@ fn shell_lists_match_brute_force_collision_sequence() {
 }
 
 #[test]
+fn every_neighbour_structure_matches_brute_force_between_driving_walls() {
+    // Walls at z = 0 and L (no images along z), the bottom one driving: cells and lists must
+    // give the brute-force collision sequence here too.
+    let mix = Mixture::new(&MixtureSpec::binary(2.0, 1.0, 1.0, 0.2, 300, 0.9, 0.9, 0.9)).unwrap();
+    let drive = granmix::edmd::Drive::Walls {
+        wall_speed: 1.0,
+        top_driving: false,
+    };
+    let make = |neighbours| -> EngineOptions {
+        EngineOptions {
+            neighbours,
+            shell: Some(0.3),
+            rescale: false,
+            drive,
+        }
+    };
+    let start = |opts: EngineOptions| {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(41);
+        let labels = init::species_labels(&mix);
+        let pos = init::positions_between_walls(&mix, &mut rng).unwrap();
+        let v = init::velocities(&mix, &labels, VelocityInit::Uniform, &mut rng);
+        (labels, pos, v, opts)
+    };
+    let (l0, p0, v0, o0) = start(make(NeighbourMethod::AllPairs));
+    let mut slow: World<SortedVec> = World::new(&mix, l0, p0, v0, o0);
+    let b = sequence(&mut slow, 8_000);
+    for method in [NeighbourMethod::Cells, NeighbourMethod::Lists] {
+        let (l1, p1, v1, o1) = start(make(method));
+        let mut fast: World<TournamentTree> = World::new(&mix, l1, p1, v1, o1);
+        assert_eq!(fast.neighbour_method(), method);
+        let a = sequence(&mut fast, 8_000);
+        for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+            assert_eq!(x, y, "{method:?}: collision {k} differs");
+        }
+    }
+}
+
+#[test]
 fn rescaling_leaves_the_collision_sequence_unchanged() {
     // α = 0.7 cools fast: over 40 collisions per particle T falls by ~e^-18, so the velocities
     // are rescaled many times. Scaling by powers of two is exact: same pairs, same real times.

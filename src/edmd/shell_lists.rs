@@ -487,3 +487,90 @@ impl SlotGrid {
         4 * self.count.len() + std::mem::size_of::<Slot>() * self.slot.len() + 4 * self.cell_of.len()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// Every pair whose anchors are within reach must be listed, from both sides; pairs farther
+    /// than reach + the slot grid's margin must not be.
+    fn check(nl: &ShellLists, reach: f64, l: f64) {
+        let n = nl.anchor.len();
+        for i in 0..n {
+            for j in 0..n {
+                if i == j {
+                    continue;
+                }
+                let mut d = sub(nl.anchor[j].x, nl.anchor[i].x);
+                for dk in &mut d {
+                    *dk += image_shift(*dk, l);
+                }
+                let r = dot(d, d).sqrt();
+                let listed = nl.of(i).contains(&(j as u32));
+                assert_eq!(listed, nl.of(j).contains(&(i as u32)), "lists are symmetric");
+                if r < reach {
+                    assert!(listed, "pair ({i}, {j}) at {r} < {reach} is missing");
+                }
+                if r > reach * 1.001 {
+                    assert!(!listed, "pair ({i}, {j}) at {r} is listed");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn lists_hold_exactly_the_pairs_within_reach_through_rebuilds_and_growth() {
+        // Anchors crowded into a corner of the box (lists can be built for any anchors): cells
+        // overflow their 8 slots and lists their 16 entries, so both grow paths run.
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(9);
+        let (l, n, shell) = (12.0, 300, 0.3);
+        let pos: Vec<Vec3> = (0..n)
+            .map(|_| {
+                if rng.gen::<f64>() < 0.3 {
+                    [rng.gen::<f64>() * 1.5, rng.gen::<f64>() * 1.5, rng.gen::<f64>() * 1.5]
+                } else {
+                    [rng.gen::<f64>() * l, rng.gen::<f64>() * l, rng.gen::<f64>() * l]
+                }
+            })
+            .collect();
+        let species = vec![0; n];
+        let mut nl = ShellLists::new(l, &species, &[1.0], &[1.0], shell, &pos, true).expect("lists");
+        assert!(matches!(nl.index, AnchorIndex::Slots(_)));
+        let reach = 1.0 + 2.0 * shell;
+        check(&nl, reach, l);
+        assert!(nl.stride > 16, "the lists must have grown");
+        if let AnchorIndex::Slots(g) = &nl.index {
+            assert!(g.cap > 8, "the cells must have grown");
+        }
+        // Move anchors about (across the periodic boundary too) and rebuild.
+        for _ in 0..2000 {
+            let i = rng.gen_range(0..n);
+            let x = [rng.gen::<f64>() * l, rng.gen::<f64>() * l, rng.gen::<f64>() * 0.5];
+            nl.rebuild(i, x);
+            for &j in nl.added() {
+                assert!(nl.of(i).contains(&j));
+            }
+        }
+        check(&nl, reach, l);
+    }
+
+    #[test]
+    fn exit_time_is_where_the_particle_reaches_the_shell() {
+        let l = 10.0;
+        let nl = ShellLists::new(
+            l,
+            &[0, 0, 0],
+            &[1.0],
+            &[1.0],
+            0.2,
+            &[[0.1, 5.0, 5.0], [3.0; 3], [7.0; 3]],
+            true,
+        )
+        .expect("lists");
+        // Anchor at x = 0.1 by the boundary; moving −x at speed 2 from x = 0.05: the shell of
+        // radius 0.2 is left at x = −0.1 (wrapped: 9.9), after 0.075.
+        let t = nl.exit_time(0, [0.05, 5.0, 5.0], [-2.0, 0.0, 0.0], 1.0);
+        assert!((t - 1.075).abs() < 1e-12, "{t}");
+    }
+}
