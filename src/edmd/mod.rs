@@ -1,8 +1,9 @@
 //! The event-driven molecular dynamics engine for smooth inelastic hard spheres.
 //!
-//! Pipeline, one file each: `particles` (flat state arrays) → `neighbours` (cells or all pairs)
-//! → `predict` (contact and cell-exit times) → `calendar` (one event per particle) →
-//! `collide` (the collision rule) → `world` (the event loop) → `observe` (measurements).
+//! Pipeline, one file each: `particles` (flat state arrays) → `neighbours` (cell grids or all
+//! pairs) and `shell_lists` (neighbour lists with a shell) → `predict` (contact and cell-exit
+//! times) → `calendar` (one event per particle) → `collide` (the collision rule) → `world` (the
+//! event loop) → `observe` (measurements).
 //! `init` makes initial states.
 
 pub mod calendar;
