@@ -72,6 +72,9 @@ pub struct Grid {
     /// Lists per cell: 1 or 2.
     lists: usize,
     head: Vec<u32>,
+    /// One bit per list head: set when the list is not empty (lets a scan find the occupied
+    /// cells of its 27 without a branch per cell).
+    occupied: Vec<u64>,
 }
 
 impl Grid {
@@ -172,6 +175,7 @@ impl CellList {
                     classes: [a as u8, b as u8],
                     lists,
                     head: vec![NIL; (nc as usize).pow(3) * lists],
+                    occupied: vec![0; ((nc as usize).pow(3) * lists).div_ceil(64)],
                 });
             }
         }
@@ -237,6 +241,7 @@ impl CellList {
             self.prev[h as usize * self.k + b] = i as u32;
         }
         self.grids[g].head[s] = i as u32;
+        self.grids[g].occupied[s >> 6] |= 1 << (s & 63);
     }
 
     fn remove(&mut self, i: usize, b: usize) {
@@ -248,6 +253,9 @@ impl CellList {
             let s = self.slot(i, b);
             let g = self.pair_grid[self.class[i] as usize * self.k + b];
             self.grids[g].head[s] = n;
+            if n == NIL {
+                self.grids[g].occupied[s >> 6] &= !(1 << (s & 63));
+            }
         }
         if n != NIL {
             self.prev[n as usize * self.k + b] = p;
@@ -334,26 +342,52 @@ impl CellList {
             }
         };
         let ncu = nc as usize;
-        for dz in range[2][0]..=range[2][1] {
+        let lists = grid.lists;
+        let bit = |slot: usize| -> u32 { ((grid.occupied[slot >> 6] >> (slot & 63)) & 1) as u32 };
+        // Pass 1, without branches on the data: one bit per visited cell (up to 27) telling
+        // whether its list is occupied; most are not at low density, and testing each head
+        // would cost a mispredicted branch per cell.
+        let [xr, yr, zr] = range;
+        let (nx, ny) = ((xr[1] - xr[0] + 1) as usize, (yr[1] - yr[0] + 1) as usize);
+        let mut xw = [0usize; 3];
+        for (k, w) in xw.iter_mut().enumerate().take(nx) {
+            *w = wrap(ui[0] + xr[0] + k as i32);
+        }
+        let mut row = [usize::MAX; 9];
+        let mut mask: u32 = 0;
+        let mut bitpos = 0;
+        for (iz, dz) in (zr[0]..=zr[1]).enumerate() {
             let cz = ui[2] + dz;
-            if !self.periodic_z && !(0..nc).contains(&cz) {
-                continue;
-            }
-            let rz = wrap(cz) * ncu;
-            for dy in range[1][0]..=range[1][1] {
-                let cy = ui[1] + dy;
-                let ry = (rz + wrap(cy)) * ncu;
-                for dx in range[0][0]..=range[0][1] {
-                    let cx = ui[0] + dx;
-                    let mut j = grid.head[(ry + wrap(cx)) * grid.lists + list];
-                    while j != NIL {
-                        let uj = self.coord(j as usize, kj);
-                        // (cu − uj) is a multiple of nc: the image index per axis.
-                        let shift = [image(cx - uj[0]), image(cy - uj[1]), image(cz - uj[2])];
-                        f(j as usize, shift);
-                        j = self.next[j as usize * self.k + kj];
-                    }
+            let z_ok = self.periodic_z || (0..nc).contains(&cz);
+            for (iy, dy) in (yr[0]..=yr[1]).enumerate() {
+                let r = iz * ny + iy;
+                let base = (wrap(cz) * ncu + wrap(ui[1] + dy)) * ncu;
+                row[r] = base;
+                for &x in &xw[..nx] {
+                    let occ = if z_ok { bit((base + x) * lists + list) } else { 0 };
+                    mask |= occ << bitpos;
+                    bitpos += 1;
                 }
+            }
+        }
+        // Pass 2: the occupied cells only.
+        while mask != 0 {
+            let k = mask.trailing_zeros() as usize;
+            mask &= mask - 1;
+            let (r, ix) = (k / nx, k % nx);
+            let (iz, iy) = (r / ny, r % ny);
+            let cu = [
+                ui[0] + xr[0] + ix as i32,
+                ui[1] + yr[0] + iy as i32,
+                ui[2] + zr[0] + iz as i32,
+            ];
+            let mut j = grid.head[(row[r] + xw[ix]) * lists + list];
+            while j != NIL {
+                let uj = self.coord(j as usize, kj);
+                // (cu − uj) is a multiple of nc: the image index per axis.
+                let shift = [image(cu[0] - uj[0]), image(cu[1] - uj[1]), image(cu[2] - uj[2])];
+                f(j as usize, shift);
+                j = self.next[j as usize * self.k + kj];
             }
         }
     }

@@ -135,7 +135,7 @@ mod tests {
     #[test]
     fn prediction_is_symmetric_bit_for_bit() {
         let (pi, vi, ti) = ([0.3, 0.7, 0.1], [1.0, 0.2, -0.3], 0.25);
-        let (pj, vj, tj) = ([2.9, 0.4, 0.6], [-1.1, 0.05, 0.2], 0.5);
+        let (pj, vj, tj) = ([2.9, 0.8, 0.0], [-1.1, 0.05, 0.2], 0.5);
         let shift = [-3.0, 0.0, 0.0];
         let a = contact_time(pi, vi, ti, pj, vj, tj, [0.0; 3], 1.0, 0.5);
         let b = contact_time(pj, vj, tj, pi, vi, ti, [0.0; 3], 1.0, 0.5);
