@@ -30,6 +30,19 @@ fn sequence<C: Calendar>(w: &mut World<C>, n: usize) -> Vec<(u32, u32, u64)> {
     out
 }
 
+/// Three sizes (three size classes), unequal masses and restitution coefficients.
+fn three_sizes() -> MixtureSpec {
+    MixtureSpec {
+        masses: vec![1.0, 2.0, 4.0],
+        diameters: vec![1.0, 1.5, 2.0],
+        amounts: granmix::mixture::Amounts::Counts(vec![150, 60, 40]),
+        phi: 0.2,
+        particles: 250,
+        alpha: vec![0.9, 0.85, 0.8, 0.85, 0.9, 0.85, 0.8, 0.85, 0.9],
+        binary_names: false,
+    }
+}
+
 #[test]
 fn cell_engine_matches_brute_force_collision_sequence() {
     // An inelastic binary mixture with unequal sizes and masses, small enough for O(N²).
@@ -60,15 +73,7 @@ fn cell_engine_matches_brute_force_collision_sequence() {
 fn size_class_grids_match_brute_force_for_disparate_sizes() {
     // σ1/σ2 = 3 (two size classes, big spheres in a coarse grid) and three sizes (three classes).
     let binary = MixtureSpec::binary(2.0, 3.0, 1.0, 0.15, 400, 0.9, 0.9, 0.9);
-    let three = MixtureSpec {
-        masses: vec![1.0, 2.0, 4.0],
-        diameters: vec![1.0, 1.5, 2.0],
-        amounts: granmix::mixture::Amounts::Counts(vec![150, 60, 40]),
-        phi: 0.2,
-        particles: 250,
-        alpha: vec![0.9, 0.85, 0.8, 0.85, 0.9, 0.85, 0.8, 0.85, 0.9],
-        binary_names: false,
-    };
+    let three = three_sizes();
     for spec in [binary, three] {
         let mix = Mixture::new(&spec).unwrap();
         let cells = EngineOptions {
@@ -96,15 +101,7 @@ fn shell_lists_match_brute_force_collision_sequence() {
     // Neighbour lists with shells of several widths, for equal and unequal sizes and a dense
     // fluid: the lists only decide which pairs are predicted, so a missed pair would show up as
     // a different collision sequence (or an overlap) against the O(N²) reference.
-    let three = MixtureSpec {
-        masses: vec![1.0, 2.0, 4.0],
-        diameters: vec![1.0, 1.5, 2.0],
-        amounts: granmix::mixture::Amounts::Counts(vec![150, 60, 40]),
-        phi: 0.2,
-        particles: 250,
-        alpha: vec![0.9, 0.85, 0.8, 0.85, 0.9, 0.85, 0.8, 0.85, 0.9],
-        binary_names: false,
-    };
+    let three = three_sizes();
     let cases = [
         (MixtureSpec::binary(4.0, 1.5, 1.0, 0.2, 160, 0.9, 0.8, 0.85), 0.2),
         (MixtureSpec::binary(1.0, 1.0, 1.0, 0.45, 256, 1.0, 1.0, 1.0), 0.1),

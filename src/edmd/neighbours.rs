@@ -59,6 +59,17 @@ pub fn default_shell(phi: f64) -> f64 {
 
 const NIL: u32 = u32::MAX;
 
+/// Cells per edge of a periodic grid whose cells must be at least `width` wide, with at most
+/// about `per_member` cells per member: the cells are made a hair wider than `width`, so that
+/// rounding in L/nc never makes one too narrow. None below 3 cells per edge (then the 27 cells
+/// around a particle would not be distinct).
+pub fn cells_per_edge(l: f64, width: f64, members: usize, per_member: usize) -> Option<i32> {
+    let fine = (l / (width * (1.0 + 1e-9))).floor();
+    let cap = ((per_member * members + 64) as f64).cbrt().floor();
+    let nc = fine.min(cap);
+    (nc >= 3.0).then_some(nc as i32)
+}
+
 /// The grid of one pair of size classes (a, b), a ≤ b: per cell, one list head per class
 /// (one list when a = b).
 #[derive(Clone, Debug)]
@@ -157,15 +168,8 @@ impl CellList {
                 } else {
                     per_class[a] + per_class[b]
                 };
-                // A hair wider than σ_ab so that rounding in L/nc never makes a cell too narrow;
-                // at most ~8 cells per member (memory).
-                let fine = (l / (sigma * (1.0 + 1e-9))).floor();
-                let cap = ((8 * members + 64) as f64).cbrt().floor();
-                let nc = fine.min(cap);
-                if nc < 3.0 {
-                    return None;
-                }
-                let nc = nc as i32;
+                // At most ~8 cells per member (memory).
+                let nc = cells_per_edge(l, sigma, members, 8)?;
                 let lists = if a == b { 1 } else { 2 };
                 pair_grid[a * k + b] = grids.len();
                 pair_grid[b * k + a] = grids.len();

@@ -16,7 +16,7 @@
 //! lists of the particles near the new anchor; nobody's trajectory changes, so no other
 //! particle needs predicting again.
 
-use super::neighbours::CellList;
+use super::neighbours::{cells_per_edge, CellList};
 use super::particles::{dot, image_shift, sub, Vec3};
 
 /// Anchor of one particle with its species (what a rebuild reads about a candidate).
@@ -373,13 +373,7 @@ impl SlotGrid {
         let r = reach + margin;
         let n = pos.len();
         // Cells at least r wide, and at most ~2 cells per particle (memory).
-        let fine = (l / (r * (1.0 + 1e-9))).floor();
-        let cap_cells = ((2 * n + 64) as f64).cbrt().floor();
-        let nc = fine.min(cap_cells);
-        if nc < 3.0 {
-            return None;
-        }
-        let nc = nc as i32;
+        let nc = cells_per_edge(l, r, n, 2)?;
         let cells = (nc as usize).pow(3);
         let mut g = SlotGrid {
             nc,

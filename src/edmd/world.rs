@@ -475,13 +475,7 @@ impl<C: Calendar> World<C> {
                 let rec = &p.rec[i];
                 let xi = axpy(t_now - rec.time, rec.vel, rec.pos);
                 let mut best = Earliest::new(p, &self.pairs, i, t_now);
-                for &j in nl.of(i) {
-                    prefetch(&p.rec[j as usize]);
-                }
-                for &j in nl.of(i) {
-                    let j = j as usize;
-                    best.consider(j, nl.image(xi, p.position_at(j, t_now)));
-                }
+                best.consider_listed(nl, xi, nl.of(i));
                 let coll = best.c;
                 let exit = (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild);
                 self.schedule(i, coll, exit);
@@ -551,10 +545,7 @@ impl<C: Calendar> World<C> {
             let rec = &p.rec[i];
             let xi = axpy(t_now - rec.time, rec.vel, rec.pos);
             let mut best = Earliest::new(p, &self.pairs, i, t_now);
-            for &j in nl.added() {
-                let j = j as usize;
-                best.consider(j, nl.image(xi, p.position_at(j, t_now)));
-            }
+            best.consider_listed(nl, xi, nl.added());
             let mut coll = best.c;
             coll.merge(&self.best_collision[i]);
             let exit = (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild);
@@ -893,6 +884,19 @@ impl<'a> Earliest<'a> {
         let s2 = self.pairs.sigma2[self.row + rec.species as usize];
         let t = pair_time(self.p, self.i, j, shift, s2, self.t_now);
         self.c.offer(t, j as u32, rec.count);
+    }
+
+    /// Offer the listed neighbours `js` of i (now at `xi`), their records prefetched first so
+    /// that their cache misses overlap.
+    #[inline(always)]
+    fn consider_listed(&mut self, nl: &ShellLists, xi: Vec3, js: &[u32]) {
+        for &j in js {
+            prefetch(&self.p.rec[j as usize]);
+        }
+        for &j in js {
+            let j = j as usize;
+            self.consider(j, nl.image(xi, self.p.position_at(j, self.t_now)));
+        }
     }
 }
 
