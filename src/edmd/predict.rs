@@ -55,14 +55,11 @@ pub fn contact_time(
 /// [lo, lo + w): `(axis time, up)`; +∞ for v = 0. Never earlier than `t_now`.
 #[inline]
 pub fn crossing_time(x: f64, v: f64, t0: f64, lo: f64, w: f64, t_now: f64) -> (f64, bool) {
-    let (t, up) = if v > 0.0 {
-        (t0 + (lo + w - x) / v, true)
-    } else if v < 0.0 {
-        (t0 + (lo - x) / v, false)
-    } else {
-        (f64::INFINITY, true)
-    };
-    (if t > t_now { t } else { t_now }, up)
+    // The sign of a velocity component is a coin toss for the branch predictor: select.
+    let up = v > 0.0;
+    let edge = select_unpredictable(up, lo + w, lo);
+    let t = select_unpredictable(v == 0.0, f64::INFINITY, t0 + (edge - x) / v);
+    (select_unpredictable(t > t_now, t, t_now), up)
 }
 
 #[cfg(test)]

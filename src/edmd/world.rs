@@ -431,26 +431,32 @@ impl<C: Calendar> World<C> {
     #[inline]
     fn next_crossing(p: &Particles, cells: &CellList, i: usize, t_now: f64) -> (f64, EventKind) {
         let (x, v, ti) = (p.rec[i].pos, p.rec[i].vel, p.rec[i].time);
-        let mut best = (f64::INFINITY, EventKind::None);
+        // The earliest of the axis crossings, chosen without branches (which axis comes first
+        // is unpredictable); `code` is grid·6 + axis·2 + up.
+        let (mut best_t, mut code) = (f64::INFINITY, u32::MAX);
         for g in cells.grids_of(i) {
             let grid = cells.grid(i, g);
             let u = cells.coord(i, g);
             for axis in 0..3 {
                 let lo = u[axis] as f64 * grid.width;
                 let (t, up) = crossing_time(x[axis], v[axis], ti, lo, grid.width, t_now);
-                if t < best.0 {
-                    best = (
-                        t,
-                        EventKind::Cross {
-                            grid: g as u8,
-                            axis: axis as u8,
-                            up,
-                        },
-                    );
-                }
+                let earlier = t < best_t;
+                best_t = std::hint::select_unpredictable(earlier, t, best_t);
+                code = std::hint::select_unpredictable(earlier, (g * 6 + axis * 2 + up as usize) as u32, code);
             }
         }
-        best
+        if code == u32::MAX {
+            return (f64::INFINITY, EventKind::None);
+        }
+        let c = code as usize;
+        (
+            best_t,
+            EventKind::Cross {
+                grid: (c / 6) as u8,
+                axis: (c % 6 / 2) as u8,
+                up: c % 2 == 1,
+            },
+        )
     }
 
     /// Enter the earlier of a collision candidate and a crossing as i's event.
