@@ -263,11 +263,6 @@ impl ShellLists {
             + 4 * (self.len.len() + self.list.len())
             + self.index.memory_bytes()
     }
-
-    /// Largest list length (for diagnostics).
-    pub fn max_len(&self) -> usize {
-        self.len.iter().copied().max().unwrap_or(0) as usize
-    }
 }
 
 /// Where the anchors are looked up at a rebuild.
