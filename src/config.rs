@@ -117,6 +117,18 @@ pub struct EngineToml {
     pub rescale: Option<bool>,
 }
 
+/// The neighbour-list shell width, if given, must be a positive number.
+pub fn check_shell(shell: Option<f64>) -> Result<(), InputError> {
+    match shell {
+        Some(sh) if !(sh > 0.0 && sh.is_finite()) => Err(InputError::range(
+            "shell",
+            sh,
+            "a positive number (shell width / diameter)",
+        )),
+        _ => Ok(()),
+    }
+}
+
 /// A validated `simulate` run.
 #[derive(Clone, Debug)]
 pub struct SimConfig {
@@ -345,15 +357,7 @@ pub fn resolve_simulate_from(file: &FileConfig, args: &SimulateArgs) -> Result<S
         rescale: e.rescale.unwrap_or(true),
         drive: crate::edmd::Drive::None,
     };
-    if let Some(sh) = engine.shell {
-        if !(sh > 0.0 && sh.is_finite()) {
-            return Err(InputError::range(
-                "shell",
-                sh,
-                "a positive number (shell width / diameter)",
-            ));
-        }
-    }
+    check_shell(engine.shell)?;
     let velocities = args.velocities.or(e.velocities).unwrap_or(VelocityInit::Uniform);
     let replicas = args.replicas.or(file.replicas).unwrap_or(3);
     if replicas == 0 {

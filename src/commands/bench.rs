@@ -70,11 +70,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
         )
         .into());
     }
-    if let Some(sh) = args.shell {
-        if !(sh > 0.0 && sh.is_finite()) {
-            return Err(InputError::range("shell", sh, "a positive number (shell width / diameter)").into());
-        }
-    }
+    crate::config::check_shell(args.shell)?;
     let mut out = Vec::new();
     let sizes: Vec<usize> = if args.sizes.is_empty() {
         vec![1000]
