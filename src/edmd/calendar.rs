@@ -23,46 +23,35 @@ pub trait Calendar {
 }
 
 /// A complete binary tournament tree over the particles: O(log N) update, O(1) minimum.
-/// Internal node k holds the winner (earliest particle) of its two children 2k and 2k+1;
-/// leaves are at positions `size..2*size`.
+/// Internal node k (1 ≤ k < size) holds the winner of its children 2k and 2k+1, as the pair
+/// (time, particle); the leaves are the particles' own times. An update walks from the leaf to
+/// the root comparing the carried winner with the sibling node, which lies next to the node in
+/// memory: one cache line per level, and the address of every level is known in advance, so
+/// that at large N the cache misses of the lower levels overlap instead of each waiting for the
+/// one before (as they would if nodes held only particle numbers and times were read through
+/// them).
 #[derive(Clone, Debug)]
 pub struct TournamentTree {
+    /// Leaves: a power of two ≥ 2.
     size: usize,
-    /// Winner index per internal node (index 0 unused). Padding leaves map to `n` (time +∞).
-    winner: Vec<u32>,
+    /// Leaf times; padding leaves (index ≥ n) stay at +∞.
     times: Vec<f64>,
+    /// Winner time per internal node (index 0 unused).
+    node_t: Vec<f64>,
+    /// Winner particle per internal node.
+    node_i: Vec<u32>,
 }
 
-impl TournamentTree {
-    #[inline]
-    fn leaf_particle(&self, node: usize) -> u32 {
-        let p = node - self.size;
-        if p < self.times.len() - 1 {
-            p as u32
-        } else {
-            (self.times.len() - 1) as u32
-        }
-    }
-
-    #[inline]
-    fn better(&self, a: u32, b: u32) -> u32 {
-        // Earlier time wins; on a tie the lower index (the left subtree) wins.
-        let (ta, tb) = (self.times[a as usize], self.times[b as usize]);
-        if tb < ta || (tb == ta && b < a) {
-            b
-        } else {
-            a
-        }
-    }
-
-    #[inline]
-    fn child_winner(&self, c: usize) -> u32 {
-        if c >= self.size {
-            self.leaf_particle(c)
-        } else {
-            self.winner[c]
-        }
-    }
+/// The earlier of two entries; on a tie the lower particle index. Without a branch: which
+/// one wins is unpredictable.
+#[inline(always)]
+fn earlier(a: (f64, u32), b: (f64, u32)) -> (f64, u32) {
+    let b_wins = (b.0 < a.0) | ((b.0 == a.0) & (b.1 < a.1));
+    (
+        // On the bits: a select of two f64 compiles to a branch here.
+        f64::from_bits(std::hint::select_unpredictable(b_wins, b.0.to_bits(), a.0.to_bits())),
+        std::hint::select_unpredictable(b_wins, b.1, a.1),
+    )
 }
 
 impl Calendar for TournamentTree {
@@ -70,11 +59,21 @@ impl Calendar for TournamentTree {
         let size = n.max(2).next_power_of_two();
         let mut t = TournamentTree {
             size,
-            winner: vec![0; size],
-            times: vec![f64::INFINITY; n + 1],
+            times: vec![f64::INFINITY; size],
+            node_t: vec![f64::INFINITY; size],
+            node_i: vec![0; size],
         };
         for k in (1..size).rev() {
-            t.winner[k] = t.better(t.child_winner(2 * k), t.child_winner(2 * k + 1));
+            let (a, b) = (2 * k, 2 * k + 1);
+            let w = if a >= size {
+                earlier(
+                    (t.times[a - size], (a - size) as u32),
+                    (t.times[b - size], (b - size) as u32),
+                )
+            } else {
+                earlier((t.node_t[a], t.node_i[a]), (t.node_t[b], t.node_i[b]))
+            };
+            (t.node_t[k], t.node_i[k]) = w;
         }
         t
     }
@@ -82,34 +81,38 @@ impl Calendar for TournamentTree {
     #[inline]
     fn set(&mut self, i: usize, t: f64) {
         self.times[i] = t;
-        let me = i as u32;
+        let s = i ^ 1;
+        let mut w = earlier((t, i as u32), (self.times[s], s as u32));
         let mut k = (i + self.size) >> 1;
-        while k >= 1 {
-            let w = self.better(self.child_winner(2 * k), self.child_winner(2 * k + 1));
-            let old = self.winner[k];
-            self.winner[k] = w;
-            // Above a node whose winner is unchanged and is not i, nothing changed.
-            if w == old && w != me {
+        loop {
+            // A node whose winner is unchanged changes nothing above it.
+            if (self.node_t[k] == w.0) & (self.node_i[k] == w.1) {
                 break;
             }
+            self.node_t[k] = w.0;
+            self.node_i[k] = w.1;
+            if k == 1 {
+                break;
+            }
+            let s = k ^ 1;
+            w = earlier(w, (self.node_t[s], self.node_i[s]));
             k >>= 1;
         }
     }
 
     #[inline]
     fn min(&self) -> (usize, f64) {
-        let w = self.winner[1] as usize;
-        (w, self.times[w])
+        (self.node_i[1] as usize, self.node_t[1])
     }
 
     fn scale_times(&mut self, f: f64) {
-        for t in &mut self.times {
+        for t in self.times.iter_mut().chain(self.node_t.iter_mut()) {
             *t *= f;
         }
     }
 
     fn memory_bytes(&self) -> usize {
-        4 * self.winner.len() + 8 * self.times.len()
+        8 * self.times.len() + 8 * self.node_t.len() + 4 * self.node_i.len()
     }
 }
 

@@ -9,6 +9,7 @@
 //! temperatures. Then the total momentum is removed and the whole set scaled to T = 1.
 
 use super::neighbours::NeighbourMethod;
+use super::ordering::spatial_order;
 use super::particles::{dot, Vec3};
 use super::world::{EngineOptions, World};
 use crate::error::InputError;
@@ -48,7 +49,7 @@ pub fn positions<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, InputE
         return lattice_melted(mix, rng);
     }
     match random_insertion(mix, rng, false) {
-        Some(p) => Ok(p),
+        Some(p) => Ok(spatially_ordered(mix, p)),
         None if equal => lattice_melted(mix, rng),
         None => Err(InputError::InitialState(format!(
             "random insertion of {} spheres at phi = {:.3} failed; mixtures of unequal sizes are supported up to phi = 0.3 \
@@ -88,7 +89,7 @@ impl Grid {
 /// Random non-overlapping positions between hard walls at z = 0 and z = L (every sphere at
 /// least its radius from each wall); random insertion only.
 pub fn positions_between_walls<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, InputError> {
-    random_insertion(mix, rng, true).ok_or_else(|| {
+    random_insertion(mix, rng, true).map(|p| spatially_ordered(mix, p)).ok_or_else(|| {
         InputError::InitialState(format!(
             "random insertion of {} spheres between walls at phi = {:.3} failed; wall runs are supported up to phi = 0.3",
             mix.total_particles(),
@@ -211,6 +212,8 @@ fn lattice_melted<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, Input
     }
     sites.truncate(n);
     let labels = species_labels(mix);
+    // In space order from the start, so that the melt runs at full speed too.
+    let sites = spatially_ordered(mix, sites);
     let mut elastic = mix.clone();
     for a in &mut elastic.alpha {
         *a = 1.0;
@@ -229,7 +232,16 @@ fn lattice_melted<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, Input
             break;
         }
     }
-    Ok((0..n).map(|i| w.position(i)).collect())
+    Ok(spatially_ordered(mix, (0..n).map(|i| w.position(i)).collect()))
+}
+
+/// The positions of each species reordered along a space-filling curve (`ordering.rs`): which
+/// sphere of a species sits where is arbitrary, and neighbours in space then sit close in
+/// memory.
+fn spatially_ordered(mix: &Mixture, pos: Vec<Vec3>) -> Vec<Vec3> {
+    let labels = species_labels(mix);
+    let order = spatial_order(&labels, &pos, mix.box_length, mix.max_diameter());
+    order.iter().map(|&k| pos[k as usize]).collect()
 }
 
 /// Initial velocities: total momentum zero, T = (2/3) E/N = 1.

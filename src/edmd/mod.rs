@@ -12,6 +12,7 @@ pub mod drivers;
 pub mod init;
 pub mod neighbours;
 pub mod observe;
+pub mod ordering;
 pub mod particles;
 pub mod predict;
 pub mod shell_lists;
