@@ -8,6 +8,8 @@
 //! Ties are broken by particle index (lower first) in every implementation, so that the fast
 //! tree and the sorted-vector reference pop events in exactly the same order.
 
+use super::particles::select_f64;
+
 /// What every calendar offers.
 pub trait Calendar {
     /// A calendar for `n` particles, all entries at +∞.
@@ -48,8 +50,7 @@ pub struct TournamentTree {
 fn earlier(a: (f64, u32), b: (f64, u32)) -> (f64, u32) {
     let b_wins = (b.0 < a.0) | ((b.0 == a.0) & (b.1 < a.1));
     (
-        // On the bits: a select of two f64 compiles to a branch here.
-        f64::from_bits(std::hint::select_unpredictable(b_wins, b.0.to_bits(), a.0.to_bits())),
+        select_f64(b_wins, b.0, a.0),
         std::hint::select_unpredictable(b_wins, b.1, a.1),
     )
 }

@@ -399,6 +399,8 @@ impl CellList {
 
 /// The neighbour structure of a run.
 #[derive(Clone, Debug)]
+// One value per run: the size of the variants does not matter.
+#[allow(clippy::large_enum_variant)]
 pub enum Space {
     Lists(super::shell_lists::ShellLists),
     Cells(CellList),

@@ -29,19 +29,24 @@ pub fn axpy(a: f64, x: Vec3, y: Vec3) -> Vec3 {
 
 /// The multiple of the box length `l` to add to a coordinate difference `d` for its nearest
 /// periodic image: 0 or ±l in all but freak cases, decided without a call to `round` (which
-/// is a library call on baseline x86-64).
+/// is a library call on baseline x86-64) and without a branch on which of the three it is
+/// (in a small box a good share of the pairs straddle the boundary: a coin toss for the
+/// branch predictor).
 #[inline(always)]
 pub fn image_shift(d: f64, l: f64) -> f64 {
     let h = 0.5 * l;
-    if d.abs() <= h {
-        0.0
-    } else if d > h && d <= 3.0 * h {
-        -l
-    } else if d < -h && d >= -3.0 * h {
-        l
-    } else {
-        far_image_shift(d, l)
+    if d.abs() > 3.0 * h {
+        return far_image_shift(d, l);
     }
+    let up = select_f64(d < -h, l, 0.0);
+    select_f64(d > h, -l, up)
+}
+
+/// `if c { a } else { b }` for floats, as a conditional move on the bits: a select between
+/// two f64 values is often compiled to a branch.
+#[inline(always)]
+pub fn select_f64(c: bool, a: f64, b: f64) -> f64 {
+    f64::from_bits(std::hint::select_unpredictable(c, a.to_bits(), b.to_bits()))
 }
 
 #[cold]
@@ -118,4 +123,27 @@ pub fn prefetch<T>(x: &T) {
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = x;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The branch-free image shift agrees with the nearest image by rounding, for differences
+    /// inside the box, just past half of it, and many boxes away (the far path); at exactly
+    /// ±L/2 it keeps the difference as it is.
+    #[test]
+    fn image_shift_is_the_nearest_image() {
+        let l = 7.3;
+        for k in -4000..=4000 {
+            let d = k as f64 * 0.0137 * l / 7.3;
+            let s = image_shift(d, l);
+            assert_eq!(s, -(d / l).round() * l + 0.0, "d = {d}");
+            assert!((d + s).abs() <= 0.5 * l);
+        }
+        assert_eq!(image_shift(0.5 * l, l), 0.0);
+        assert_eq!(image_shift(-0.5 * l, l), 0.0);
+        assert_eq!(select_f64(true, 1.0, 2.0), 1.0);
+        assert_eq!(select_f64(false, 1.0, 2.0), 2.0);
+    }
 }

@@ -17,7 +17,7 @@
 //! particle needs predicting again.
 
 use super::neighbours::{cells_per_edge, CellList};
-use super::particles::{dot, image_shift, sub, Vec3};
+use super::particles::{dot, image_shift, select_f64, sub, Vec3};
 
 /// Anchor of one particle with its species (what a rebuild reads about a candidate).
 #[derive(Clone, Copy, Debug, Default)]
@@ -42,10 +42,19 @@ pub struct ShellLists {
     list: Vec<u32>,
     l: f64,
     periodic_z: bool,
-    /// Scratch: the list before the last rebuild, and the neighbours that rebuild added.
+    /// Scratch: the list before the last rebuild (padded with `PAD` to a multiple of
+    /// `CHUNK`), the neighbours that rebuild added, and the anchors a slot-grid scan found.
     old: Vec<u32>,
     added: Vec<u32>,
+    near: Vec<u32>,
 }
+
+/// Lists and the scratch copy of a list come in whole chunks of this many entries, so that
+/// searching one is a fixed number of vector compares instead of a loop whose exit (where the
+/// entry is) the branch predictor cannot guess.
+const CHUNK: usize = 16;
+/// Fills the scratch list past its end: never a particle number.
+const PAD: u32 = u32::MAX;
 
 impl ShellLists {
     /// Lists for particles at `pos` (wrapped, t = 0) with species `species`, species diameters
@@ -109,12 +118,14 @@ impl ShellLists {
             periodic_z,
             old: Vec::new(),
             added: Vec::new(),
+            near: Vec::new(),
         };
         let mut found = Vec::new();
+        let mut near = Vec::new();
         for i in 0..n {
             found.clear();
             nl.index
-                .for_each_within(i, nl.anchor[i].x, &nl.anchor, &nl.reach2, s, l, |j| {
+                .for_each_within(i, nl.anchor[i].x, &nl.anchor, &nl.reach2, s, l, &mut near, |j| {
                     if j > i {
                         found.push(j);
                     }
@@ -173,7 +184,8 @@ impl ShellLists {
         }
         let disc = (b * b + v2 * c).sqrt();
         // Stable form of (−b + √(b² + v²c)) / v² for either sign of b.
-        let t = if b > 0.0 { c / (b + disc) } else { (disc - b) / v2 };
+        // (Both computed and one selected: the sign of b is a coin toss.)
+        let t = select_f64(b > 0.0, c / (b + disc), (disc - b) / v2);
         t_now + t
     }
 
@@ -187,9 +199,11 @@ impl ShellLists {
     pub fn rebuild(&mut self, i: usize, x: Vec3) {
         // Leave the old neighbours' lists.
         let b = i * self.stride;
+        let n_old = self.len[i] as usize;
         self.old.clear();
-        self.old.extend_from_slice(&self.list[b..b + self.len[i] as usize]);
-        for k in 0..self.len[i] as usize {
+        self.old.extend_from_slice(&self.list[b..b + n_old]);
+        self.old.resize(n_old.div_ceil(CHUNK).max(1) * CHUNK, PAD);
+        for k in 0..n_old {
             let j = self.list[b + k] as usize;
             self.remove(j, i as u32);
         }
@@ -197,9 +211,9 @@ impl ShellLists {
         self.anchor[i].x = x;
         self.index.relocate(i, x);
         let (anchor, reach2, index, l, s) = (&self.anchor, &self.reach2, &self.index, self.l, self.s);
-        let (list, len, stride) = (&mut self.list, &mut self.len, self.stride);
+        let (list, len, stride, near) = (&mut self.list, &mut self.len, self.stride, &mut self.near);
         let mut overflow = false;
-        index.for_each_within(i, x, anchor, reach2, s, l, |j| {
+        index.for_each_within(i, x, anchor, reach2, s, l, near, |j| {
             if (len[i] as usize) < stride && (len[j] as usize) < stride {
                 list[i * stride + len[i] as usize] = j as u32;
                 len[i] += 1;
@@ -219,13 +233,21 @@ impl ShellLists {
             self.added.extend_from_slice(&self.list[b..b + self.len[i] as usize]);
             return;
         }
-        self.added.clear();
+        // The new neighbours not in the old list, found without a branch per comparison.
         let b = i * self.stride;
-        for &j in &self.list[b..b + self.len[i] as usize] {
-            if !self.old.contains(&j) {
-                self.added.push(j);
+        let n_new = self.len[i] as usize;
+        self.added.resize(n_new, 0);
+        let mut m = 0;
+        for k in 0..n_new {
+            let j = self.list[b + k];
+            let mut seen = false;
+            for chunk in self.old.chunks_exact(CHUNK) {
+                seen |= chunk.iter().fold(false, |a, &o| a | (o == j));
             }
+            self.added[m] = j;
+            m += !seen as usize;
         }
+        self.added.truncate(m);
     }
 
     fn push(&mut self, i: usize, j: u32) {
@@ -236,13 +258,22 @@ impl ShellLists {
         self.len[i] += 1;
     }
 
+    /// Remove i from j's list (where it is: a search over the whole row in chunks, without
+    /// a branch on where the match is).
     #[inline]
     fn remove(&mut self, j: usize, i: u32) {
         let b = j * self.stride;
         let n = self.len[j] as usize;
-        let row = &mut self.list[b..b + n];
-        if let Some(k) = row.iter().position(|&x| x == i) {
-            row[k] = row[n - 1];
+        let row = &mut self.list[b..b + self.stride];
+        let mut at = usize::MAX;
+        for (c, chunk) in row.chunks_exact(CHUNK).enumerate() {
+            for (m, &x) in chunk.iter().enumerate() {
+                let k = c * CHUNK + m;
+                at = std::hint::select_unpredictable((x == i) & (k < n), k, at);
+            }
+        }
+        if at < n {
+            row[at] = row[n - 1];
             self.len[j] -= 1;
         }
     }
@@ -250,6 +281,7 @@ impl ShellLists {
     /// Double the capacity of every list.
     fn grow(&mut self) {
         let (old, new) = (self.stride, 2 * self.stride);
+        debug_assert_eq!(new % CHUNK, 0, "rows are whole chunks");
         let mut list = vec![0; new * self.len.len()];
         for (i, &n) in self.len.iter().enumerate() {
             list[i * new..i * new + n as usize].copy_from_slice(&self.list[i * old..i * old + n as usize]);
@@ -297,14 +329,17 @@ impl AnchorIndex {
         reach2: &[f64],
         s: usize,
         l: f64,
+        near: &mut Vec<u32>,
         mut f: impl FnMut(usize),
     ) {
         match self {
-            AnchorIndex::Slots(g) => g.for_each_near(x, |j| {
-                if j as usize != i {
-                    f(j as usize)
+            AnchorIndex::Slots(g) => {
+                for &j in g.near(x, near) {
+                    if j as usize != i {
+                        f(j as usize)
+                    }
                 }
-            }),
+            }
             AnchorIndex::Cells(cells) => {
                 let row = anchor[i].species as usize * s;
                 cells.for_each_neighbour(i, l, |j, shift| {
@@ -432,9 +467,11 @@ impl SlotGrid {
         self.cap = new;
     }
 
-    /// Call `f(j)` for every anchor within reach of `x` (and perhaps a few just outside).
+    /// Every anchor within reach of `x` (and perhaps a few just outside), collected in `out`.
+    /// The distance test does not branch (whether a candidate is within reach is a coin toss):
+    /// every candidate is written, and the write position advances only for the hits.
     #[inline]
-    fn for_each_near(&self, x: Vec3, mut f: impl FnMut(u32)) {
+    fn near<'a>(&self, x: Vec3, out: &'a mut Vec<u32>) -> &'a [u32] {
         let nc = self.nc;
         let u = [self.coord(x[0]), self.coord(x[1]), self.coord(x[2])];
         let xf = [x[0] as f32, x[1] as f32, x[2] as f32];
@@ -449,6 +486,10 @@ impl SlotGrid {
                 (c, 0.0)
             }
         };
+        if out.len() < 27 * self.cap {
+            out.resize(27 * self.cap, 0);
+        }
+        let mut m = 0;
         for dz in -1..=1 {
             let cz = u[2] + dz;
             if !self.periodic_z && !(0..nc).contains(&cz) {
@@ -463,13 +504,13 @@ impl SlotGrid {
                     let b = c * self.cap;
                     for s in &self.slot[b..b + self.count[c] as usize] {
                         let d = [s.x[0] + sx - xf[0], s.x[1] + sy - xf[1], s.x[2] + sz - xf[2]];
-                        if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < self.reach2 {
-                            f(s.idx);
-                        }
+                        out[m] = s.idx;
+                        m += (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < self.reach2) as usize;
                     }
                 }
             }
         }
+        &out[..m]
     }
 
     fn memory_bytes(&self) -> usize {

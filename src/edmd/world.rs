@@ -17,7 +17,7 @@ use super::calendar::{Calendar, TournamentTree};
 use super::collide::{self, PairTable};
 use super::drivers::{Drive, DriveRecord};
 use super::neighbours::{default_shell, CellList, NeighbourMethod, Space};
-use super::particles::{axpy, dot, image_shift, prefetch, sub, Particles, Vec3};
+use super::particles::{axpy, dot, image_shift, prefetch, select_f64, sub, Particles, Vec3};
 use super::predict::{contact_time, crossing_time};
 use super::shell_lists::ShellLists;
 use crate::mixture::Mixture;
@@ -804,22 +804,19 @@ impl Candidates {
         count: [0; 2],
     };
 
+    /// Keep t if it is among the two earliest. Without branches: whether a candidate is a hit,
+    /// and where it ranks, is unpredictable.
     #[inline(always)]
     fn offer(&mut self, t: f64, partner: u32, count: u32) {
-        if t < self.t[1] {
-            if t < self.t[0] {
-                self.t[1] = self.t[0];
-                self.partner[1] = self.partner[0];
-                self.count[1] = self.count[0];
-                self.t[0] = t;
-                self.partner[0] = partner;
-                self.count[0] = count;
-            } else {
-                self.t[1] = t;
-                self.partner[1] = partner;
-                self.count[1] = count;
-            }
-        }
+        use std::hint::select_unpredictable as sel;
+        let (first, second) = (t < self.t[0], t < self.t[1]);
+        // The second place: the old first if t beats it, else t if it beats the old second.
+        self.t[1] = select_f64(first, self.t[0], select_f64(second, t, self.t[1]));
+        self.partner[1] = sel(first, self.partner[0], sel(second, partner, self.partner[1]));
+        self.count[1] = sel(first, self.count[0], sel(second, count, self.count[1]));
+        self.t[0] = select_f64(first, t, self.t[0]);
+        self.partner[0] = sel(first, partner, self.partner[0]);
+        self.count[0] = sel(first, count, self.count[0]);
     }
 
     /// Add the candidates of another scan (of other partners).
