@@ -221,6 +221,13 @@ impl CellList {
         &self.grids[self.pair_grid[self.class[i] as usize * self.k + b]]
     }
 
+    /// Ask for particle i's cell coordinates and list links ahead of use.
+    #[inline(always)]
+    pub fn prefetch(&self, i: usize) {
+        super::particles::prefetch(&self.coord[i * self.k]);
+        super::particles::prefetch(&self.next[i * self.k]);
+    }
+
     /// Coordinate of particle i in slot b.
     #[inline]
     pub fn coord(&self, i: usize, b: usize) -> [i32; 3] {

@@ -17,7 +17,7 @@
 //! particle needs predicting again.
 
 use super::neighbours::{cells_per_edge, CellList};
-use super::particles::{dot, image_shift, select_f64, sub, Vec3};
+use super::particles::{dot, image_shift, prefetch, select_f64, sub, Vec3};
 
 /// Anchor of one particle with its species (what a rebuild reads about a candidate).
 #[derive(Clone, Copy, Debug, Default)]
@@ -187,6 +187,14 @@ impl ShellLists {
         // (Both computed and one selected: the sign of b is a coin toss.)
         let t = select_f64(b > 0.0, c / (b + disc), (disc - b) / v2);
         t_now + t
+    }
+
+    /// Ask for what a prediction of i reads (its anchor, list length and list) ahead of use.
+    #[inline(always)]
+    pub fn prefetch(&self, i: usize) {
+        prefetch(&self.anchor[i]);
+        prefetch(&self.len[i]);
+        prefetch(&self.list[i * self.stride]);
     }
 
     /// The neighbours the last rebuild added (not in the list before it).

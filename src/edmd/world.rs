@@ -582,6 +582,20 @@ impl<C: Calendar> World<C> {
         self.schedule(i, c.without_first(), other);
     }
 
+    /// Ask the memory system for everything an event of particle i reads about it, at once:
+    /// at large N each is a cache miss, and issued together they overlap instead of each
+    /// waiting for the code to reach it.
+    #[inline(always)]
+    fn prefetch_particle(&self, i: usize) {
+        prefetch(&self.p.rec[i]);
+        prefetch(&self.best_collision[i]);
+        match &self.space {
+            Space::Lists(nl) => nl.prefetch(i),
+            Space::Cells(c) => c.prefetch(i),
+            Space::AllPairs => {}
+        }
+    }
+
     /// Move particle i's stored state to time t (wrapped into the box) and reset its cell.
     #[inline]
     fn advance(&mut self, i: usize, t: f64) {
@@ -610,6 +624,7 @@ impl<C: Calendar> World<C> {
         }
         self.events_processed += 1;
         self.time = t;
+        self.prefetch_particle(i);
         match self.events[i] {
             EventKind::None => Outcome::Idle,
             EventKind::Cross { grid, axis, up } => {
@@ -639,6 +654,7 @@ impl<C: Calendar> World<C> {
             EventKind::Wall { top } => Outcome::Driven(self.reflect(i, t, top)),
             EventKind::Collision { partner, partner_count } => {
                 let j = partner as usize;
+                self.prefetch_particle(j);
                 if self.p.rec[j].count != partner_count {
                     self.stale_events += 1;
                     self.predict_after_stale(i);
@@ -650,6 +666,13 @@ impl<C: Calendar> World<C> {
     }
 
     fn collide(&mut self, i: usize, j: usize, t: f64) -> CollisionRecord {
+        if let Space::Lists(nl) = &self.space {
+            // Both particles' neighbours are read by the two predictions below: ask for them
+            // all now (i's are asked for again there, which costs nothing once in flight).
+            for &k in nl.of(i).iter().chain(nl.of(j)) {
+                prefetch(&self.p.rec[k as usize]);
+            }
+        }
         self.advance(i, t);
         self.advance(j, t);
         let l = self.box_length;
