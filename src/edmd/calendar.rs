@@ -8,7 +8,7 @@
 //! Ties are broken by particle index (lower first) in every implementation, so that the fast
 //! tree and the sorted-vector reference pop events in exactly the same order.
 
-use super::particles::select_f64;
+use super::particles::{prefetch, select_f64};
 
 /// What every calendar offers.
 pub trait Calendar {
@@ -22,6 +22,9 @@ pub trait Calendar {
     fn scale_times(&mut self, f: f64);
     /// Heap bytes held.
     fn memory_bytes(&self) -> usize;
+    /// Ask for what `set(i, _)` will read, ahead of the call (a hint; no effect by default).
+    #[inline(always)]
+    fn prefetch(&self, _i: usize) {}
 }
 
 /// A complete binary tournament tree over the particles: O(log N) update, O(1) minimum.
@@ -114,6 +117,19 @@ impl Calendar for TournamentTree {
 
     fn memory_bytes(&self) -> usize {
         8 * self.times.len() + 8 * self.node_t.len() + 4 * self.node_i.len()
+    }
+
+    /// The leaf and the lowest levels of i's path: the levels that are cache misses at large N
+    /// (the upper ones are shared by every path and stay cached).
+    #[inline(always)]
+    fn prefetch(&self, i: usize) {
+        prefetch(&self.times[i]);
+        let mut k = (i + self.size) >> 1;
+        for _ in 0..4 {
+            prefetch(&self.node_t[k]);
+            prefetch(&self.node_i[k]);
+            k >>= 1;
+        }
     }
 }
 

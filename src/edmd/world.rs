@@ -589,6 +589,7 @@ impl<C: Calendar> World<C> {
     fn prefetch_particle(&self, i: usize) {
         prefetch(&self.p.rec[i]);
         prefetch(&self.best_collision[i]);
+        self.calendar.prefetch(i);
         match &self.space {
             Space::Lists(nl) => nl.prefetch(i),
             Space::Cells(c) => c.prefetch(i),
