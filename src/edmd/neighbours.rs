@@ -86,7 +86,13 @@ pub struct Grid {
     /// One bit per list head: set when the list is not empty (lets a scan find the occupied
     /// cells of its 27 without a branch per cell).
     occupied: Vec<u64>,
+    /// The heads do not fit in the L2 cache: a scan asks for its occupied cells' heads
+    /// together before walking them (at N = 10³ that costs more than it saves).
+    prefetch_heads: bool,
 }
+
+/// Head arrays above this size are prefetched in scans (a typical L2 cache is 0.25–2 MiB).
+const PREFETCH_HEADS_ABOVE: usize = 256 * 1024;
 
 impl Grid {
     #[inline]
@@ -180,6 +186,7 @@ impl CellList {
                     lists,
                     head: vec![NIL; (nc as usize).pow(3) * lists],
                     occupied: vec![0; ((nc as usize).pow(3) * lists).div_ceil(64)],
+                    prefetch_heads: 4 * (nc as usize).pow(3) * lists > PREFETCH_HEADS_ABOVE,
                 });
             }
         }
@@ -380,6 +387,14 @@ impl CellList {
                     bitpos += 1;
                 }
             }
+        }
+        // The occupied cells' list heads, asked for together (each a cache miss at large N).
+        let mut m = if grid.prefetch_heads { mask } else { 0 };
+        while m != 0 {
+            let k = m.trailing_zeros() as usize;
+            m &= m - 1;
+            let (r, ix) = (k / nx, k % nx);
+            super::particles::prefetch(&grid.head[(row[r] + xw[ix]) * lists + list]);
         }
         // Pass 2: the occupied cells only.
         while mask != 0 {
