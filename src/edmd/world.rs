@@ -29,10 +29,9 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum EventKind {
     None,
-    Collision {
-        partner: u32,
-        partner_count: u32,
-    },
+    /// With the particle's first collision candidate (`Candidates`, kept beside the events):
+    /// the partner is not stored twice.
+    Collision,
     Cross {
         grid: u8,
         axis: u8,
@@ -653,8 +652,9 @@ impl<C: Calendar> World<C> {
             }
             EventKind::Kick => Outcome::Driven(self.kick(i, t)),
             EventKind::Wall { top } => Outcome::Driven(self.reflect(i, t, top)),
-            EventKind::Collision { partner, partner_count } => {
-                let j = partner as usize;
+            EventKind::Collision => {
+                let c = &self.best_collision[i];
+                let (j, partner_count) = (c.partner[0] as usize, c.count[0]);
                 self.prefetch_particle(j);
                 if self.p.rec[j].count != partner_count {
                     self.stale_events += 1;
@@ -858,13 +858,7 @@ impl Candidates {
         if self.partner[0] == NO_PARTNER {
             (f64::INFINITY, EventKind::None)
         } else {
-            (
-                self.t[0],
-                EventKind::Collision {
-                    partner: self.partner[0],
-                    partner_count: self.count[0],
-                },
-            )
+            (self.t[0], EventKind::Collision)
         }
     }
 
