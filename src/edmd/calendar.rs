@@ -27,7 +27,7 @@ pub trait Calendar {
     fn prefetch(&self, _i: usize) {}
 }
 
-/// A complete binary tournament tree over the particles: O(log N) update, O(1) minimum.
+/// A binary tournament tree over the particles: O(log N) update, O(1) minimum.
 /// Internal node k (1 ≤ k < size) holds the winner of its children 2k and 2k+1, as the pair
 /// (time, particle); the leaves are the particles' own times. An update walks from the leaf to
 /// the root comparing the carried winner with the sibling node, which lies next to the node in
@@ -37,7 +37,10 @@ pub trait Calendar {
 /// them).
 #[derive(Clone, Debug)]
 pub struct TournamentTree {
-    /// Leaves: a power of two ≥ 2.
+    /// Leaves: n rounded up to an even number (≥ 2). Leaf i is node size + i, so that a
+    /// leaf's sibling is always a leaf and an internal node's always internal; no power of two
+    /// is needed (every node in [2, 2·size) has exactly one parent, and all paths end at the
+    /// root), which at N = 10⁷ saves 40 % of the tree.
     size: usize,
     /// Leaf times; padding leaves (index ≥ n) stay at +∞.
     times: Vec<f64>,
@@ -60,7 +63,7 @@ fn earlier(a: (f64, u32), b: (f64, u32)) -> (f64, u32) {
 
 impl Calendar for TournamentTree {
     fn with_len(n: usize) -> Self {
-        let size = n.max(2).next_power_of_two();
+        let size = n.max(2).next_multiple_of(2);
         let mut t = TournamentTree {
             size,
             times: vec![f64::INFINITY; size],
@@ -192,7 +195,7 @@ mod tests {
     #[test]
     fn tree_and_sorted_vector_agree() {
         let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(3);
-        for n in [1usize, 2, 3, 7, 64, 100] {
+        for n in [1usize, 2, 3, 5, 7, 9, 33, 64, 100, 1001] {
             let mut a = TournamentTree::with_len(n);
             let mut b = SortedVec::with_len(n);
             for _ in 0..2000 {
