@@ -137,6 +137,98 @@ fn shell_lists_match_brute_force_collision_sequence() {
     }
 }
 
+/// Collision times (bits) and species pairs of the first `n` collisions: what survives a
+/// renumbering of the particles.
+fn renumbered_sequence<C: Calendar>(w: &mut World<C>, n: usize) -> Vec<(u64, u32, u32)> {
+    let mut out = Vec::with_capacity(n);
+    let mut events = 0;
+    while out.len() < n {
+        // A broken renumbering can leave events that only ever go stale: fail, don't hang.
+        events += 1;
+        assert!(events < 100 * n, "no progress after {events} events");
+        match w.step() {
+            Outcome::Collision(r) => out.push((
+                r.time.to_bits(),
+                r.species_i.min(r.species_j),
+                r.species_i.max(r.species_j),
+            )),
+            Outcome::Internal | Outcome::Driven(_) => {}
+            Outcome::Idle => panic!("ran out of events"),
+        }
+    }
+    out
+}
+
+/// Every particle's species, position and velocity now, as bits, in a canonical order.
+fn state_multiset<C: Calendar>(w: &World<C>) -> Vec<(u32, [u64; 3], [u64; 3])> {
+    let mut v: Vec<_> = (0..w.len())
+        .map(|i| {
+            let (x, u) = (w.position(i), w.velocity(i));
+            (w.p.rec[i].species, x.map(f64::to_bits), u.map(f64::to_bits))
+        })
+        .collect();
+    v.sort_unstable();
+    v
+}
+
+#[test]
+fn renumbering_in_space_order_leaves_the_dynamics_unchanged() {
+    // Renumbering the particles (done automatically from N = 50 000 on, forced here every 997
+    // collisions) relabels every structure in place: the collision times, and in the end every
+    // particle's position and velocity, must be the same bits as without it. Cells, lists of
+    // equal spheres (anchor slot cells), lists of three sizes (anchor cell grids), and white
+    // noise (kick times travel with the particles).
+    let noise = granmix::edmd::Drive::WhiteNoise {
+        d: 0.5,
+        rate: 0.3,
+        seed: 5,
+    };
+    let cases = [
+        (
+            MixtureSpec::binary(2.0, 1.0, 1.0, 0.2, 300, 0.9, 0.9, 0.9),
+            NeighbourMethod::Cells,
+            granmix::edmd::Drive::None,
+        ),
+        (
+            MixtureSpec::binary(1.0, 1.0, 1.0, 0.45, 256, 1.0, 1.0, 1.0),
+            NeighbourMethod::Lists,
+            granmix::edmd::Drive::None,
+        ),
+        (three_sizes(), NeighbourMethod::Lists, granmix::edmd::Drive::None),
+        (three_sizes(), NeighbourMethod::Cells, granmix::edmd::Drive::None),
+        (
+            MixtureSpec::binary(4.0, 1.0, 1.0, 0.1, 300, 0.8, 0.8, 0.8),
+            NeighbourMethod::Cells,
+            noise,
+        ),
+    ];
+    for (spec, neighbours, drive) in cases {
+        let mix = Mixture::new(&spec).unwrap();
+        let opts = EngineOptions {
+            neighbours,
+            shell: Some(0.2),
+            rescale: drive == granmix::edmd::Drive::None,
+            drive,
+        };
+        let mut plain: World<TournamentTree> = world(&mix, opts, 17, VelocityInit::Uniform);
+        let mut moved: World<TournamentTree> = world(&mix, opts, 17, VelocityInit::Uniform);
+        assert_eq!(moved.neighbour_method(), neighbours);
+        moved.set_reorder_every(997);
+        let a = renumbered_sequence(&mut plain, 12_000);
+        let b = renumbered_sequence(&mut moved, 12_000);
+        for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+            assert_eq!(x, y, "{neighbours:?}, phi {}: collision {k} differs", mix.phi());
+        }
+        assert_eq!(plain.time(), moved.time());
+        assert_eq!(
+            state_multiset(&plain),
+            state_multiset(&moved),
+            "{neighbours:?}: final states differ"
+        );
+        assert!(moved.max_overlap() < 1e-10);
+    }
+}
+
 #[test]
 fn every_neighbour_structure_matches_brute_force_between_driving_walls() {
     // Walls at z = 0 and L (no images along z), the bottom one driving: cells and lists must

@@ -18,6 +18,8 @@ pub trait Calendar {
     fn set(&mut self, i: usize, t: f64);
     /// The particle with the earliest entry and its time.
     fn min(&self) -> (usize, f64);
+    /// Particle `i`'s entry.
+    fn time(&self, i: usize) -> f64;
     /// Multiply every time by `f` (> 0). Order is preserved.
     fn scale_times(&mut self, f: f64);
     /// Heap bytes held.
@@ -112,6 +114,10 @@ impl Calendar for TournamentTree {
         (self.node_i[1] as usize, self.node_t[1])
     }
 
+    fn time(&self, i: usize) -> f64 {
+        self.times[i]
+    }
+
     fn scale_times(&mut self, f: f64) {
         for t in self.times.iter_mut().chain(self.node_t.iter_mut()) {
             *t *= f;
@@ -171,6 +177,10 @@ impl Calendar for SortedVec {
     fn min(&self) -> (usize, f64) {
         let (t, i) = self.entries[0];
         (i, t)
+    }
+
+    fn time(&self, i: usize) -> f64 {
+        self.times[i]
     }
 
     fn scale_times(&mut self, f: f64) {

@@ -228,6 +228,22 @@ impl CellList {
         &self.grids[self.pair_grid[self.class[i] as usize * self.k + b]]
     }
 
+    /// Give the particles new numbers: particle `order[k]` becomes k (`inv` the inverse).
+    /// Every list keeps its members in the same order.
+    pub fn renumber(&mut self, order: &[u32], inv: &[u32]) {
+        use super::ordering::permuted;
+        let map = |v: u32| if v == NIL { NIL } else { inv[v as usize] };
+        self.class = permuted(&self.class, order, 1);
+        self.coord = permuted(&self.coord, order, self.k);
+        self.next = permuted(&self.next, order, self.k).into_iter().map(map).collect();
+        self.prev = permuted(&self.prev, order, self.k).into_iter().map(map).collect();
+        for g in &mut self.grids {
+            for h in &mut g.head {
+                *h = map(*h);
+            }
+        }
+    }
+
     /// Ask for particle i's cell coordinates and list links ahead of use.
     #[inline(always)]
     pub fn prefetch(&self, i: usize) {

@@ -50,6 +50,25 @@ pub fn spatial_order(labels: &[u32], pos: &[Vec3], l: f64, width: f64) -> Vec<u3
     keyed.into_iter().map(|(_, _, k)| k).collect()
 }
 
+/// The inverse of a permutation: `inverse(order)[order[k]] = k`.
+pub fn inverse(order: &[u32]) -> Vec<u32> {
+    let mut inv = vec![0; order.len()];
+    for (k, &o) in order.iter().enumerate() {
+        inv[o as usize] = k as u32;
+    }
+    inv
+}
+
+/// `v` with its blocks of `per` entries (one block per particle) in the order `order`.
+pub fn permuted<T: Copy>(v: &[T], order: &[u32], per: usize) -> Vec<T> {
+    let mut out = Vec::with_capacity(v.len());
+    for &o in order {
+        let b = o as usize * per;
+        out.extend_from_slice(&v[b..b + per]);
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -189,6 +189,29 @@ impl ShellLists {
         t_now + t
     }
 
+    /// Give the particles new numbers: particle `order[k]` becomes k (`inv` the inverse).
+    /// Every list keeps its members in the same order.
+    pub fn renumber(&mut self, order: &[u32], inv: &[u32]) {
+        use super::ordering::permuted;
+        self.anchor = permuted(&self.anchor, order, 1);
+        self.len = permuted(&self.len, order, 1);
+        self.list = permuted(&self.list, order, self.stride);
+        for (k, row) in self.list.chunks_exact_mut(self.stride).enumerate() {
+            for j in &mut row[..self.len[k] as usize] {
+                *j = inv[*j as usize];
+            }
+        }
+        match &mut self.index {
+            AnchorIndex::Slots(g) => {
+                for s in &mut g.slot {
+                    s.idx = inv[s.idx as usize];
+                }
+                g.cell_of = permuted(&g.cell_of, order, 1);
+            }
+            AnchorIndex::Cells(c) => c.renumber(order, inv),
+        }
+    }
+
     /// Ask for what a prediction of i reads (its anchor, list length and list) ahead of use.
     #[inline(always)]
     pub fn prefetch(&self, i: usize) {

@@ -138,7 +138,17 @@ pub struct World<C: Calendar = TournamentTree> {
     pub stale_events: u64,
     /// Neighbour-list rebuilds (shell exits).
     pub rebuilds: u64,
+    /// Renumber the particles in space order every this many collisions (0: never).
+    reorder_every: u64,
+    next_reorder: u64,
 }
+
+/// Systems from this size on are renumbered in space order as they run (below it their data
+/// fit in cache and the order does not matter).
+const REORDER_FROM_N: usize = 50_000;
+/// Collisions per particle between renumberings: particles diffuse about a cell in that time,
+/// and a renumbering costs about as much as a few hundredths of a collision per particle.
+const REORDER_COLLISIONS_PER_PARTICLE: u64 = 20;
 
 impl<C: Calendar> World<C> {
     /// A system with the given positions (inside [0, L)³, non-overlapping) and velocities.
@@ -205,7 +215,12 @@ impl<C: Calendar> World<C> {
             events_processed: 0,
             stale_events: 0,
             rebuilds: 0,
+            reorder_every: 0,
+            next_reorder: 0,
         };
+        if n >= REORDER_FROM_N {
+            w.set_reorder_every(REORDER_COLLISIONS_PER_PARTICLE * n as u64);
+        }
         if let Drive::WhiteNoise { d, rate, .. } = opts.drive {
             let (d, rate): (f64, f64) = (d, rate);
             w.kick_sd = (2.0 * d / rate).sqrt();
@@ -581,6 +596,60 @@ impl<C: Calendar> World<C> {
         self.schedule(i, c.without_first(), other);
     }
 
+    /// Renumber the particles in space order every `collisions` collisions from now on (0:
+    /// never). On by default from N = 50 000 on.
+    pub fn set_reorder_every(&mut self, collisions: u64) {
+        self.reorder_every = collisions;
+        self.next_reorder = self.collisions + collisions;
+    }
+
+    /// Renumber the particles along the Morton curve of their stored positions
+    /// (`ordering.rs`): as they diffuse, the order given at the start decays. The dynamics is
+    /// unchanged: every structure is renumbered in place, keeping its order, and the calendar
+    /// keeps every time (only exact ties between events, which break by particle number, could
+    /// come out in another order).
+    pub fn sort_spatially(&mut self) {
+        let pos: Vec<Vec3> = self.p.rec.iter().map(|r| r.pos).collect();
+        let labels = vec![0; pos.len()];
+        let order = super::ordering::spatial_order(&labels, &pos, self.box_length, self.max_diameter());
+        self.renumber(&order);
+    }
+
+    fn max_diameter(&self) -> f64 {
+        self.radius.iter().fold(0.0, |a: f64, &r| a.max(2.0 * r))
+    }
+
+    /// Particle `order[k]` becomes particle k, in every array and structure.
+    pub fn renumber(&mut self, order: &[u32]) {
+        use super::ordering::{inverse, permuted};
+        let n = self.len();
+        assert_eq!(order.len(), n, "a permutation of all particles");
+        let inv = inverse(order);
+        self.p.rec = permuted(&self.p.rec, order, 1);
+        self.events = permuted(&self.events, order, 1);
+        self.best_collision = permuted(&self.best_collision, order, 1);
+        for c in &mut self.best_collision {
+            for p in &mut c.partner {
+                if *p != NO_PARTNER {
+                    *p = inv[*p as usize];
+                }
+            }
+        }
+        if !self.next_kick.is_empty() {
+            self.next_kick = permuted(&self.next_kick, order, 1);
+        }
+        let mut cal = C::with_len(n);
+        for (k, &o) in order.iter().enumerate() {
+            cal.set(k, self.calendar.time(o as usize));
+        }
+        self.calendar = cal;
+        match &mut self.space {
+            Space::Lists(nl) => nl.renumber(order, &inv),
+            Space::Cells(c) => c.renumber(order, &inv),
+            Space::AllPairs => {}
+        }
+    }
+
     /// Ask the memory system for everything an event of particle i reads about it, at once:
     /// at large N each is a cache miss, and issued together they overlap instead of each
     /// waiting for the code to reach it.
@@ -618,6 +687,10 @@ impl<C: Calendar> World<C> {
 
     /// Process the next event.
     pub fn step(&mut self) -> Outcome {
+        if self.reorder_every > 0 && self.collisions >= self.next_reorder {
+            self.sort_spatially();
+            self.next_reorder = self.collisions + self.reorder_every;
+        }
         let (i, t) = self.calendar.min();
         if !t.is_finite() {
             return Outcome::Idle;
