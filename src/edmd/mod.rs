@@ -4,7 +4,7 @@
 //! pairs) and `shell_lists` (neighbour lists with a shell) → `predict` (contact and cell-exit
 //! times) → `calendar` (one event per particle) → `collide` (the collision rule) → `world` (the
 //! event loop) → `observe` (measurements).
-//! `init` makes initial states.
+//! `init` makes initial states; `ordering` numbers the particles in space order.
 
 pub mod calendar;
 pub mod collide;
