@@ -9,7 +9,7 @@
 //! temperatures. Then the total momentum is removed and the whole set scaled to T = 1.
 
 use super::neighbours::NeighbourMethod;
-use super::ordering::spatial_order;
+use super::ordering::{permuted, spatial_order};
 use super::particles::{dot, Vec3};
 use super::world::{EngineOptions, World};
 use crate::error::InputError;
@@ -241,7 +241,7 @@ fn lattice_melted<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, Input
 fn spatially_ordered(mix: &Mixture, pos: Vec<Vec3>) -> Vec<Vec3> {
     let labels = species_labels(mix);
     let order = spatial_order(&labels, &pos, mix.box_length, mix.max_diameter());
-    order.iter().map(|&k| pos[k as usize]).collect()
+    permuted(&pos, &order, 1)
 }
 
 /// Initial velocities: total momentum zero, T = (2/3) E/N = 1.
