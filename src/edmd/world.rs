@@ -146,8 +146,9 @@ pub struct World<C: Calendar = TournamentTree> {
 /// Systems from this size on are renumbered in space order as they run (below it their data
 /// fit in cache and the order does not matter).
 const REORDER_FROM_N: usize = 50_000;
-/// Collisions per particle between renumberings: particles diffuse about a cell in that time,
-/// and a renumbering costs about as much as a few hundredths of a collision per particle.
+/// Collisions per particle between renumberings: particles diffuse a few cells in that time.
+/// The cost is small by estimate, not measured apart: a sort of 10⁶ keys and a copy of each
+/// array take well under a second, 20 collisions per particle at N = 10⁶ about two minutes.
 const REORDER_COLLISIONS_PER_PARTICLE: u64 = 20;
 
 impl<C: Calendar> World<C> {
