@@ -91,8 +91,9 @@ pub struct Grid {
     prefetch_heads: bool,
 }
 
-/// Head arrays above this size are prefetched in scans (a typical L2 cache is 0.25–2 MiB).
-const PREFETCH_HEADS_ABOVE: usize = 256 * 1024;
+/// Arrays above this size are prefetched in scans and rebuilds (a typical L2 cache is
+/// 0.25–2 MiB); below it the prefetches cost more than they save.
+pub const PREFETCH_ABOVE: usize = 256 * 1024;
 
 impl Grid {
     #[inline]
@@ -186,7 +187,7 @@ impl CellList {
                     lists,
                     head: vec![NIL; (nc as usize).pow(3) * lists],
                     occupied: vec![0; ((nc as usize).pow(3) * lists).div_ceil(64)],
-                    prefetch_heads: 4 * (nc as usize).pow(3) * lists > PREFETCH_HEADS_ABOVE,
+                    prefetch_heads: 4 * (nc as usize).pow(3) * lists > PREFETCH_ABOVE,
                 });
             }
         }

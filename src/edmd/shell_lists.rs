@@ -16,8 +16,40 @@
 //! lists of the particles near the new anchor; nobody's trajectory changes, so no other
 //! particle needs predicting again.
 
-use super::neighbours::{cells_per_edge, CellList};
+use super::neighbours::{cells_per_edge, CellList, PREFETCH_ABOVE};
 use super::particles::{dot, image_shift, prefetch, select_f64, sub, Vec3};
+
+/// Rows of `stride` entries (a multiple of `CHUNK`), one per particle, in one array whose rows
+/// start on 64-byte boundaries: a 16-entry row is then one cache line, not two. (The alignment
+/// is a matter of speed only: a clone, whose array sits elsewhere, works the same.)
+#[derive(Clone, Debug)]
+struct Rows {
+    data: Vec<u32>,
+    /// Entries before row 0 (0–15), to reach the first 64-byte boundary.
+    off: usize,
+    stride: usize,
+}
+
+impl Rows {
+    fn new(n: usize, stride: usize) -> Self {
+        debug_assert_eq!(stride % CHUNK, 0, "rows are whole chunks");
+        let data = vec![0u32; n * stride + 15];
+        let off = (data.as_ptr() as usize).wrapping_neg() % 64 / 4;
+        Rows { data, off, stride }
+    }
+
+    #[inline(always)]
+    fn row(&self, i: usize) -> &[u32] {
+        let b = self.off + i * self.stride;
+        &self.data[b..b + self.stride]
+    }
+
+    #[inline(always)]
+    fn row_mut(&mut self, i: usize) -> &mut [u32] {
+        let b = self.off + i * self.stride;
+        &mut self.data[b..b + self.stride]
+    }
+}
 
 /// Anchor of one particle with its species (what a rebuild reads about a candidate).
 #[derive(Clone, Copy, Debug, Default)]
@@ -36,12 +68,14 @@ pub struct ShellLists {
     reach2: Vec<f64>,
     s: usize,
     index: AnchorIndex,
-    /// List capacity per particle (grown when a list overflows).
-    stride: usize,
     len: Vec<u32>,
-    list: Vec<u32>,
+    /// The lists, one row per particle (capacity grown when a list overflows).
+    list: Rows,
     l: f64,
     periodic_z: bool,
+    /// The lists do not fit in the L2 cache: a rebuild asks for the rows and cells it will
+    /// read before it reads them (at N = 10³ that costs more than it saves).
+    prefetch_rows: bool,
     /// Scratch: the list before the last rebuild (padded with `PAD` to a multiple of
     /// `CHUNK`), the neighbours that rebuild added, and the anchors a slot-grid scan found.
     old: Vec<u32>,
@@ -111,11 +145,11 @@ impl ShellLists {
             reach2,
             s,
             index,
-            stride: 16,
             len: vec![0; n],
-            list: vec![0; 16 * n],
+            list: Rows::new(n, CHUNK),
             l,
             periodic_z,
+            prefetch_rows: 4 * CHUNK * n > PREFETCH_ABOVE,
             old: Vec::new(),
             added: Vec::new(),
             near: Vec::new(),
@@ -141,8 +175,7 @@ impl ShellLists {
     /// The neighbours of particle i.
     #[inline]
     pub fn of(&self, i: usize) -> &[u32] {
-        let b = i * self.stride;
-        &self.list[b..b + self.len[i] as usize]
+        &self.list.row(i)[..self.len[i] as usize]
     }
 
     /// Periodic image displacement to add to particle j's position (at `xj`) to bring it next to
@@ -195,12 +228,15 @@ impl ShellLists {
         use super::ordering::permuted;
         self.anchor = permuted(&self.anchor, order, 1);
         self.len = permuted(&self.len, order, 1);
-        self.list = permuted(&self.list, order, self.stride);
-        for (k, row) in self.list.chunks_exact_mut(self.stride).enumerate() {
-            for j in &mut row[..self.len[k] as usize] {
-                *j = inv[*j as usize];
+        let mut list = Rows::new(order.len(), self.list.stride);
+        for (k, &o) in order.iter().enumerate() {
+            let n = self.len[k] as usize;
+            let (new, old) = (&mut list.row_mut(k)[..n], &self.list.row(o as usize)[..n]);
+            for (j, &o) in new.iter_mut().zip(old) {
+                *j = inv[o as usize];
             }
         }
+        self.list = list;
         match &mut self.index {
             AnchorIndex::Slots(g) => {
                 for s in &mut g.slot {
@@ -217,7 +253,7 @@ impl ShellLists {
     pub fn prefetch(&self, i: usize) {
         prefetch(&self.anchor[i]);
         prefetch(&self.len[i]);
-        prefetch(&self.list[i * self.stride]);
+        prefetch(&self.list.row(i)[0]);
     }
 
     /// The neighbours the last rebuild added (not in the list before it).
@@ -228,27 +264,36 @@ impl ShellLists {
 
     /// Rebuild particle i's list around its new anchor `x` (wrapped into the box).
     pub fn rebuild(&mut self, i: usize, x: Vec3) {
-        // Leave the old neighbours' lists.
-        let b = i * self.stride;
+        // Everything below reads the old neighbours' rows and the cells around x, and at
+        // large N each is a cache miss: ask for them all at once (N = 10⁶, φ = 0.45: +20–25 %).
         let n_old = self.len[i] as usize;
+        if self.prefetch_rows {
+            for &j in &self.list.row(i)[..n_old] {
+                prefetch(&self.len[j as usize]);
+                prefetch(&self.list.row(j as usize)[0]);
+            }
+            self.index.prefetch_near(x);
+        }
+        // Leave the old neighbours' lists.
         self.old.clear();
-        self.old.extend_from_slice(&self.list[b..b + n_old]);
+        self.old.extend_from_slice(&self.list.row(i)[..n_old]);
         self.old.resize(n_old.div_ceil(CHUNK).max(1) * CHUNK, PAD);
         for k in 0..n_old {
-            let j = self.list[b + k] as usize;
+            let j = self.old[k] as usize;
             self.remove(j, i as u32);
         }
         self.len[i] = 0;
         self.anchor[i].x = x;
         self.index.relocate(i, x);
         let (anchor, reach2, index, l, s) = (&self.anchor, &self.reach2, &self.index, self.l, self.s);
-        let (list, len, stride, near) = (&mut self.list, &mut self.len, self.stride, &mut self.near);
+        let (list, len, near) = (&mut self.list, &mut self.len, &mut self.near);
+        let stride = list.stride;
         let mut overflow = false;
         index.for_each_within(i, x, anchor, reach2, s, l, near, |j| {
             if (len[i] as usize) < stride && (len[j] as usize) < stride {
-                list[i * stride + len[i] as usize] = j as u32;
+                list.row_mut(i)[len[i] as usize] = j as u32;
                 len[i] += 1;
-                list[j * stride + len[j] as usize] = i as u32;
+                list.row_mut(j)[len[j] as usize] = i as u32;
                 len[j] += 1;
             } else {
                 overflow = true;
@@ -259,18 +304,16 @@ impl ShellLists {
             // everything in it counts as added).
             self.grow();
             self.rebuild(i, x);
-            let b = i * self.stride;
             self.added.clear();
-            self.added.extend_from_slice(&self.list[b..b + self.len[i] as usize]);
+            self.added.extend_from_slice(&self.list.row(i)[..self.len[i] as usize]);
             return;
         }
         // The new neighbours not in the old list, found without a branch per comparison.
-        let b = i * self.stride;
         let n_new = self.len[i] as usize;
         self.added.resize(n_new, 0);
         let mut m = 0;
         for k in 0..n_new {
-            let j = self.list[b + k];
+            let j = self.list.row(i)[k];
             let mut seen = false;
             for chunk in self.old.chunks_exact(CHUNK) {
                 seen |= chunk.iter().fold(false, |a, &o| a | (o == j));
@@ -282,10 +325,10 @@ impl ShellLists {
     }
 
     fn push(&mut self, i: usize, j: u32) {
-        if self.len[i] as usize == self.stride {
+        if self.len[i] as usize == self.list.stride {
             self.grow();
         }
-        self.list[i * self.stride + self.len[i] as usize] = j;
+        self.list.row_mut(i)[self.len[i] as usize] = j;
         self.len[i] += 1;
     }
 
@@ -293,9 +336,8 @@ impl ShellLists {
     /// a branch on where the match is).
     #[inline]
     fn remove(&mut self, j: usize, i: u32) {
-        let b = j * self.stride;
         let n = self.len[j] as usize;
-        let row = &mut self.list[b..b + self.stride];
+        let row = self.list.row_mut(j);
         let mut at = usize::MAX;
         for (c, chunk) in row.chunks_exact(CHUNK).enumerate() {
             for (m, &x) in chunk.iter().enumerate() {
@@ -311,19 +353,16 @@ impl ShellLists {
 
     /// Double the capacity of every list.
     fn grow(&mut self) {
-        let (old, new) = (self.stride, 2 * self.stride);
-        debug_assert_eq!(new % CHUNK, 0, "rows are whole chunks");
-        let mut list = vec![0; new * self.len.len()];
+        let mut list = Rows::new(self.len.len(), 2 * self.list.stride);
         for (i, &n) in self.len.iter().enumerate() {
-            list[i * new..i * new + n as usize].copy_from_slice(&self.list[i * old..i * old + n as usize]);
+            list.row_mut(i)[..n as usize].copy_from_slice(&self.list.row(i)[..n as usize]);
         }
         self.list = list;
-        self.stride = new;
     }
 
     pub fn memory_bytes(&self) -> usize {
         std::mem::size_of::<Anchor>() * self.anchor.len()
-            + 4 * (self.len.len() + self.list.len())
+            + 4 * (self.len.len() + self.list.data.len())
             + self.index.memory_bytes()
     }
 }
@@ -388,6 +427,14 @@ impl AnchorIndex {
                     }
                 });
             }
+        }
+    }
+
+    /// Ask for the cells a search around x reads.
+    #[inline]
+    fn prefetch_near(&self, x: Vec3) {
+        if let AnchorIndex::Slots(g) = self {
+            g.prefetch_near(x);
         }
     }
 
@@ -498,6 +545,23 @@ impl SlotGrid {
         self.cap = new;
     }
 
+    /// Ask for the counts and first slots of the 27 cells around x.
+    #[inline]
+    fn prefetch_near(&self, x: Vec3) {
+        let nc = self.nc;
+        let u = [self.coord(x[0]), self.coord(x[1]), self.coord(x[2])];
+        let wrap = |c: i32| c.rem_euclid(nc);
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let c = self.cell([wrap(u[0] + dx), wrap(u[1] + dy), wrap(u[2] + dz)]);
+                    prefetch(&self.count[c]);
+                    prefetch(&self.slot[c * self.cap]);
+                }
+            }
+        }
+    }
+
     /// Every anchor within reach of `x` (and perhaps a few just outside), collected in `out`.
     /// The distance test does not branch (whether a candidate is within reach is a coin toss):
     /// every candidate is written, and the write position advances only for the hits.
@@ -600,7 +664,7 @@ mod tests {
         assert!(matches!(nl.index, AnchorIndex::Slots(_)));
         let reach = 1.0 + 2.0 * shell;
         check(&nl, reach, l);
-        assert!(nl.stride > 16, "the lists must have grown");
+        assert!(nl.list.stride > 16, "the lists must have grown");
         if let AnchorIndex::Slots(g) = &nl.index {
             assert!(g.cap > 8, "the cells must have grown");
         }

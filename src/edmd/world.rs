@@ -887,8 +887,10 @@ impl<C: Calendar> World<C> {
 const NO_PARTNER: u32 = u32::MAX;
 
 /// A particle's two earliest collision candidates (time, partner, partner's event counter at
-/// the prediction), earliest first; absent ones at +∞ with partner `NO_PARTNER`.
+/// the prediction), earliest first; absent ones at +∞ with partner `NO_PARTNER`. Aligned to
+/// its size, so that it never straddles two cache lines.
 #[derive(Clone, Copy, Debug)]
+#[repr(C, align(32))]
 struct Candidates {
     t: [f64; 2],
     partner: [u32; 2],
