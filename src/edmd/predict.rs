@@ -51,6 +51,61 @@ pub fn contact_time(
     select_unpredictable(hit, at, f64::INFINITY)
 }
 
+/// Partners per batch of `contact_times_nearest`: one AVX-512 register of f64, two of AVX2.
+pub const LANES: usize = 8;
+
+/// The stored states of up to `LANES` partners in structure-of-arrays form, so that the
+/// arithmetic of `contact_times_nearest` runs on all of them at once.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Partners {
+    pub pos: [[f64; LANES]; 3],
+    pub vel: [[f64; LANES]; 3],
+    pub time: [f64; LANES],
+    pub sigma2: [f64; LANES],
+}
+
+/// `contact_time` of particle i (stored state `pi`, `vi`, `ti`; at `xi` at `t_now`) with each
+/// of the partners in `b`, each displaced to its periodic image nearest to `xi` at `t_now`
+/// (`image_shift` along the first `periodic` axes, 2 or 3): the numbers of the scalar path,
+/// bit for bit, computed lane by lane in a loop the compiler vectorises (the lanes past `n`
+/// are ignored). None if one of the first `n` partners is more than 1.5 L from `xi` along an
+/// axis, where `image_shift` takes a branch this loop does not have: the caller then takes the
+/// scalar path.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub fn contact_times_nearest(
+    pi: Vec3,
+    vi: Vec3,
+    ti: f64,
+    xi: Vec3,
+    b: &Partners,
+    n: usize,
+    l: f64,
+    periodic: usize,
+    t_now: f64,
+) -> Option<[f64; LANES]> {
+    let h = 0.5 * l;
+    let mut out = [f64::INFINITY; LANES];
+    let mut far = false;
+    for (k, out_k) in out.iter_mut().enumerate() {
+        let pj = [b.pos[0][k], b.pos[1][k], b.pos[2][k]];
+        let vj = [b.vel[0][k], b.vel[1][k], b.vel[2][k]];
+        let tj = b.time[k];
+        let xj = axpy(t_now - tj, vj, pj);
+        let mut shift = [0.0; 3];
+        for a in 0..3 {
+            // As `image_shift`, without its branch to the far case.
+            let d = xj[a] - xi[a];
+            far |= (d.abs() > 3.0 * h) & (k < n) & (a < periodic);
+            let up = if d < -h { l } else { 0.0 };
+            let s = if d > h { -l } else { up };
+            shift[a] = if a < periodic { s } else { 0.0 };
+        }
+        *out_k = contact_time(pi, vi, ti, pj, vj, tj, shift, b.sigma2[k], t_now);
+    }
+    (!far).then_some(out)
+}
+
 /// Time at which coordinate `x` (stored at time `t0`, speed `v`) reaches the boundary of the cell
 /// [lo, lo + w): `(axis time, up)`; +∞ for v = 0. Never earlier than `t_now`.
 #[inline]
@@ -151,6 +206,61 @@ mod tests {
             0.5,
         );
         assert_eq!(c.to_bits(), d.to_bits());
+    }
+
+    #[test]
+    fn batched_contact_times_are_the_scalar_ones_bit_for_bit() {
+        use crate::edmd::particles::image_shift;
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(5);
+        let l = 6.0;
+        let mut hits = 0;
+        for round in 0..2000 {
+            let periodic = if round % 2 == 0 { 3 } else { 2 };
+            let mut v3 = |s: f64| {
+                [
+                    s * rng.gen_range(-1.0..1.0),
+                    s * rng.gen_range(-1.0..1.0),
+                    s * rng.gen_range(-1.0..1.0),
+                ]
+            };
+            let (pi, vi) = (v3(l), v3(2.0));
+            let mut b = Partners::default();
+            for k in 0..LANES {
+                let (p, v) = (v3(l), v3(2.0));
+                for a in 0..3 {
+                    b.pos[a][k] = pi[a] + 0.4 * p[a];
+                    b.vel[a][k] = v[a];
+                }
+                b.time[k] = 0.3 * (k as f64 / LANES as f64);
+                b.sigma2[k] = 0.5 + 0.1 * k as f64;
+            }
+            let (ti, t_now) = (0.1, 0.35);
+            let xi = axpy(t_now - ti, vi, pi);
+            let n = 1 + round % LANES;
+            let t = contact_times_nearest(pi, vi, ti, xi, &b, n, l, periodic, t_now).expect("all near");
+            for (k, &tk) in t.iter().enumerate().take(n) {
+                let pj = [b.pos[0][k], b.pos[1][k], b.pos[2][k]];
+                let vj = [b.vel[0][k], b.vel[1][k], b.vel[2][k]];
+                let xj = axpy(t_now - b.time[k], vj, pj);
+                let mut shift = [0.0; 3];
+                for a in 0..periodic {
+                    shift[a] = image_shift(xj[a] - xi[a], l);
+                }
+                let s = contact_time(pi, vi, ti, pj, vj, b.time[k], shift, b.sigma2[k], t_now);
+                assert_eq!(tk.to_bits(), s.to_bits(), "round {round}, lane {k}");
+                hits += s.is_finite() as usize;
+            }
+        }
+        // (523 of ~9000 lanes hit with this seed.)
+        assert!(hits > 200, "the test must exercise hits, not only misses ({hits})");
+        // A partner more than 1.5 L away along a periodic axis: the batch declines.
+        let mut b = Partners::default();
+        b.pos[0][0] = 2.0 * l;
+        let none = contact_times_nearest([0.0; 3], [0.0; 3], 0.0, [0.0; 3], &b, 1, l, 3, 0.0);
+        assert!(none.is_none());
+        // The same partner past the lanes in use is ignored.
+        assert!(contact_times_nearest([0.0; 3], [0.0; 3], 0.0, [0.0; 3], &b, 0, l, 3, 0.0).is_some());
     }
 
     #[test]

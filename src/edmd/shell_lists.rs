@@ -80,6 +80,7 @@ pub struct ShellLists {
     /// `CHUNK`), the neighbours that rebuild added, and the anchors a slot-grid scan found.
     old: Vec<u32>,
     added: Vec<u32>,
+    added_len: usize,
     near: Vec<u32>,
 }
 
@@ -152,6 +153,7 @@ impl ShellLists {
             prefetch_rows: 4 * CHUNK * n > PREFETCH_ABOVE,
             old: Vec::new(),
             added: Vec::new(),
+            added_len: 0,
             near: Vec::new(),
         };
         let mut found = Vec::new();
@@ -176,6 +178,22 @@ impl ShellLists {
     #[inline]
     pub fn of(&self, i: usize) -> &[u32] {
         &self.list.row(i)[..self.len[i] as usize]
+    }
+
+    /// Box length.
+    #[inline]
+    pub fn box_length(&self) -> f64 {
+        self.l
+    }
+
+    /// Axes with periodic images (`image` shifts along these): 3, or 2 between walls.
+    #[inline]
+    pub fn periodic_axes(&self) -> usize {
+        if self.periodic_z {
+            3
+        } else {
+            2
+        }
     }
 
     /// Periodic image displacement to add to particle j's position (at `xj`) to bring it next to
@@ -259,7 +277,27 @@ impl ShellLists {
     /// The neighbours the last rebuild added (not in the list before it).
     #[inline]
     pub fn added(&self) -> &[u32] {
-        &self.added
+        &self.added[..self.added_len]
+    }
+
+    /// `added()` followed by padding up to a multiple of `CHUNK` entries (particle numbers, to
+    /// be ignored), so that it can be read in whole chunks.
+    #[inline]
+    pub fn added_padded(&self) -> (&[u32], usize) {
+        (&self.added, self.added_len)
+    }
+
+    /// The neighbours of particle i followed by the rest of its row (old entries, particle
+    /// numbers all, to be ignored): a multiple of `CHUNK` entries, for reading in whole chunks.
+    #[inline]
+    pub fn of_padded(&self, i: usize) -> (&[u32], usize) {
+        (self.list.row(i), self.len[i] as usize)
+    }
+
+    /// Pad `added` to whole chunks with particle number i (ignored by readers).
+    fn pad_added(&mut self, i: usize) {
+        self.added_len = self.added.len();
+        self.added.resize(self.added_len.div_ceil(CHUNK) * CHUNK, i as u32);
     }
 
     /// Rebuild particle i's list around its new anchor `x` (wrapped into the box).
@@ -306,6 +344,7 @@ impl ShellLists {
             self.rebuild(i, x);
             self.added.clear();
             self.added.extend_from_slice(&self.list.row(i)[..self.len[i] as usize]);
+            self.pad_added(i);
             return;
         }
         // The new neighbours not in the old list, found without a branch per comparison.
@@ -322,6 +361,7 @@ impl ShellLists {
             m += !seen as usize;
         }
         self.added.truncate(m);
+        self.pad_added(i);
     }
 
     fn push(&mut self, i: usize, j: u32) {

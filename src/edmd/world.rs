@@ -18,7 +18,7 @@ use super::collide::{self, PairTable};
 use super::drivers::{Drive, DriveRecord};
 use super::neighbours::{default_shell, CellList, NeighbourMethod, Space};
 use super::particles::{axpy, dot, image_shift, prefetch, select_f64, sub, Particles, Vec3};
-use super::predict::{contact_time, crossing_time};
+use super::predict::{contact_time, contact_times_nearest, crossing_time, Partners, LANES};
 use super::shell_lists::ShellLists;
 use crate::mixture::Mixture;
 use rand::{Rng, SeedableRng};
@@ -496,7 +496,8 @@ impl<C: Calendar> World<C> {
                 let rec = &p.rec[i];
                 let xi = axpy(t_now - rec.time, rec.vel, rec.pos);
                 let mut best = Earliest::new(p, &self.pairs, i, t_now);
-                best.consider_listed(nl, xi, nl.of(i));
+                let (js, n) = nl.of_padded(i);
+                best.consider_listed(nl, xi, js, n);
                 let coll = best.c;
                 let exit = (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild);
                 self.schedule(i, coll, exit);
@@ -566,7 +567,8 @@ impl<C: Calendar> World<C> {
             let rec = &p.rec[i];
             let xi = axpy(t_now - rec.time, rec.vel, rec.pos);
             let mut best = Earliest::new(p, &self.pairs, i, t_now);
-            best.consider_listed(nl, xi, nl.added());
+            let (js, n) = nl.added_padded();
+            best.consider_listed(nl, xi, js, n);
             let mut coll = best.c;
             coll.merge(&self.best_collision[i]);
             let exit = (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild);
@@ -983,16 +985,55 @@ impl<'a> Earliest<'a> {
         self.c.offer(t, j as u32, rec.count);
     }
 
-    /// Offer the listed neighbours `js` of i (now at `xi`), their records prefetched first so
-    /// that their cache misses overlap.
+    /// Offer the first `n` of the listed neighbours `js` of i (now at `xi`), their records
+    /// prefetched first so that their cache misses overlap. `js` holds whole batches of `LANES`
+    /// entries, all particle numbers (those past `n` are read and ignored): they are tested a
+    /// batch at a time (`contact_times_nearest`, in SIMD registers), and offered in list order,
+    /// so that the outcome is that of offering them one by one.
     #[inline(always)]
-    fn consider_listed(&mut self, nl: &ShellLists, xi: Vec3, js: &[u32]) {
-        for &j in js {
+    fn consider_listed(&mut self, nl: &ShellLists, xi: Vec3, js: &[u32], n: usize) {
+        let js = &js[..n.div_ceil(LANES) * LANES];
+        for &j in &js[..n] {
             prefetch(&self.p.rec[j as usize]);
         }
-        for &j in js {
-            let j = j as usize;
-            self.consider(j, nl.image(xi, self.p.position_at(j, self.t_now)));
+        let a = &self.p.rec[self.i];
+        let (l, periodic) = (nl.box_length(), nl.periodic_axes());
+        let mut b = Partners::default();
+        let mut count = [0u32; LANES];
+        for (c, chunk) in js.chunks_exact(LANES).enumerate() {
+            for (k, &j) in chunk.iter().enumerate() {
+                let r = &self.p.rec[j as usize];
+                for d in 0..3 {
+                    b.pos[d][k] = r.pos[d];
+                    b.vel[d][k] = r.vel[d];
+                }
+                b.time[k] = r.time;
+                b.sigma2[k] = self.pairs.sigma2[self.row + r.species as usize];
+                count[k] = r.count;
+            }
+            let valid = n - c * LANES;
+            match contact_times_nearest(a.pos, a.vel, a.time, xi, &b, valid, l, periodic, self.t_now) {
+                Some(t) => {
+                    // Only a lane earlier than the second candidate changes anything (and a
+                    // lane past the end never does): offer those, in order.
+                    let mut hits = 0u32;
+                    for (k, &tk) in t.iter().enumerate() {
+                        hits |= (((tk < self.c.t[1]) & (k < valid)) as u32) << k;
+                    }
+                    while hits != 0 {
+                        let k = hits.trailing_zeros() as usize;
+                        hits &= hits - 1;
+                        self.c.offer(t[k], chunk[k], count[k]);
+                    }
+                }
+                None => {
+                    for &j in &chunk[..valid.min(LANES)] {
+                        debug_assert_ne!(j as usize, self.i, "a list never holds its own particle");
+                        let j = j as usize;
+                        self.consider(j, nl.image(xi, self.p.position_at(j, self.t_now)));
+                    }
+                }
+            }
         }
     }
 }
