@@ -126,6 +126,16 @@ impl Grid {
     }
 }
 
+/// What a scan reads about a partner besides its record.
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(16))]
+struct Link {
+    /// Unwrapped cell coordinate.
+    coord: [i32; 3],
+    /// Next member of the cell's list.
+    next: u32,
+}
+
 /// Pair-type cell grids with intrusive doubly linked lists (O(1) insert and remove).
 #[derive(Clone, Debug)]
 pub struct CellList {
@@ -136,11 +146,11 @@ pub struct CellList {
     pair_grid: Vec<usize>,
     /// Class of each particle.
     class: Vec<u8>,
-    /// List links of particle i in its slot b (the grid of its class with class b) at i·K + b.
-    next: Vec<u32>,
+    /// Cell coordinate and forward link of particle i in its slot b (the grid of its class
+    /// with class b) at i·K + b: a scan reads both for every partner, in one cache line.
+    link: Vec<Link>,
+    /// Backward links (read only when a particle leaves a cell).
     prev: Vec<u32>,
-    /// Unwrapped cell coordinate of particle i in slot b at i·K + b.
-    coord: Vec<[i32; 3]>,
     /// False with walls in z: no images and no wrap-around along z.
     periodic_z: bool,
 }
@@ -196,14 +206,19 @@ impl CellList {
             k,
             pair_grid,
             class,
-            next: vec![NIL; n * k],
+            link: vec![
+                Link {
+                    coord: [0; 3],
+                    next: NIL
+                };
+                n * k
+            ],
             prev: vec![NIL; n * k],
-            coord: vec![[0; 3]; n * k],
             periodic_z,
         };
         for (i, p) in positions.iter().enumerate() {
             for b in 0..k {
-                c.coord[i * k + b] = c.grid(i, b).coord_of(*p);
+                c.link[i * k + b].coord = c.grid(i, b).coord_of(*p);
                 c.insert(i, b);
             }
         }
@@ -212,9 +227,9 @@ impl CellList {
 
     pub fn memory_bytes(&self) -> usize {
         4 * self.grids.iter().map(|g| g.head.len()).sum::<usize>()
-            + 4 * (self.next.len() + self.prev.len())
+            + std::mem::size_of::<Link>() * self.link.len()
+            + 4 * self.prev.len()
             + self.class.len()
-            + 12 * self.coord.len()
     }
 
     /// The slots of particle i: one per partner class.
@@ -235,8 +250,10 @@ impl CellList {
         use super::ordering::permuted;
         let map = |v: u32| if v == NIL { NIL } else { inv[v as usize] };
         self.class = permuted(&self.class, order, 1);
-        self.coord = permuted(&self.coord, order, self.k);
-        self.next = permuted(&self.next, order, self.k).into_iter().map(map).collect();
+        self.link = permuted(&self.link, order, self.k)
+            .into_iter()
+            .map(|l| Link { next: map(l.next), ..l })
+            .collect();
         self.prev = permuted(&self.prev, order, self.k).into_iter().map(map).collect();
         for g in &mut self.grids {
             for h in &mut g.head {
@@ -248,20 +265,19 @@ impl CellList {
     /// Ask for particle i's cell coordinates and list links ahead of use.
     #[inline(always)]
     pub fn prefetch(&self, i: usize) {
-        super::particles::prefetch(&self.coord[i * self.k]);
-        super::particles::prefetch(&self.next[i * self.k]);
+        super::particles::prefetch(&self.link[i * self.k]);
     }
 
     /// Coordinate of particle i in slot b.
     #[inline]
     pub fn coord(&self, i: usize, b: usize) -> [i32; 3] {
-        self.coord[i * self.k + b]
+        self.link[i * self.k + b].coord
     }
 
     #[inline]
     fn slot(&self, i: usize, b: usize) -> usize {
         let grid = self.grid(i, b);
-        grid.cell_index(self.coord[i * self.k + b]) * grid.lists + grid.list_of(self.class[i] as usize)
+        grid.cell_index(self.link[i * self.k + b].coord) * grid.lists + grid.list_of(self.class[i] as usize)
     }
 
     fn insert(&mut self, i: usize, b: usize) {
@@ -269,7 +285,7 @@ impl CellList {
         let g = self.pair_grid[self.class[i] as usize * self.k + b];
         let h = self.grids[g].head[s];
         let x = i * self.k + b;
-        self.next[x] = h;
+        self.link[x].next = h;
         self.prev[x] = NIL;
         if h != NIL {
             // Members of one list share a class, hence a slot.
@@ -281,9 +297,9 @@ impl CellList {
 
     fn remove(&mut self, i: usize, b: usize) {
         let x = i * self.k + b;
-        let (p, n) = (self.prev[x], self.next[x]);
+        let (p, n) = (self.prev[x], self.link[x].next);
         if p != NIL {
-            self.next[p as usize * self.k + b] = n;
+            self.link[p as usize * self.k + b].next = n;
         } else {
             let s = self.slot(i, b);
             let g = self.pair_grid[self.class[i] as usize * self.k + b];
@@ -302,12 +318,12 @@ impl CellList {
     pub fn set_coord(&mut self, i: usize, b: usize, u: [i32; 3]) {
         let x = i * self.k + b;
         let grid = self.grid(i, b);
-        if grid.cell_index(u) != grid.cell_index(self.coord[x]) {
+        if grid.cell_index(u) != grid.cell_index(self.link[x].coord) {
             self.remove(i, b);
-            self.coord[x] = u;
+            self.link[x].coord = u;
             self.insert(i, b);
         } else {
-            self.coord[x] = u;
+            self.link[x].coord = u;
         }
     }
 
@@ -426,11 +442,11 @@ impl CellList {
             ];
             let mut j = grid.head[(row[r] + xw[ix]) * lists + list];
             while j != NIL {
-                let uj = self.coord(j as usize, kj);
+                let Link { coord: uj, next } = self.link[j as usize * self.k + kj];
                 // (cu − uj) is a multiple of nc: the image index per axis.
                 let shift = [image(cu[0] - uj[0]), image(cu[1] - uj[1]), image(cu[2] - uj[2])];
                 f(j as usize, shift);
-                j = self.next[j as usize * self.k + kj];
+                j = next;
             }
         }
     }
