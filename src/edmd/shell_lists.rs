@@ -372,18 +372,22 @@ impl ShellLists {
         self.len[i] += 1;
     }
 
-    /// Remove i from j's list (where it is: a search over the whole row in chunks, without
+    /// Remove i from j's list (where it is: a search over the list in whole chunks, without
     /// a branch on where the match is).
     #[inline]
     fn remove(&mut self, j: usize, i: u32) {
         let n = self.len[j] as usize;
         let row = self.list.row_mut(j);
         let mut at = usize::MAX;
-        for (c, chunk) in row.chunks_exact(CHUNK).enumerate() {
-            for (m, &x) in chunk.iter().enumerate() {
-                let k = c * CHUNK + m;
-                at = std::hint::select_unpredictable((x == i) & (k < n), k, at);
-            }
+        for (c, chunk) in row[..n.div_ceil(CHUNK) * CHUNK].chunks_exact(CHUNK).enumerate() {
+            // One bit per entry equal to i (a vector compare), then only those before the end
+            // of the list (the rest of the row holds stale entries).
+            let hit = chunk
+                .iter()
+                .enumerate()
+                .fold(0u32, |m, (k, &x)| m | (((x == i) as u32) << k));
+            let hit = hit & ((1u32 << (n - c * CHUNK).min(CHUNK)) - 1);
+            at = std::hint::select_unpredictable(hit != 0, c * CHUNK + hit.trailing_zeros() as usize, at);
         }
         if at < n {
             row[at] = row[n - 1];
