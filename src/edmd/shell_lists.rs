@@ -628,18 +628,19 @@ impl SlotGrid {
         if out.len() < 27 * self.cap {
             out.resize(27 * self.cap, 0);
         }
+        // The three wrapped coordinates and shifts per axis, worked out once.
+        let per_axis = |a: usize| [side(u[a] - 1), side(u[a]), side(u[a] + 1)];
+        let (xs, ys, zs) = (per_axis(0), per_axis(1), per_axis(2));
+        let ncu = nc as usize;
         let mut m = 0;
-        for dz in -1..=1 {
-            let cz = u[2] + dz;
-            if !self.periodic_z && !(0..nc).contains(&cz) {
+        for (dz, &(wz, sz)) in zs.iter().enumerate() {
+            if !self.periodic_z && !(0..nc).contains(&(u[2] + dz as i32 - 1)) {
                 continue;
             }
-            let (wz, sz) = side(cz);
-            for dy in -1..=1 {
-                let (wy, sy) = side(u[1] + dy);
-                for dx in -1..=1 {
-                    let (wx, sx) = side(u[0] + dx);
-                    let c = self.cell([wx, wy, wz]);
+            for &(wy, sy) in &ys {
+                let row = (wz as usize * ncu + wy as usize) * ncu;
+                for &(wx, sx) in &xs {
+                    let c = row + wx as usize;
                     let b = c * self.cap;
                     for s in &self.slot[b..b + self.count[c] as usize] {
                         let d = [s.x[0] + sx - xf[0], s.x[1] + sy - xf[1], s.x[2] + sz - xf[2]];
