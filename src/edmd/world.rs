@@ -16,7 +16,7 @@
 use super::calendar::{Calendar, TournamentTree};
 use super::collide::{self, PairTable};
 use super::drivers::{Drive, DriveRecord};
-use super::neighbours::{default_shell, CellList, NeighbourMethod, Space};
+use super::neighbours::{default_shell, CellList, NeighbourMethod, Space, PREFETCH_ABOVE};
 use super::particles::{axpy, dot, image_shift, prefetch, select_f64, sub, Particles, Vec3};
 use super::predict::{contact_time, contact_times_nearest, crossing_time, Partners, LANES};
 use super::shell_lists::ShellLists;
@@ -141,6 +141,9 @@ pub struct World<C: Calendar = TournamentTree> {
     /// Renumber the particles in space order every this many collisions (0: never).
     reorder_every: u64,
     next_reorder: u64,
+    /// The particle records exceed 256 KiB (N > 4096): prefetching an event's data pays. In
+    /// smaller systems everything sits in the L2 cache and prefetches only cost instructions.
+    prefetch: bool,
 }
 
 /// Systems from this size on are renumbered in space order as they run (below it their data
@@ -218,6 +221,7 @@ impl<C: Calendar> World<C> {
             rebuilds: 0,
             reorder_every: 0,
             next_reorder: 0,
+            prefetch: n * std::mem::size_of::<super::particles::Record>() > PREFETCH_ABOVE,
         };
         if n >= REORDER_FROM_N {
             w.set_reorder_every(REORDER_COLLISIONS_PER_PARTICLE * n as u64);
@@ -658,6 +662,9 @@ impl<C: Calendar> World<C> {
     /// waiting for the code to reach it.
     #[inline(always)]
     fn prefetch_particle(&self, i: usize) {
+        if !self.prefetch {
+            return;
+        }
         prefetch(&self.p.rec[i]);
         prefetch(&self.best_collision[i]);
         self.calendar.prefetch(i);
@@ -746,8 +753,10 @@ impl<C: Calendar> World<C> {
         if let Space::Lists(nl) = &self.space {
             // Both particles' neighbours are read by the two predictions below: ask for them
             // all now (i's are asked for again there, which costs nothing once in flight).
-            for &k in nl.of(i).iter().chain(nl.of(j)) {
-                prefetch(&self.p.rec[k as usize]);
+            if nl.prefetches() {
+                for &k in nl.of(i).iter().chain(nl.of(j)) {
+                    prefetch(&self.p.rec[k as usize]);
+                }
             }
         }
         self.advance(i, t);
@@ -993,8 +1002,10 @@ impl<'a> Earliest<'a> {
     #[inline(always)]
     fn consider_listed(&mut self, nl: &ShellLists, xi: Vec3, js: &[u32], n: usize) {
         let js = &js[..n.div_ceil(LANES) * LANES];
-        for &j in &js[..n] {
-            prefetch(&self.p.rec[j as usize]);
+        if nl.prefetches() {
+            for &j in &js[..n] {
+                prefetch(&self.p.rec[j as usize]);
+            }
         }
         let a = &self.p.rec[self.i];
         let (l, periodic) = (nl.box_length(), nl.periodic_axes());
