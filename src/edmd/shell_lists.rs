@@ -599,13 +599,11 @@ impl SlotGrid {
     /// Ask for the counts and first slots of the 27 cells around x.
     #[inline]
     fn prefetch_near(&self, x: Vec3) {
-        let nc = self.nc;
-        let u = [self.coord(x[0]), self.coord(x[1]), self.coord(x[2])];
-        let wrap = |c: i32| c.rem_euclid(nc);
-        for dz in -1..=1 {
-            for dy in -1..=1 {
-                for dx in -1..=1 {
-                    let c = self.cell([wrap(u[0] + dx), wrap(u[1] + dy), wrap(u[2] + dz)]);
+        let (_, [xs, ys, zs]) = self.around(x);
+        for &(wz, _) in &zs {
+            for &(wy, _) in &ys {
+                for &(wx, _) in &xs {
+                    let c = self.cell([wx, wy, wz]);
                     prefetch(&self.count[c]);
                     prefetch(&self.slot[c * self.cap]);
                 }
@@ -613,16 +611,12 @@ impl SlotGrid {
         }
     }
 
-    /// Every anchor within reach of `x` (and perhaps a few just outside), collected in `out`.
-    /// The distance test does not branch (whether a candidate is within reach is a coin toss):
-    /// every candidate is written, and the write position advances only for the hits.
+    /// The cell coordinate u of x, and per axis, for the offsets −1, 0, +1 from u, the wrapped
+    /// coordinate and the image shift of the anchors in those cells.
     #[inline]
-    fn near<'a>(&self, x: Vec3, out: &'a mut Vec<u32>) -> &'a [u32] {
-        let nc = self.nc;
+    fn around(&self, x: Vec3) -> ([i32; 3], [[(i32, f32); 3]; 3]) {
+        let (nc, l) = (self.nc, self.l as f32);
         let u = [self.coord(x[0]), self.coord(x[1]), self.coord(x[2])];
-        let xf = [x[0] as f32, x[1] as f32, x[2] as f32];
-        let l = self.l as f32;
-        // Wrapped cell index and the image shift of its anchors, per offset.
         let side = |c: i32| -> (i32, f32) {
             if c < 0 {
                 (c + nc, -l)
@@ -632,12 +626,22 @@ impl SlotGrid {
                 (c, 0.0)
             }
         };
+        let per_axis = |a: usize| [side(u[a] - 1), side(u[a]), side(u[a] + 1)];
+        (u, [per_axis(0), per_axis(1), per_axis(2)])
+    }
+
+    /// Every anchor within reach of `x` (and perhaps a few just outside), collected in `out`.
+    /// The distance test does not branch (whether a candidate is within reach is a coin toss):
+    /// every candidate is written, and the write position advances only for the hits.
+    #[inline]
+    fn near<'a>(&self, x: Vec3, out: &'a mut Vec<u32>) -> &'a [u32] {
+        let nc = self.nc;
+        let xf = [x[0] as f32, x[1] as f32, x[2] as f32];
         if out.len() < 27 * self.cap {
             out.resize(27 * self.cap, 0);
         }
         // The three wrapped coordinates and shifts per axis, worked out once.
-        let per_axis = |a: usize| [side(u[a] - 1), side(u[a]), side(u[a] + 1)];
-        let (xs, ys, zs) = (per_axis(0), per_axis(1), per_axis(2));
+        let (u, [xs, ys, zs]) = self.around(x);
         let ncu = nc as usize;
         let mut m = 0;
         for (dz, &(wz, sz)) in zs.iter().enumerate() {
