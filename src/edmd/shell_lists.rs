@@ -180,13 +180,6 @@ impl ShellLists {
         &self.list.row(i)[..self.len[i] as usize]
     }
 
-    /// Whether the system is large enough for prefetching to pay (the lists exceed 256 KiB;
-    /// below that everything sits in the L2 cache and prefetches only cost instructions).
-    #[inline]
-    pub fn prefetches(&self) -> bool {
-        self.prefetch_rows
-    }
-
     /// Box length.
     #[inline]
     pub fn box_length(&self) -> f64 {

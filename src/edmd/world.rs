@@ -501,7 +501,7 @@ impl<C: Calendar> World<C> {
                 let xi = axpy(t_now - rec.time, rec.vel, rec.pos);
                 let mut best = Earliest::new(p, &self.pairs, i, t_now);
                 let (js, n) = nl.of_padded(i);
-                best.consider_listed(nl, xi, js, n);
+                best.consider_listed(nl, xi, js, n, self.prefetch);
                 let coll = best.c;
                 let exit = (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild);
                 self.schedule(i, coll, exit);
@@ -572,7 +572,7 @@ impl<C: Calendar> World<C> {
             let xi = axpy(t_now - rec.time, rec.vel, rec.pos);
             let mut best = Earliest::new(p, &self.pairs, i, t_now);
             let (js, n) = nl.added_padded();
-            best.consider_listed(nl, xi, js, n);
+            best.consider_listed(nl, xi, js, n, self.prefetch);
             let mut coll = best.c;
             coll.merge(&self.best_collision[i]);
             let exit = (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild);
@@ -753,7 +753,7 @@ impl<C: Calendar> World<C> {
         if let Space::Lists(nl) = &self.space {
             // Both particles' neighbours are read by the two predictions below: ask for them
             // all now (i's are asked for again there, which costs nothing once in flight).
-            if nl.prefetches() {
+            if self.prefetch {
                 for &k in nl.of(i).iter().chain(nl.of(j)) {
                     prefetch(&self.p.rec[k as usize]);
                 }
@@ -995,14 +995,15 @@ impl<'a> Earliest<'a> {
     }
 
     /// Offer the first `n` of the listed neighbours `js` of i (now at `xi`), their records
-    /// prefetched first so that their cache misses overlap. `js` holds whole batches of `LANES`
+    /// prefetched first (if `prefetch_records`: the system is large) so that their cache
+    /// misses overlap. `js` holds whole batches of `LANES`
     /// entries, all particle numbers (those past `n` are read and ignored): they are tested a
     /// batch at a time (`contact_times_nearest`, in SIMD registers), and offered in list order,
     /// so that the outcome is that of offering them one by one.
     #[inline(always)]
-    fn consider_listed(&mut self, nl: &ShellLists, xi: Vec3, js: &[u32], n: usize) {
+    fn consider_listed(&mut self, nl: &ShellLists, xi: Vec3, js: &[u32], n: usize, prefetch_records: bool) {
         let js = &js[..n.div_ceil(LANES) * LANES];
-        if nl.prefetches() {
+        if prefetch_records {
             for &j in &js[..n] {
                 prefetch(&self.p.rec[j as usize]);
             }
