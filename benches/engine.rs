@@ -4,6 +4,10 @@
 use granmix::cli::BenchArgs;
 use granmix::commands::bench;
 
+/// As in the binary: large arrays on huge pages.
+#[global_allocator]
+static ALLOC: granmix::huge_pages::HugePageAlloc = granmix::huge_pages::HugePageAlloc;
+
 fn main() {
     let args = BenchArgs {
         collisions: 50.0,

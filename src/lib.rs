@@ -10,6 +10,7 @@ pub mod dsmc;
 pub mod edmd;
 pub mod error;
 pub mod figures;
+pub mod huge_pages;
 pub mod mixture;
 pub mod output;
 pub mod protocol;

@@ -7,6 +7,10 @@ use granmix::error::InputError;
 use std::io::Write;
 use std::process::ExitCode;
 
+/// Large arrays on huge pages (fewer TLB misses at large N: `granmix::huge_pages`).
+#[global_allocator]
+static ALLOC: granmix::huge_pages::HugePageAlloc = granmix::huge_pages::HugePageAlloc;
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
