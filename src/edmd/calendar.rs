@@ -29,27 +29,43 @@ pub trait Calendar {
     fn prefetch(&self, _i: usize) {}
 }
 
-/// A binary tournament tree over the particles: O(log N) update, O(1) minimum.
-/// Internal node k (1 ≤ k < size) holds the winner of its children 2k and 2k+1, as the pair
-/// (time, particle); the leaves are the particles' own times. An update walks from the leaf to
-/// the root comparing the carried winner with the sibling node, which lies next to the node in
-/// memory: one cache line per level, and the address of every level is known in advance, so
-/// that at large N the cache misses of the lower levels overlap instead of each waiting for the
-/// one before (as they would if nodes held only particle numbers and times were read through
-/// them).
+/// A four-way tournament tree over the particles: O(log N) update, O(1) minimum.
+///
+/// Internal nodes are numbered 1 ..= m (m ≡ 1 mod 4) and the children of node k are nodes
+/// 4k − 2 ..= 4k + 1, so that the parent of node c is (c + 2)/4 and the four children of a node
+/// lie side by side; nodes m + 1 ..= 4m + 1 are the 3m + 1 leaves (leaf i is node m + 1 + i,
+/// padding leaves at +∞), and the four leaves under one node are particles 4q ..= 4q + 3.
+/// Each internal node's winner (time, particle) is stored with its three siblings' in its
+/// parent's group, one cache line: an update walks from the leaf to the root and reads one
+/// line per level. Against a binary tree (two lines per level: times and particles) this
+/// halves the levels (10 at N = 10⁶) and quarters the lines of the lower levels, the cache
+/// misses at large N, and stores about 13 bytes per particle instead of 20; the addresses of
+/// every level are known in advance, so that those misses overlap.
 #[derive(Clone, Debug)]
 pub struct TournamentTree {
-    /// Leaves: n rounded up to an even number (≥ 2). Leaf i is node size + i, so that a
-    /// leaf's sibling is always a leaf and an internal node's always internal; no power of two
-    /// is needed (every node in [2, 2·size) has exactly one parent, and all paths end at the
-    /// root), which at N = 10⁷ saves 40 % of the tree.
-    size: usize,
-    /// Leaf times; padding leaves (index ≥ n) stay at +∞.
-    times: Vec<f64>,
-    /// Winner time per internal node (index 0 unused).
-    node_t: Vec<f64>,
-    /// Winner particle per internal node.
-    node_i: Vec<u32>,
+    /// Leaf times in groups of four: particle i at `leaf[i / 4].0[i % 4]`.
+    leaf: Vec<Times>,
+    /// First internal node whose children are leaves: ⌈m/4⌉ (leaf group q is the children
+    /// of node p0 + q).
+    p0: usize,
+    /// For each internal node p < p0 (whose children are internal): its children's winners
+    /// (index 0 unused).
+    kids: Vec<Group>,
+    /// The winner of the whole tree (node 1).
+    root: (f64, u32),
+}
+
+/// Four times of one group, in one aligned 32-byte block.
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(32))]
+struct Times([f64; 4]);
+
+/// The winners of four sibling nodes, times and particles, in one cache line.
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(64))]
+struct Group {
+    t: [f64; 4],
+    i: [u32; 4],
 }
 
 /// The earlier of two entries; on a tie the lower particle index. Without a branch: which
@@ -63,81 +79,146 @@ fn earlier(a: (f64, u32), b: (f64, u32)) -> (f64, u32) {
     )
 }
 
+/// The earliest of a group of four (two levels of `earlier`, the pairs side by side).
+#[inline(always)]
+fn winner(t: &[f64; 4], i: [u32; 4]) -> (f64, u32) {
+    earlier(earlier((t[0], i[0]), (t[1], i[1])), earlier((t[2], i[2]), (t[3], i[3])))
+}
+
+/// The earliest of a group of four other than entry `lane` (which loses to any entry). It
+/// does not depend on the entry that replaces `lane`'s, so an update's chain of dependent
+/// operations is one `earlier` per level, not a store, a reload and two `earlier`.
+#[inline(always)]
+fn winner_without(t: &[f64; 4], i: [u32; 4], lane: usize) -> (f64, u32) {
+    let e = |k: usize| {
+        let out = k == lane;
+        (
+            select_f64(out, f64::INFINITY, t[k]),
+            std::hint::select_unpredictable(out, u32::MAX, i[k]),
+        )
+    };
+    earlier(earlier(e(0), e(1)), earlier(e(2), e(3)))
+}
+
+impl TournamentTree {
+    /// The particles of leaf group q.
+    #[inline(always)]
+    fn leaf_particles(q: usize) -> [u32; 4] {
+        let b = 4 * q as u32;
+        [b, b + 1, b + 2, b + 3]
+    }
+
+    /// Enter `w` as the winner of node c and carry it up while it changes something.
+    #[inline(always)]
+    fn carry(&mut self, mut c: usize, mut w: (f64, u32)) {
+        loop {
+            if c == 1 {
+                self.root = w;
+                return;
+            }
+            let (p, lane) = ((c + 2) / 4, (c + 2) % 4);
+            let g = &mut self.kids[p];
+            // A node whose winner is unchanged changes nothing above it.
+            if (g.t[lane] == w.0) & (g.i[lane] == w.1) {
+                return;
+            }
+            let o = winner_without(&g.t, g.i, lane);
+            g.t[lane] = w.0;
+            g.i[lane] = w.1;
+            w = earlier(w, o);
+            c = p;
+        }
+    }
+}
+
 impl Calendar for TournamentTree {
     fn with_len(n: usize) -> Self {
-        let size = n.max(2).next_multiple_of(2);
+        // The least m ≡ 1 (mod 4) with 3m + 1 ≥ n leaves.
+        let mut m = 1;
+        while 3 * m + 1 < n {
+            m += 4;
+        }
+        let p0 = m.div_ceil(4);
         let mut t = TournamentTree {
-            size,
-            times: vec![f64::INFINITY; size],
-            node_t: vec![f64::INFINITY; size],
-            node_i: vec![0; size],
+            leaf: vec![Times([f64::INFINITY; 4]); (3 * m + 1) / 4],
+            p0,
+            kids: vec![
+                Group {
+                    t: [f64::INFINITY; 4],
+                    i: [0; 4]
+                };
+                p0
+            ],
+            root: (f64::INFINITY, 0),
         };
-        for k in (1..size).rev() {
-            let (a, b) = (2 * k, 2 * k + 1);
-            let w = if a >= size {
-                earlier(
-                    (t.times[a - size], (a - size) as u32),
-                    (t.times[b - size], (b - size) as u32),
-                )
+        // Winners bottom-up: a node's children are numbered above it.
+        for q in 0..t.leaf.len() {
+            let w = winner(&t.leaf[q].0, Self::leaf_particles(q));
+            let c = p0 + q;
+            if c == 1 {
+                t.root = w;
             } else {
-                earlier((t.node_t[a], t.node_i[a]), (t.node_t[b], t.node_i[b]))
-            };
-            (t.node_t[k], t.node_i[k]) = w;
+                t.kids[(c + 2) / 4].t[(c + 2) % 4] = w.0;
+                t.kids[(c + 2) / 4].i[(c + 2) % 4] = w.1;
+            }
+        }
+        for c in (1..p0).rev() {
+            let w = winner(&t.kids[c].t, t.kids[c].i);
+            if c == 1 {
+                t.root = w;
+            } else {
+                t.kids[(c + 2) / 4].t[(c + 2) % 4] = w.0;
+                t.kids[(c + 2) / 4].i[(c + 2) % 4] = w.1;
+            }
         }
         t
     }
 
     #[inline]
     fn set(&mut self, i: usize, t: f64) {
-        self.times[i] = t;
-        let s = i ^ 1;
-        let mut w = earlier((t, i as u32), (self.times[s], s as u32));
-        let mut k = (i + self.size) >> 1;
-        loop {
-            // A node whose winner is unchanged changes nothing above it.
-            if (self.node_t[k] == w.0) & (self.node_i[k] == w.1) {
-                break;
-            }
-            self.node_t[k] = w.0;
-            self.node_i[k] = w.1;
-            if k == 1 {
-                break;
-            }
-            let s = k ^ 1;
-            w = earlier(w, (self.node_t[s], self.node_i[s]));
-            k >>= 1;
-        }
+        let q = i / 4;
+        let o = winner_without(&self.leaf[q].0, Self::leaf_particles(q), i % 4);
+        self.leaf[q].0[i % 4] = t;
+        self.carry(self.p0 + q, earlier((t, i as u32), o));
     }
 
     #[inline]
     fn min(&self) -> (usize, f64) {
-        (self.node_i[1] as usize, self.node_t[1])
+        (self.root.1 as usize, self.root.0)
     }
 
     fn time(&self, i: usize) -> f64 {
-        self.times[i]
+        self.leaf[i / 4].0[i % 4]
     }
 
     fn scale_times(&mut self, f: f64) {
-        for t in self.times.iter_mut().chain(self.node_t.iter_mut()) {
+        for t in self.leaf.iter_mut().flat_map(|g| g.0.iter_mut()) {
             *t *= f;
         }
+        for t in self.kids.iter_mut().flat_map(|g| g.t.iter_mut()) {
+            *t *= f;
+        }
+        self.root.0 *= f;
     }
 
     fn memory_bytes(&self) -> usize {
-        8 * self.times.len() + 8 * self.node_t.len() + 4 * self.node_i.len()
+        std::mem::size_of::<Times>() * self.leaf.len() + std::mem::size_of::<Group>() * self.kids.len()
     }
 
-    /// The leaf and the lowest levels of i's path: the levels that are cache misses at large N
-    /// (the upper ones are shared by every path and stay cached).
+    /// The leaf group and the two lowest levels of i's path: the ones that are cache misses
+    /// at large N (the upper ones are shared by every path and stay cached).
     #[inline(always)]
     fn prefetch(&self, i: usize) {
-        prefetch(&self.times[i]);
-        let mut k = (i + self.size) >> 1;
-        for _ in 0..4 {
-            prefetch(&self.node_t[k]);
-            prefetch(&self.node_i[k]);
-            k >>= 1;
+        let q = i / 4;
+        prefetch(&self.leaf[q]);
+        let mut c = self.p0 + q;
+        for _ in 0..2 {
+            if c == 1 {
+                break;
+            }
+            let p = (c + 2) / 4;
+            prefetch(&self.kids[p]);
+            c = p;
         }
     }
 }
@@ -205,7 +286,10 @@ mod tests {
     #[test]
     fn tree_and_sorted_vector_agree() {
         let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(3);
-        for n in [1usize, 2, 3, 5, 7, 9, 33, 64, 100, 1001] {
+        // From one group of four leaves (n ≤ 4) to several levels, with 0 to 11 padding leaves.
+        for n in [
+            1usize, 2, 3, 4, 5, 7, 9, 16, 17, 33, 52, 53, 64, 100, 196, 197, 1001, 5000,
+        ] {
             let mut a = TournamentTree::with_len(n);
             let mut b = SortedVec::with_len(n);
             for _ in 0..2000 {
