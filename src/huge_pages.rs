@@ -9,7 +9,8 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 
-/// Blocks from this size are advised (below 1 MiB the rounding to 2 MiB would cost more memory than the TLB saves).
+/// Blocks from this size are advised. Only the aligned 2 MiB stretches inside a block can
+/// become huge pages, so a block much smaller than that gains nothing.
 pub const HUGE_FROM: usize = 1 << 20;
 
 /// The system allocator, with large blocks advised to use huge pages.
