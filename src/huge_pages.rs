@@ -77,8 +77,8 @@ unsafe impl GlobalAlloc for HugePageAlloc {
 mod tests {
     use super::*;
 
-    /// The wrapper hands out what the system allocator would: aligned, zeroed when asked, and
-    /// a reallocation across the advice threshold keeps the contents.
+    /// The wrapper hands out what the system allocator would: aligned, zeroed when asked, a
+    /// reallocation of an advised block keeps its contents, and small blocks work as before.
     #[test]
     fn large_blocks_behave_as_the_system_allocator() {
         let a = HugePageAlloc;
