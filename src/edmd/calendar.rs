@@ -108,6 +108,17 @@ impl TournamentTree {
         [b, b + 1, b + 2, b + 3]
     }
 
+    /// Store `w` as the winner of node c (in its parent's group, or as the root's).
+    fn put(&mut self, c: usize, w: (f64, u32)) {
+        if c == 1 {
+            self.root = w;
+        } else {
+            let g = &mut self.kids[(c + 2) / 4];
+            g.t[(c + 2) % 4] = w.0;
+            g.i[(c + 2) % 4] = w.1;
+        }
+    }
+
     /// Enter `w` as the winner of node c and carry it up while it changes something.
     #[inline(always)]
     fn carry(&mut self, mut c: usize, mut w: (f64, u32)) {
@@ -154,22 +165,11 @@ impl Calendar for TournamentTree {
         // Winners bottom-up: a node's children are numbered above it.
         for q in 0..t.leaf.len() {
             let w = winner(&t.leaf[q].0, Self::leaf_particles(q));
-            let c = p0 + q;
-            if c == 1 {
-                t.root = w;
-            } else {
-                t.kids[(c + 2) / 4].t[(c + 2) % 4] = w.0;
-                t.kids[(c + 2) / 4].i[(c + 2) % 4] = w.1;
-            }
+            t.put(p0 + q, w);
         }
         for c in (1..p0).rev() {
             let w = winner(&t.kids[c].t, t.kids[c].i);
-            if c == 1 {
-                t.root = w;
-            } else {
-                t.kids[(c + 2) / 4].t[(c + 2) % 4] = w.0;
-                t.kids[(c + 2) / 4].i[(c + 2) % 4] = w.1;
-            }
+            t.put(c, w);
         }
         t
     }
