@@ -82,6 +82,7 @@ mod tests {
     #[test]
     fn large_blocks_behave_as_the_system_allocator() {
         let a = HugePageAlloc;
+        // SAFETY: every block is used within the layout it was allocated with and freed once.
         unsafe {
             let layout = Layout::from_size_align(HUGE_FROM + 12_345, 64).unwrap();
             let p = a.alloc_zeroed(layout);

@@ -144,11 +144,8 @@ impl TournamentTree {
 
 impl Calendar for TournamentTree {
     fn with_len(n: usize) -> Self {
-        // The least m ≡ 1 (mod 4) with 3m + 1 ≥ n leaves.
-        let mut m = 1;
-        while 3 * m + 1 < n {
-            m += 4;
-        }
+        // The least m ≡ 1 (mod 4) with 3m + 1 ≥ n leaves (each step of m adds 12 leaves).
+        let m = 1 + 4 * n.saturating_sub(4).div_ceil(12);
         let p0 = m.div_ceil(4);
         let mut t = TournamentTree {
             leaf: vec![Times([f64::INFINITY; 4]); (3 * m + 1) / 4],
