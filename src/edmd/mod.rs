@@ -2,11 +2,12 @@
 //!
 //! Pipeline, one file each: `particles` (flat state arrays) → `neighbours` (cell grids or all
 //! pairs) and `shell_lists` (neighbour lists with a shell) → `predict` (contact and cell-exit
-//! times) → `calendar` (one event per particle) → `collide` (the collision rule) → `world` (the
-//! event loop) → `observe` (measurements).
+//! times) → `candidates` (what a prediction keeps) → `calendar` (one event per particle) →
+//! `collide` (the collision rule) → `world` (the event loop) → `observe` (measurements).
 //! `init` makes initial states; `ordering` numbers the particles in space order.
 
 pub mod calendar;
+pub mod candidates;
 pub mod collide;
 pub mod drivers;
 pub mod init;

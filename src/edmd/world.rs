@@ -14,10 +14,11 @@
 //! Real (unscaled) quantities follow from `scale_exp` K: v_real = v·2^−K, t_real = t·2^K.
 
 use super::calendar::{Calendar, TournamentTree};
+use super::candidates::{Candidate, CandidateTable, Ranking, TwoCandidates};
 use super::collide::{self, PairTable};
 use super::drivers::{Drive, DriveRecord};
 use super::neighbours::{default_shell, CellList, NeighbourMethod, Space, PREFETCH_ABOVE};
-use super::particles::{axpy, dot, image_shift, prefetch, select_f64, sub, Particles, Vec3};
+use super::particles::{axpy, dot, image_shift, prefetch, sub, Particles, Vec3};
 use super::predict::{contact_time, contact_times_nearest, crossing_time, Partners, LANES};
 use super::shell_lists::ShellLists;
 use crate::mixture::Mixture;
@@ -29,7 +30,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum EventKind {
     None,
-    /// With the particle's first collision candidate (`Candidates`, kept beside the events):
+    /// With the particle's first collision candidate (`Candidate`, kept beside the events):
     /// the partner is not stored twice.
     Collision,
     Cross {
@@ -104,9 +105,10 @@ pub struct World<C: Calendar = TournamentTree> {
     pub pairs: PairTable,
     pub p: Particles,
     events: Vec<EventKind>,
-    /// The two earliest collision candidates found by the last scan of each particle (kept
-    /// across its cell crossings; the second replaces a first that went stale).
-    best_collision: Vec<Candidates>,
+    /// The collision candidates found by the last scan of each particle (kept across its cell
+    /// crossings and list rebuilds): the earliest, and with neighbour lists the second
+    /// earliest, which replaces a first that went stale (`candidates.rs`).
+    cands: CandidateTable,
     calendar: C,
     space: Space,
     box_length: f64,
@@ -190,7 +192,7 @@ impl<C: Calendar> World<C> {
             pairs,
             p,
             events: vec![EventKind::None; n],
-            best_collision: vec![Candidates::NONE; n],
+            cands: CandidateTable::new(n, matches!(space, Space::Lists(_))),
             calendar: C::with_len(n),
             space,
             box_length: l,
@@ -403,7 +405,7 @@ impl<C: Calendar> World<C> {
         };
         bytes(&p.rec)
             + bytes(&self.events)
-            + bytes(&self.best_collision)
+            + self.cands.memory_bytes()
             + bytes(&self.next_kick)
             + self.calendar.memory_bytes()
             + cells
@@ -480,9 +482,13 @@ impl<C: Calendar> World<C> {
 
     /// Enter the earlier of a collision candidate and a crossing as i's event.
     #[inline]
-    fn schedule(&mut self, i: usize, cands: Candidates, cross: (f64, EventKind)) {
-        self.best_collision[i] = cands;
-        let coll = cands.first();
+    fn schedule(&mut self, i: usize, cands: Candidate, cross: (f64, EventKind)) {
+        self.cands.set_first(i, cands);
+        let coll = if cands.is_some() {
+            (cands.t, EventKind::Collision)
+        } else {
+            (f64::INFINITY, EventKind::None)
+        };
         let own = self.own_event(i, self.time);
         let other = if own.0 < cross.0 { own } else { cross };
         let e = if other.0 < coll.0 { other } else { coll };
@@ -499,15 +505,16 @@ impl<C: Calendar> World<C> {
             Space::Lists(nl) => {
                 let rec = &p.rec[i];
                 let xi = axpy(t_now - rec.time, rec.vel, rec.pos);
-                let mut best = Earliest::new(p, &self.pairs, i, t_now);
+                let mut best = Earliest::<TwoCandidates>::new(p, &self.pairs, i, t_now);
                 let (js, n) = nl.of_padded(i);
                 best.consider_listed(nl, xi, js, n, self.prefetch);
                 let coll = best.c;
                 let exit = (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild);
-                self.schedule(i, coll, exit);
+                self.cands.set_second(i, coll.second);
+                self.schedule(i, coll.first, exit);
             }
             Space::Cells(cells) => {
-                let mut best = Earliest::new(p, &self.pairs, i, t_now);
+                let mut best = Earliest::<Candidate>::new(p, &self.pairs, i, t_now);
                 cells.for_each_neighbour(i, l, |j, shift| best.consider(j, shift));
                 let coll = best.c;
                 let cross = Self::next_crossing(p, cells, i, t_now);
@@ -516,7 +523,7 @@ impl<C: Calendar> World<C> {
             Space::AllPairs => {
                 let xi = p.position_at(i, t_now);
                 let zr = if self.periodic_z { 1 } else { 0 };
-                let mut best = Earliest::new(p, &self.pairs, i, t_now);
+                let mut best = Earliest::<Candidate>::new(p, &self.pairs, i, t_now);
                 {
                     let mut f = |j, shift| best.consider(j, shift);
                     for j in 0..p.len() {
@@ -552,10 +559,10 @@ impl<C: Calendar> World<C> {
         let l = self.box_length;
         let p = &self.p;
         if let Space::Cells(cells) = &self.space {
-            let mut best = Earliest::new(p, &self.pairs, i, t_now);
+            let mut best = Earliest::<Candidate>::new(p, &self.pairs, i, t_now);
             cells.for_each_in_new_layer(i, grid, axis, up, l, |j, shift| best.consider(j, shift));
             let mut coll = best.c;
-            coll.merge(&self.best_collision[i]);
+            coll.merge(self.cands.first(i));
             let cross = Self::next_crossing(p, cells, i, t_now);
             self.schedule(i, coll, cross);
         }
@@ -570,37 +577,36 @@ impl<C: Calendar> World<C> {
         if let Space::Lists(nl) = &self.space {
             let rec = &p.rec[i];
             let xi = axpy(t_now - rec.time, rec.vel, rec.pos);
-            let mut best = Earliest::new(p, &self.pairs, i, t_now);
+            let mut best = Earliest::<TwoCandidates>::new(p, &self.pairs, i, t_now);
             let (js, n) = nl.added_padded();
             best.consider_listed(nl, xi, js, n, self.prefetch);
             let mut coll = best.c;
-            coll.merge(&self.best_collision[i]);
+            coll.merge(self.cands.first(i));
+            coll.merge(&self.cands.second(i));
             let exit = (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild);
-            self.schedule(i, coll, exit);
+            self.cands.set_second(i, coll.second);
+            self.schedule(i, coll.first, exit);
         }
     }
 
-    /// Particle i's first collision candidate went stale: its second one, if still valid, is the
-    /// earliest of all the pairs of the last scan whose partners have not changed since (those
-    /// that changed predicted against i themselves). Otherwise predict i from scratch.
+    /// Particle i's first collision candidate went stale. With lists, its second one, if still
+    /// valid, is the earliest of all the pairs of the last scan whose partners have not changed
+    /// since (those that changed predicted against i themselves). Otherwise (and always with
+    /// cells, which keep one candidate) predict i from scratch.
     fn predict_after_stale(&mut self, i: usize) {
-        let c = self.best_collision[i];
-        let k = c.partner[1];
-        if k == NO_PARTNER || self.p.rec[k as usize].count != c.count[1] {
-            self.predict(i);
-            return;
+        let Space::Lists(nl) = &self.space else {
+            return self.predict(i);
+        };
+        let c = self.cands.second(i);
+        if !c.is_some() || self.p.rec[c.partner as usize].count != c.count {
+            return self.predict(i);
         }
         let t_now = self.time;
         let rec = &self.p.rec[i];
-        let other = match &self.space {
-            Space::Lists(nl) => {
-                let xi = axpy(t_now - rec.time, rec.vel, rec.pos);
-                (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild)
-            }
-            Space::Cells(cells) => Self::next_crossing(&self.p, cells, i, t_now),
-            Space::AllPairs => (f64::INFINITY, EventKind::None),
-        };
-        self.schedule(i, c.without_first(), other);
+        let xi = axpy(t_now - rec.time, rec.vel, rec.pos);
+        let exit = (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild);
+        self.cands.set_second(i, Candidate::NONE);
+        self.schedule(i, c, exit);
     }
 
     /// Renumber the particles in space order every `collisions` collisions from now on (0:
@@ -634,14 +640,7 @@ impl<C: Calendar> World<C> {
         let inv = inverse(order);
         self.p.rec = permuted(&self.p.rec, order, 1);
         self.events = permuted(&self.events, order, 1);
-        self.best_collision = permuted(&self.best_collision, order, 1);
-        for c in &mut self.best_collision {
-            for p in &mut c.partner {
-                if *p != NO_PARTNER {
-                    *p = inv[*p as usize];
-                }
-            }
-        }
+        self.cands.renumber(order, &inv);
         if !self.next_kick.is_empty() {
             self.next_kick = permuted(&self.next_kick, order, 1);
         }
@@ -666,7 +665,7 @@ impl<C: Calendar> World<C> {
             return;
         }
         prefetch(&self.p.rec[i]);
-        prefetch(&self.best_collision[i]);
+        prefetch(self.cands.first(i));
         self.calendar.prefetch(i);
         match &self.space {
             Space::Lists(nl) => nl.prefetch(i),
@@ -736,8 +735,8 @@ impl<C: Calendar> World<C> {
             EventKind::Kick => Outcome::Driven(self.kick(i, t)),
             EventKind::Wall { top } => Outcome::Driven(self.reflect(i, t, top)),
             EventKind::Collision => {
-                let c = &self.best_collision[i];
-                let (j, partner_count) = (c.partner[0] as usize, c.count[0]);
+                let c = self.cands.first(i);
+                let (j, partner_count) = (c.partner as usize, c.count);
                 self.prefetch_particle(j);
                 if self.p.rec[j].count != partner_count {
                     self.stale_events += 1;
@@ -885,91 +884,24 @@ impl<C: Calendar> World<C> {
             r.time *= ft;
         }
         self.calendar.scale_times(ft);
-        for b in &mut self.best_collision {
-            b.t[0] *= ft;
-            b.t[1] *= ft;
-        }
+        self.cands.scale_times(ft);
         self.time *= ft;
         self.scale_exp += k;
         self.recompute_kinetic_energy();
     }
 }
 
-const NO_PARTNER: u32 = u32::MAX;
-
-/// A particle's two earliest collision candidates (time, partner, partner's event counter at
-/// the prediction), earliest first; absent ones at +∞ with partner `NO_PARTNER`. Aligned to
-/// its size, so that it never straddles two cache lines.
-#[derive(Clone, Copy, Debug)]
-#[repr(C, align(32))]
-struct Candidates {
-    t: [f64; 2],
-    partner: [u32; 2],
-    count: [u32; 2],
-}
-
-impl Candidates {
-    const NONE: Candidates = Candidates {
-        t: [f64::INFINITY; 2],
-        partner: [NO_PARTNER; 2],
-        count: [0; 2],
-    };
-
-    /// Keep t if it is among the two earliest. Without branches: whether a candidate is a hit,
-    /// and where it ranks, is unpredictable.
-    #[inline(always)]
-    fn offer(&mut self, t: f64, partner: u32, count: u32) {
-        use std::hint::select_unpredictable as sel;
-        let (first, second) = (t < self.t[0], t < self.t[1]);
-        // The second place: the old first if t beats it, else t if it beats the old second.
-        self.t[1] = select_f64(first, self.t[0], select_f64(second, t, self.t[1]));
-        self.partner[1] = sel(first, self.partner[0], sel(second, partner, self.partner[1]));
-        self.count[1] = sel(first, self.count[0], sel(second, count, self.count[1]));
-        self.t[0] = select_f64(first, t, self.t[0]);
-        self.partner[0] = sel(first, partner, self.partner[0]);
-        self.count[0] = sel(first, count, self.count[0]);
-    }
-
-    /// Add the candidates of another scan (of other partners).
-    #[inline]
-    fn merge(&mut self, o: &Candidates) {
-        for k in 0..2 {
-            if o.partner[k] != NO_PARTNER {
-                self.offer(o.t[k], o.partner[k], o.count[k]);
-            }
-        }
-    }
-
-    #[inline]
-    fn first(&self) -> (f64, EventKind) {
-        if self.partner[0] == NO_PARTNER {
-            (f64::INFINITY, EventKind::None)
-        } else {
-            (self.t[0], EventKind::Collision)
-        }
-    }
-
-    #[inline]
-    fn without_first(&self) -> Candidates {
-        Candidates {
-            t: [self.t[1], f64::INFINITY],
-            partner: [self.partner[1], NO_PARTNER],
-            count: [self.count[1], 0],
-        }
-    }
-}
-
 /// The earliest collisions of particle i among the candidates offered to `consider`.
-struct Earliest<'a> {
+struct Earliest<'a, R: Ranking> {
     p: &'a Particles,
     pairs: &'a PairTable,
     i: usize,
     row: usize,
     t_now: f64,
-    c: Candidates,
+    c: R,
 }
 
-impl<'a> Earliest<'a> {
+impl<'a, R: Ranking> Earliest<'a, R> {
     #[inline]
     fn new(p: &'a Particles, pairs: &'a PairTable, i: usize, t_now: f64) -> Self {
         Earliest {
@@ -978,7 +910,7 @@ impl<'a> Earliest<'a> {
             i,
             row: p.rec[i].species as usize * pairs.s,
             t_now,
-            c: Candidates::NONE,
+            c: R::NONE,
         }
     }
 
@@ -1026,11 +958,11 @@ impl<'a> Earliest<'a> {
             let valid = n - c * LANES;
             match contact_times_nearest(a.pos, a.vel, a.time, xi, &b, valid, l, periodic, self.t_now) {
                 Some(t) => {
-                    // Only a lane earlier than the second candidate changes anything (and a
-                    // lane past the end never does): offer those, in order.
+                    // Only a lane earlier than the ranking's bar changes anything (and a lane
+                    // past the end never does): offer those, in order.
                     let mut hits = 0u32;
                     for (k, &tk) in t.iter().enumerate() {
-                        hits |= (((tk < self.c.t[1]) & (k < valid)) as u32) << k;
+                        hits |= (((tk < self.c.bar()) & (k < valid)) as u32) << k;
                     }
                     while hits != 0 {
                         let k = hits.trailing_zeros() as usize;
