@@ -106,7 +106,10 @@ impl Ranking for TwoCandidates {
 }
 
 /// The candidates of every particle, `per` (1 or 2) each, in one array: with two, a
-/// particle's pair starts on a 32-byte boundary, so that it is one cache line, not two.
+/// particle's pair starts on a 32-byte boundary, so that it is one cache line, not two. (The
+/// alignment is a matter of speed only: a clone, whose array sits elsewhere, works the same.)
+/// A world's table has two places exactly when it uses neighbour lists, fixed when it is
+/// made; only the list code asks for the second place.
 #[derive(Clone, Debug)]
 pub struct CandidateTable {
     data: Vec<Candidate>,
