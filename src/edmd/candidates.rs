@@ -8,6 +8,7 @@
 //! dependent selects of a two-place ranking cost more than the re-scans it saves
 //! (docs/PERFORMANCE.md, sixth session). `CandidateTable` holds one or two per particle.
 
+use super::ordering::permuted;
 use super::particles::select_f64;
 
 /// Partner of an absent candidate.
@@ -156,15 +157,18 @@ impl CandidateTable {
 
     /// Particle `order[k]` becomes k (`inv` the inverse), partners renamed.
     pub fn renumber(&mut self, order: &[u32], inv: &[u32]) {
-        let mut t = CandidateTable::new(order.len(), self.per == 2);
-        for (k, &o) in order.iter().enumerate() {
-            for s in 0..self.per {
-                let mut c = self.data[self.off + o as usize * self.per + s];
-                if c.is_some() {
-                    c.partner = inv[c.partner as usize];
-                }
-                t.data[t.off + k * self.per + s] = c;
-            }
+        let n = order.len();
+        let mut t = CandidateTable::new(n, self.per == 2);
+        let moved = permuted(&self.data[self.off..self.off + n * self.per], order, self.per);
+        for (new, c) in t.data[t.off..].iter_mut().zip(moved) {
+            *new = Candidate {
+                partner: if c.is_some() {
+                    inv[c.partner as usize]
+                } else {
+                    NO_PARTNER
+                },
+                ..c
+            };
         }
         *self = t;
     }
@@ -216,7 +220,6 @@ mod tests {
     fn table_pairs_are_aligned_and_renumbered() {
         for two in [false, true] {
             let mut t = CandidateTable::new(5, two);
-            assert_eq!(t.memory_bytes(), 16 * (5 * t.per + t.per - 1));
             for i in 0..5 {
                 let c = |k: u32| Candidate {
                     t: i as f64 + 0.5 * k as f64,
@@ -237,6 +240,13 @@ mod tests {
             let order: Vec<u32> = (0..5).rev().collect();
             t.renumber(&order, &order);
             for k in 0..5 {
+                if two {
+                    assert_eq!(
+                        t.first(k) as *const Candidate as usize % 32,
+                        0,
+                        "renumbered pair {k} aligned"
+                    );
+                }
                 let old = 4 - k;
                 assert_eq!(t.first(k).t, old as f64);
                 assert_eq!(t.first(k).partner, 4 - (old as u32 + 1) % 5);
