@@ -339,33 +339,48 @@ impl CellList {
     /// Call `f(j, shift)` for every possible partner j of particle i (j = i included), with
     /// `shift` the periodic image displacement to add to j's position.
     #[inline]
-    pub fn for_each_neighbour(&self, i: usize, l: f64, mut f: impl FnMut(usize, Vec3)) {
+    pub fn for_each_neighbour(&self, i: usize, l: f64, f: impl FnMut(usize, Vec3)) {
+        self.for_each_neighbour_ahead(i, l, |_| {}, f);
+    }
+
+    /// As `for_each_neighbour`, with `ahead(j)` called for the first member j of every occupied
+    /// cell before any is visited (in large grids only): the caller asks for j's data there.
+    #[inline]
+    pub fn for_each_neighbour_ahead(&self, i: usize, l: f64, ahead: impl Fn(usize), mut f: impl FnMut(usize, Vec3)) {
         for b in self.grids_of(i) {
-            self.for_each_in(i, b, l, [[-1, 1]; 3], &mut f);
+            self.for_each_in(i, b, l, [[-1, 1]; 3], &ahead, &mut f);
         }
     }
 
     /// The partners in the cells of slot b's grid that became neighbours when particle i moved
     /// one cell of that grid along `axis` (up or down): the layer of 9 cells at offset ±1 on that
-    /// axis.
+    /// axis. `ahead` as in `for_each_neighbour_ahead`.
     #[inline]
     pub fn for_each_in_new_layer(
         &self,
         i: usize,
         b: usize,
-        axis: usize,
-        up: bool,
+        (axis, up): (usize, bool),
         l: f64,
+        ahead: impl Fn(usize),
         mut f: impl FnMut(usize, Vec3),
     ) {
         let mut r = [[-1, 1]; 3];
         let d = if up { 1 } else { -1 };
         r[axis] = [d, d];
-        self.for_each_in(i, b, l, r, &mut f);
+        self.for_each_in(i, b, l, r, &ahead, &mut f);
     }
 
     #[inline]
-    fn for_each_in(&self, i: usize, b: usize, l: f64, range: [[i32; 2]; 3], f: &mut impl FnMut(usize, Vec3)) {
+    fn for_each_in(
+        &self,
+        i: usize,
+        b: usize,
+        l: f64,
+        range: [[i32; 2]; 3],
+        ahead: &impl Fn(usize),
+        f: &mut impl FnMut(usize, Vec3),
+    ) {
         let grid = self.grid(i, b);
         let ui = self.coord(i, b);
         let nc = grid.nc;
@@ -428,6 +443,18 @@ impl CellList {
             m &= m - 1;
             let (r, ix) = (k / nx, k % nx);
             super::particles::prefetch(&grid.head[(row[r] + xw[ix]) * lists + list]);
+        }
+        // Then the first members' links and data, together (each behind its head's miss).
+        let mut m = if grid.prefetch_heads { mask } else { 0 };
+        while m != 0 {
+            let k = m.trailing_zeros() as usize;
+            m &= m - 1;
+            let (r, ix) = (k / nx, k % nx);
+            let j = grid.head[(row[r] + xw[ix]) * lists + list];
+            // An occupied bit means a non-empty list.
+            debug_assert!(j != NIL);
+            super::particles::prefetch(&self.link[j as usize * self.k + kj]);
+            ahead(j as usize);
         }
         // Pass 2: the occupied cells only.
         while mask != 0 {

@@ -515,7 +515,8 @@ impl<C: Calendar> World<C> {
             }
             Space::Cells(cells) => {
                 let mut best = Earliest::<Candidate>::new(p, &self.pairs, i, t_now);
-                cells.for_each_neighbour(i, l, |j, shift| best.consider(j, shift));
+                let ahead = |j: usize| prefetch(&p.rec[j]);
+                cells.for_each_neighbour_ahead(i, l, ahead, |j, shift| best.consider(j, shift));
                 let coll = best.c;
                 let cross = Self::next_crossing(p, cells, i, t_now);
                 self.schedule(i, coll, cross);
@@ -560,7 +561,8 @@ impl<C: Calendar> World<C> {
         let p = &self.p;
         if let Space::Cells(cells) = &self.space {
             let mut best = Earliest::<Candidate>::new(p, &self.pairs, i, t_now);
-            cells.for_each_in_new_layer(i, grid, axis, up, l, |j, shift| best.consider(j, shift));
+            let ahead = |j: usize| prefetch(&p.rec[j]);
+            cells.for_each_in_new_layer(i, grid, (axis, up), l, ahead, |j, shift| best.consider(j, shift));
             let mut coll = best.c;
             coll.merge(self.cands.first(i));
             let cross = Self::next_crossing(p, cells, i, t_now);
