@@ -372,3 +372,67 @@ fn unequal_sizes_insert_at_phi_0_3() {
         assert!(w.max_overlap() <= 0.0, "size ratio {ratio}");
     }
 }
+
+#[test]
+fn cells_follow_particles_hundreds_of_cells_out_of_the_box() {
+    // Two spheres on a line along x with a large common velocity c and relative velocity
+    // ±δ, both along x: elastic collisions every (L − 2σ)/(2δ) (the gap to the periodic
+    // image), and between them each sphere flies thousands of cells. (Motion along x only keeps
+    // the collisions exactly head-on: an offset across the line, even from round-off, would
+    // grow tens of times per collision.) Cell coordinates are unwrapped in
+    // flight and packed in 10 bits per axis (neighbours.rs), so the engine must re-reference a
+    // sphere before it leaves that range; if it did not, the coordinates would wrap by 1024
+    // cells, the scans would use wrong periodic images and the collisions would be missed.
+    let l = 10.0;
+    let spec = MixtureSpec {
+        masses: vec![1.0],
+        diameters: vec![1.0],
+        amounts: granmix::mixture::Amounts::Counts(vec![2]),
+        phi: 2.0 * std::f64::consts::PI / 6.0 / (l * l * l),
+        particles: 2,
+        alpha: vec![1.0],
+        binary_names: false,
+    };
+    let mix = Mixture::new(&spec).unwrap();
+    let (c, d) = ([30.0, 0.0, 0.0], 0.01);
+    let pos = vec![[1.0, 5.0, 5.0], [6.0, 5.0, 5.0]];
+    let vel = vec![[c[0] + d, c[1], c[2]], [c[0] - d, c[1], c[2]]];
+    let opts = EngineOptions {
+        neighbours: NeighbourMethod::Cells,
+        rescale: false,
+        ..Default::default()
+    };
+    let mut w: World = World::new(&mix, vec![0, 0], pos, vel, opts);
+    assert!(w.uses_cells());
+    assert!((w.box_length() - l).abs() < 1e-9);
+    // First contact after the gap of 4 closes at 2δ, then every (L − 2)/(2δ).
+    let (first, period) = (4.0 / (2.0 * d), (l - 2.0) / (2.0 * d));
+    // Cells are at most L/3 wide: a flight crosses more than 2 × 1024 of them along x.
+    assert!(c[0] * period > 2.0 * 1024.0 * l / 3.0);
+    // About c/w · period ≈ 4 800 crossings per sphere and flight (1.9 × 10⁵ events in all); a
+    // missed collision shows as a time beyond its due one, or as endless events.
+    let (mut k, mut events) = (0, 0);
+    while k < 20 {
+        events += 1;
+        assert!(events < 2_000_000, "{events} events for {k} collisions");
+        match w.step() {
+            Outcome::Collision(r) => {
+                let expected = first + k as f64 * period;
+                // Round-off only: relative 10⁻¹⁶ of positions up to c·period ≈ 10⁴ per
+                // flight, over 2δ, accumulated over 20 flights: ~10⁻⁹.
+                assert!(
+                    (r.time - expected).abs() < 1e-8 * period,
+                    "collision {k} at {} instead of {expected}",
+                    r.time
+                );
+                k += 1;
+            }
+            Outcome::Internal => {}
+            other => panic!("unexpected {other:?}"),
+        }
+        assert!(w.time() < first + (k as f64 + 0.5) * period, "collision {k} missed");
+    }
+    // Elastic: the relative speed along x is exchanged, not lost.
+    let dv = w.velocity(0)[0] - w.velocity(1)[0];
+    assert!((dv.abs() - 2.0 * d).abs() < 1e-9, "relative velocity {dv}");
+}

@@ -18,6 +18,9 @@
 //!
 //! Cell coordinates are kept unwrapped between collisions (consistent with the unwrapped
 //! position of a particle in flight) and reset from the wrapped position at each collision.
+//! They are packed into 32 bits (10 per axis), which bounds a grid to 512 cells per edge and a
+//! flight to 256 cells beyond the box; a particle about to fly further is re-referenced into
+//! the box (its stored state moved to the present, which leaves its trajectory unchanged).
 
 use super::particles::Vec3;
 
@@ -126,14 +129,45 @@ impl Grid {
     }
 }
 
-/// What a scan reads about a partner besides its record.
+/// What a scan reads about a partner besides its record: 8 bytes, eight to a cache line.
 #[derive(Clone, Copy, Debug)]
-#[repr(C, align(16))]
+#[repr(C, align(8))]
 struct Link {
-    /// Unwrapped cell coordinate.
-    coord: [i32; 3],
+    /// Unwrapped cell coordinate, packed (`pack`).
+    coord: u32,
     /// Next member of the cell's list.
     next: u32,
+}
+
+/// Bits per axis of a packed cell coordinate.
+const COORD_BITS: u32 = 10;
+const COORD_MASK: u32 = (1 << COORD_BITS) - 1;
+/// Offset of the packed coordinates: the unwrapped coordinate of a particle in flight may run
+/// from −256 to 767, a margin of at least 256 cells beyond the box on either side.
+const COORD_OFFSET: i32 = 256;
+/// Most cells per edge of a grid (beyond, the cells are made wider than the contact distance):
+/// 512³ cells are 8 per particle for 1.7 × 10⁷ particles.
+pub const MAX_CELLS_PER_EDGE: i32 = 512;
+
+/// Whether an unwrapped cell coordinate fits a packed one; a particle in flight that would
+/// leave this range is re-referenced into the box instead (`World::step`).
+#[inline]
+pub fn representable(u: [i32; 3]) -> bool {
+    u.iter()
+        .all(|&c| (-COORD_OFFSET..(1 << COORD_BITS) - COORD_OFFSET).contains(&c))
+}
+
+#[inline]
+fn pack(u: [i32; 3]) -> u32 {
+    debug_assert!(representable(u), "cell coordinate {u:?} out of range");
+    let p = |c: i32| (c + COORD_OFFSET) as u32 & COORD_MASK;
+    p(u[0]) | p(u[1]) << COORD_BITS | p(u[2]) << (2 * COORD_BITS)
+}
+
+#[inline]
+fn unpack(c: u32) -> [i32; 3] {
+    let q = |s: u32| ((c >> s) & COORD_MASK) as i32 - COORD_OFFSET;
+    [q(0), q(COORD_BITS), q(2 * COORD_BITS)]
 }
 
 /// Pair-type cell grids with intrusive doubly linked lists (O(1) insert and remove).
@@ -186,7 +220,7 @@ impl CellList {
                     per_class[a] + per_class[b]
                 };
                 // At most ~8 cells per member (memory).
-                let nc = cells_per_edge(l, sigma, members, 8)?;
+                let nc = cells_per_edge(l, sigma, members, 8)?.min(MAX_CELLS_PER_EDGE);
                 let lists = if a == b { 1 } else { 2 };
                 pair_grid[a * k + b] = grids.len();
                 pair_grid[b * k + a] = grids.len();
@@ -208,7 +242,7 @@ impl CellList {
             class,
             link: vec![
                 Link {
-                    coord: [0; 3],
+                    coord: pack([0; 3]),
                     next: NIL
                 };
                 n * k
@@ -218,7 +252,7 @@ impl CellList {
         };
         for (i, p) in positions.iter().enumerate() {
             for b in 0..k {
-                c.link[i * k + b].coord = c.grid(i, b).coord_of(*p);
+                c.link[i * k + b].coord = pack(c.grid(i, b).coord_of(*p));
                 c.insert(i, b);
             }
         }
@@ -271,13 +305,13 @@ impl CellList {
     /// Coordinate of particle i in slot b.
     #[inline]
     pub fn coord(&self, i: usize, b: usize) -> [i32; 3] {
-        self.link[i * self.k + b].coord
+        unpack(self.link[i * self.k + b].coord)
     }
 
     #[inline]
     fn slot(&self, i: usize, b: usize) -> usize {
         let grid = self.grid(i, b);
-        grid.cell_index(self.link[i * self.k + b].coord) * grid.lists + grid.list_of(self.class[i] as usize)
+        grid.cell_index(self.coord(i, b)) * grid.lists + grid.list_of(self.class[i] as usize)
     }
 
     fn insert(&mut self, i: usize, b: usize) {
@@ -313,17 +347,18 @@ impl CellList {
         }
     }
 
-    /// Set particle i's coordinate in slot b, moving it between cell lists if needed.
+    /// Set particle i's coordinate in slot b (`representable`), moving it between cell lists if
+    /// needed.
     #[inline]
     pub fn set_coord(&mut self, i: usize, b: usize, u: [i32; 3]) {
         let x = i * self.k + b;
         let grid = self.grid(i, b);
-        if grid.cell_index(u) != grid.cell_index(self.link[x].coord) {
+        if grid.cell_index(u) != grid.cell_index(self.coord(i, b)) {
             self.remove(i, b);
-            self.link[x].coord = u;
+            self.link[x].coord = pack(u);
             self.insert(i, b);
         } else {
-            self.link[x].coord = u;
+            self.link[x].coord = pack(u);
         }
     }
 
@@ -469,7 +504,8 @@ impl CellList {
             ];
             let mut j = grid.head[(row[r] + xw[ix]) * lists + list];
             while j != NIL {
-                let Link { coord: uj, next } = self.link[j as usize * self.k + kj];
+                let Link { coord, next } = self.link[j as usize * self.k + kj];
+                let uj = unpack(coord);
                 // (cu − uj) is a multiple of nc: the image index per axis.
                 let shift = [image(cu[0] - uj[0]), image(cu[1] - uj[1]), image(cu[2] - uj[2])];
                 f(j as usize, shift);
@@ -487,4 +523,26 @@ pub enum Space {
     Lists(super::shell_lists::ShellLists),
     Cells(CellList),
     AllPairs,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn packed_coordinates_round_trip_over_the_whole_margin() {
+        // Every coordinate a grid of up to MAX_CELLS_PER_EDGE cells can hold, plus 256 cells of
+        // flight beyond it on either side, survives packing; one cell further does not fit.
+        let lo = -COORD_OFFSET;
+        let hi = MAX_CELLS_PER_EDGE - 1 + 256;
+        for a in [lo, lo + 1, -1, 0, 1, MAX_CELLS_PER_EDGE - 1, hi] {
+            for u in [[a, 0, 0], [0, a, 0], [0, 0, a], [a, hi, lo], [lo, a, hi]] {
+                assert!(representable(u), "{u:?}");
+                assert_eq!(unpack(pack(u)), u);
+            }
+        }
+        assert!(!representable([lo - 1, 0, 0]));
+        assert!(!representable([0, hi + 1, 0]));
+        assert!(!representable([0, 0, (1 << COORD_BITS) - COORD_OFFSET]));
+    }
 }

@@ -716,6 +716,14 @@ impl<C: Calendar> World<C> {
                 if let Space::Cells(cells) = &mut self.space {
                     let mut u = cells.coord(i, g);
                     u[a] += if up { 1 } else { -1 };
+                    if !super::neighbours::representable(u) {
+                        // Hundreds of cells out of the box since its last collision: move
+                        // i's stored state to now, wrapped, which resets its coordinates. Its
+                        // trajectory is unchanged, so every prediction made with it stays valid.
+                        self.advance(i, t);
+                        self.predict(i);
+                        return Outcome::Internal;
+                    }
                     cells.set_coord(i, g, u);
                 }
                 self.predict_after_crossing(i, g, a, up);
