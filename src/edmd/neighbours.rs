@@ -92,7 +92,15 @@ pub struct Grid {
     /// The heads do not fit in the L2 cache: a scan asks for its occupied cells' heads
     /// together before walking them (at N = 10³ that costs more than it saves).
     prefetch_heads: bool,
+    /// Per list: how many ranks of members after the first a scan asks for ahead (3 for lists
+    /// holding a member per cell or more on average, else 1; none while the grid's members'
+    /// records fit in a typical L3 cache, `DEEP_PREFETCH_ABOVE`).
+    ranks: [u8; 2],
 }
+
+/// Grids of more members than this (their 64-byte records beyond 16 MiB) prefetch the later
+/// members of their cells' lists too (`Grid::ranks`).
+const DEEP_PREFETCH_ABOVE: usize = 1 << 18;
 
 /// Arrays above this size are prefetched in scans and rebuilds (a typical L2 cache is
 /// 0.25–2 MiB); below it the prefetches cost more than they save.
@@ -232,6 +240,11 @@ impl CellList {
                     head: vec![NIL; (nc as usize).pow(3) * lists],
                     occupied: vec![0; ((nc as usize).pow(3) * lists).div_ceil(64)],
                     prefetch_heads: 4 * (nc as usize).pow(3) * lists > PREFETCH_ABOVE,
+                    ranks: [a, b].map(|c| match per_class[c] {
+                        _ if members < DEEP_PREFETCH_ABOVE => 0,
+                        m if m >= (nc as usize).pow(3) => 3,
+                        _ => 1,
+                    }),
                 });
             }
         }
@@ -481,6 +494,8 @@ impl CellList {
         }
         // Then the first members' links and data, together (each behind its head's miss).
         let mut m = if grid.prefetch_heads { mask } else { 0 };
+        let mut firsts = [0u32; 27];
+        let mut nf = 0;
         while m != 0 {
             let k = m.trailing_zeros() as usize;
             m &= m - 1;
@@ -490,6 +505,27 @@ impl CellList {
             debug_assert!(j != NIL);
             super::particles::prefetch(&self.link[j as usize * self.k + kj]);
             ahead(j as usize);
+            firsts[nf] = j;
+            nf += 1;
+        }
+        // And the further members', a rank of all lists at a time (each behind the rank before:
+        // dense lists, like those of small spheres in the grid shared with big ones, would
+        // otherwise be walked one miss after another).
+        for _ in 0..grid.ranks[list] {
+            let mut nn = 0;
+            for q in 0..nf {
+                let n = self.link[firsts[q] as usize * self.k + kj].next;
+                if n != NIL {
+                    super::particles::prefetch(&self.link[n as usize * self.k + kj]);
+                    ahead(n as usize);
+                    firsts[nn] = n;
+                    nn += 1;
+                }
+            }
+            nf = nn;
+            if nf == 0 {
+                break;
+            }
         }
         // Pass 2: the occupied cells only.
         while mask != 0 {
