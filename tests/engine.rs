@@ -418,10 +418,11 @@ fn cells_follow_particles_hundreds_of_cells_out_of_the_box() {
         match w.step() {
             Outcome::Collision(r) => {
                 let expected = first + k as f64 * period;
-                // Round-off only: relative 10⁻¹⁶ of positions up to c·period ≈ 10⁴ per
-                // flight, over 2δ, accumulated over 20 flights: ~10⁻⁹.
+                // Round-off only: 10⁻¹⁶ of positions up to c·period ≈ 1.2 × 10⁴ per flight,
+                // over 2δ, accumulated over 20 flights: ~1.2 × 10⁻⁹ (1.1 × 10⁻⁹ seen); a
+                // missed collision is late by a whole period.
                 assert!(
-                    (r.time - expected).abs() < 1e-8 * period,
+                    (r.time - expected).abs() < 1e-8,
                     "collision {k} at {} instead of {expected}",
                     r.time
                 );
