@@ -391,8 +391,10 @@ impl CellList {
         self.for_each_neighbour_ahead(i, l, |_| {}, f);
     }
 
-    /// As `for_each_neighbour`, with `ahead(j)` called for the first member j of every occupied
-    /// cell before any is visited (in large grids only): the caller asks for j's data there.
+    /// As `for_each_neighbour`, with `ahead(j)` called before any partner is visited for the
+    /// first member j of every occupied cell, and for later members as far as `Grid::ranks`
+    /// says (in grids whose heads exceed `PREFETCH_ABOVE` only): the caller asks for j's data
+    /// there.
     #[inline]
     pub fn for_each_neighbour_ahead(&self, i: usize, l: f64, ahead: impl Fn(usize), mut f: impl FnMut(usize, Vec3)) {
         for b in self.grids_of(i) {
