@@ -27,6 +27,12 @@ pub trait Calendar {
     /// Ask for what `set(i, _)` will read, ahead of the call (a hint; no effect by default).
     #[inline(always)]
     fn prefetch(&self, _i: usize) {}
+    /// The particle with the second earliest entry, if the calendar knows it cheaply: the next
+    /// event's, unless the current one schedules an earlier event (a hint for prefetching).
+    #[inline(always)]
+    fn runner_up(&self) -> Option<usize> {
+        None
+    }
 }
 
 /// A four-way tournament tree over the particles: O(log N) update, O(1) minimum.
@@ -202,6 +208,23 @@ impl Calendar for TournamentTree {
         std::mem::size_of::<Times>() * self.leaf.len() + std::mem::size_of::<Group>() * self.kids.len()
     }
 
+    /// The earliest of the winner's rivals along its path: its three leaf-group mates and, at
+    /// each level, the winners of its node's three siblings.
+    #[inline]
+    fn runner_up(&self) -> Option<usize> {
+        let i = self.root.1 as usize;
+        let q = i / 4;
+        let mut best = winner_without(&self.leaf[q].0, Self::leaf_particles(q), i % 4);
+        let mut c = self.p0 + q;
+        while c != 1 {
+            let (p, lane) = ((c + 2) / 4, (c + 2) % 4);
+            let g = &self.kids[p];
+            best = earlier(best, winner_without(&g.t, g.i, lane));
+            c = p;
+        }
+        Some(best.1 as usize)
+    }
+
     /// The leaf group and the two lowest levels of i's path: the ones that are cache misses
     /// at large N (the upper ones are shared by every path and stay cached).
     #[inline(always)]
@@ -296,6 +319,10 @@ mod tests {
                 a.set(i, t);
                 b.set(i, t);
                 assert_eq!(a.min(), b.min());
+                if n > 1 {
+                    // The second entry of the sorted vector (ties by particle, as in the tree).
+                    assert_eq!(a.runner_up(), Some(b.entries[1].1));
+                }
             }
         }
     }

@@ -146,6 +146,10 @@ pub struct World<C: Calendar = TournamentTree> {
     /// The particle records exceed 256 KiB (N > 4096): prefetching an event's data pays. In
     /// smaller systems everything sits in the L2 cache and prefetches only cost instructions.
     prefetch: bool,
+    /// With cells, and records beyond 16 MiB (N > 2¹⁸, past a typical L3 cache): each event
+    /// also asks for the calendar's runner-up, the likely next event's particle. Where the
+    /// records fit in the L3 cache, finding the runner-up costs more than it saves.
+    prefetch_next: bool,
 }
 
 /// Systems from this size on are renumbered in space order as they run (below it their data
@@ -155,6 +159,9 @@ const REORDER_FROM_N: usize = 50_000;
 /// The cost is small by estimate, not measured apart: a sort of 10⁶ keys and a copy of each
 /// array take well under a second, 20 collisions per particle at N = 10⁶ about two minutes.
 const REORDER_COLLISIONS_PER_PARTICLE: u64 = 20;
+
+/// Records beyond this size (a typical L3 cache) make `World::prefetch_next` pay.
+const PREFETCH_NEXT_ABOVE: usize = 16 << 20;
 
 impl<C: Calendar> World<C> {
     /// A system with the given positions (inside [0, L)³, non-overlapping) and velocities.
@@ -224,7 +231,10 @@ impl<C: Calendar> World<C> {
             reorder_every: 0,
             next_reorder: 0,
             prefetch: n * std::mem::size_of::<super::particles::Record>() > PREFETCH_ABOVE,
+            prefetch_next: false,
         };
+        w.prefetch_next = matches!(w.space, Space::Cells(_))
+            && n * std::mem::size_of::<super::particles::Record>() > PREFETCH_NEXT_ABOVE;
         if n >= REORDER_FROM_N {
             w.set_reorder_every(REORDER_COLLISIONS_PER_PARTICLE * n as u64);
         }
@@ -709,6 +719,13 @@ impl<C: Calendar> World<C> {
         self.events_processed += 1;
         self.time = t;
         self.prefetch_particle(i);
+        if self.prefetch_next {
+            // The next event's particle, likely the runner-up: its misses overlap this event.
+            if let Some(r) = self.calendar.runner_up() {
+                self.prefetch_particle(r);
+                prefetch(&self.events[r]);
+            }
+        }
         match self.events[i] {
             EventKind::None => Outcome::Idle,
             EventKind::Cross { grid, axis, up } => {
