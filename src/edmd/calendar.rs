@@ -209,7 +209,7 @@ impl Calendar for TournamentTree {
     }
 
     /// The earliest of the winner's rivals along its path: its three leaf-group mates and, at
-    /// each level, the winners of its node's three siblings.
+    /// each level, the winners of its node's three siblings (None if that is at +∞).
     #[inline]
     fn runner_up(&self) -> Option<usize> {
         let i = self.root.1 as usize;
@@ -222,7 +222,8 @@ impl Calendar for TournamentTree {
             best = earlier(best, winner_without(&g.t, g.i, lane));
             c = p;
         }
-        Some(best.1 as usize)
+        // At +∞ it may be a padding leaf, and there is no next event to ask for anyway.
+        best.0.is_finite().then_some(best.1 as usize)
     }
 
     /// The leaf group and the two lowest levels of i's path: the ones that are cache misses
@@ -321,7 +322,8 @@ mod tests {
                 assert_eq!(a.min(), b.min());
                 if n > 1 {
                     // The second entry of the sorted vector (ties by particle, as in the tree).
-                    assert_eq!(a.runner_up(), Some(b.entries[1].1));
+                    let (t2, i2) = b.entries[1];
+                    assert_eq!(a.runner_up(), t2.is_finite().then_some(i2));
                 }
             }
         }
