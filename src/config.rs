@@ -232,6 +232,13 @@ pub fn resolve_spec(file: &FileConfig, args: &MixtureArgs) -> Result<MixtureSpec
             ));
         }
         let s = species.len();
+        if s > 1 << 16 {
+            return Err(InputError::range(
+                "mixture.species",
+                format!("{s} species"),
+                "at most 65536 species (a particle record keeps its species in 16 bits)",
+            ));
+        }
         let counts: Option<Vec<usize>> = species.iter().map(|sp| sp.count).collect();
         let phis: Option<Vec<f64>> = species.iter().map(|sp| sp.phi).collect();
         let (amounts, phi) = match (counts, phis) {

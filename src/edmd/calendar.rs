@@ -35,24 +35,26 @@ pub trait Calendar {
     }
 }
 
-/// A four-way tournament tree over the particles: O(log N) update, O(1) minimum.
+/// A four-way tournament tree over the particles, with eight-way leaf groups: O(log N) update,
+/// O(1) minimum.
 ///
 /// Internal nodes are numbered 1 ..= m (m ≡ 1 mod 4) and the children of node k are nodes
 /// 4k − 2 ..= 4k + 1, so that the parent of node c is (c + 2)/4 and the four children of a node
-/// lie side by side; nodes m + 1 ..= 4m + 1 are the 3m + 1 leaves (leaf i is node m + 1 + i,
-/// padding leaves at +∞), and the four leaves under one node are particles 4q ..= 4q + 3.
-/// Each internal node's winner (time, particle) is stored with its three siblings' in its
-/// parent's group, one cache line: an update walks from the leaf to the root and reads one
-/// line per level. Against a binary tree (two lines per level: times and particles) this
-/// halves the levels (10 at N = 10⁶) and quarters the lines of the lower levels, the cache
-/// misses at large N, and stores about 13 bytes per particle instead of 20; the addresses of
-/// every level are known in advance, so that those misses overlap.
+/// lie side by side. The nodes p0 ..= m (p0 = ⌈m/4⌉), whose children would lie beyond m, are
+/// the lowest: node p0 + q holds leaf group q, the times of particles 8q ..= 8q + 7 (padding at
+/// +∞) in one cache line. Each other node's winner (time, particle) is stored with its three
+/// siblings' in its parent's group, one cache line: an update walks from the leaf group to the
+/// root and reads one line per level. Against a binary tree (two lines per level: times and
+/// particles) this cuts the levels from 20 to 10 at N = 10⁶ and the lines of the lower levels,
+/// the cache misses at large N, still more; the addresses of every level are known in advance,
+/// so that those misses overlap. It stores 8 bytes per particle for the times and 64/24 for
+/// the groups (four-way leaf groups would take 64/12: the eight-way ones save 2.7 bytes per
+/// particle for four more comparisons per update).
 #[derive(Clone, Debug)]
 pub struct TournamentTree {
-    /// Leaf times in groups of four: particle i at `leaf[i / 4].0[i % 4]`.
+    /// Leaf times in groups of eight: particle i at `leaf[i / LEAF].0[i % LEAF]`.
     leaf: Vec<Times>,
-    /// First internal node whose children are leaves: ⌈m/4⌉ (leaf group q is the children
-    /// of node p0 + q).
+    /// The first of the lowest nodes: ⌈m/4⌉ (node p0 + q holds leaf group q).
     p0: usize,
     /// For each internal node p < p0 (whose children are internal): its children's winners
     /// (index 0 unused).
@@ -61,10 +63,13 @@ pub struct TournamentTree {
     root: (f64, u32),
 }
 
-/// Four times of one group, in one aligned 32-byte block.
+/// Particles per leaf group.
+const LEAF: usize = 8;
+
+/// The times of one leaf group, in one cache line.
 #[derive(Clone, Copy, Debug)]
-#[repr(C, align(32))]
-struct Times([f64; 4]);
+#[repr(C, align(64))]
+struct Times([f64; LEAF]);
 
 /// The winners of four sibling nodes, times and particles, in one cache line.
 #[derive(Clone, Copy, Debug)]
@@ -106,12 +111,28 @@ fn winner_without(t: &[f64; 4], i: [u32; 4], lane: usize) -> (f64, u32) {
     earlier(earlier(e(0), e(1)), earlier(e(2), e(3)))
 }
 
+/// The earliest of a leaf group (three levels of `earlier`, each level's pairs side by side).
+#[inline(always)]
+fn leaf_winner(t: &[f64; LEAF], i: [u32; LEAF]) -> (f64, u32) {
+    let lo = winner(&[t[0], t[1], t[2], t[3]], [i[0], i[1], i[2], i[3]]);
+    let hi = winner(&[t[4], t[5], t[6], t[7]], [i[4], i[5], i[6], i[7]]);
+    earlier(lo, hi)
+}
+
+/// The earliest of a leaf group other than entry `lane`, as `winner_without`.
+#[inline(always)]
+fn leaf_winner_without(t: &[f64; LEAF], i: [u32; LEAF], lane: usize) -> (f64, u32) {
+    let t: [f64; LEAF] = std::array::from_fn(|k| select_f64(k == lane, f64::INFINITY, t[k]));
+    let i: [u32; LEAF] = std::array::from_fn(|k| std::hint::select_unpredictable(k == lane, u32::MAX, i[k]));
+    leaf_winner(&t, i)
+}
+
 impl TournamentTree {
     /// The particles of leaf group q.
     #[inline(always)]
-    fn leaf_particles(q: usize) -> [u32; 4] {
-        let b = 4 * q as u32;
-        [b, b + 1, b + 2, b + 3]
+    fn leaf_particles(q: usize) -> [u32; LEAF] {
+        let b = (LEAF * q) as u32;
+        std::array::from_fn(|k| b + k as u32)
     }
 
     /// Store `w` as the winner of node c (in its parent's group, or as the root's).
@@ -150,11 +171,12 @@ impl TournamentTree {
 
 impl Calendar for TournamentTree {
     fn with_len(n: usize) -> Self {
-        // The least m ≡ 1 (mod 4) with 3m + 1 ≥ n leaves (each step of m adds 12 leaves).
-        let m = 1 + 4 * n.saturating_sub(4).div_ceil(12);
+        // The least m ≡ 1 (mod 4) whose (3m + 1)/4 lowest nodes hold n leaves, eight each
+        // (each step of m adds 3 lowest nodes, 24 leaves).
+        let m = 1 + 4 * n.saturating_sub(LEAF).div_ceil(3 * LEAF);
         let p0 = m.div_ceil(4);
         let mut t = TournamentTree {
-            leaf: vec![Times([f64::INFINITY; 4]); (3 * m + 1) / 4],
+            leaf: vec![Times([f64::INFINITY; LEAF]); (3 * m + 1) / 4],
             p0,
             kids: vec![
                 Group {
@@ -167,7 +189,7 @@ impl Calendar for TournamentTree {
         };
         // Winners bottom-up: a node's children are numbered above it.
         for q in 0..t.leaf.len() {
-            let w = winner(&t.leaf[q].0, Self::leaf_particles(q));
+            let w = leaf_winner(&t.leaf[q].0, Self::leaf_particles(q));
             t.put(p0 + q, w);
         }
         for c in (1..p0).rev() {
@@ -179,9 +201,9 @@ impl Calendar for TournamentTree {
 
     #[inline]
     fn set(&mut self, i: usize, t: f64) {
-        let q = i / 4;
-        let o = winner_without(&self.leaf[q].0, Self::leaf_particles(q), i % 4);
-        self.leaf[q].0[i % 4] = t;
+        let q = i / LEAF;
+        let o = leaf_winner_without(&self.leaf[q].0, Self::leaf_particles(q), i % LEAF);
+        self.leaf[q].0[i % LEAF] = t;
         self.carry(self.p0 + q, earlier((t, i as u32), o));
     }
 
@@ -191,7 +213,7 @@ impl Calendar for TournamentTree {
     }
 
     fn time(&self, i: usize) -> f64 {
-        self.leaf[i / 4].0[i % 4]
+        self.leaf[i / LEAF].0[i % LEAF]
     }
 
     fn scale_times(&mut self, f: f64) {
@@ -208,13 +230,13 @@ impl Calendar for TournamentTree {
         std::mem::size_of::<Times>() * self.leaf.len() + std::mem::size_of::<Group>() * self.kids.len()
     }
 
-    /// The earliest of the winner's rivals along its path: its three leaf-group mates and, at
+    /// The earliest of the winner's rivals along its path: its seven leaf-group mates and, at
     /// each level, the winners of its node's three siblings (None if that is at +∞).
     #[inline]
     fn runner_up(&self) -> Option<usize> {
         let i = self.root.1 as usize;
-        let q = i / 4;
-        let mut best = winner_without(&self.leaf[q].0, Self::leaf_particles(q), i % 4);
+        let q = i / LEAF;
+        let mut best = leaf_winner_without(&self.leaf[q].0, Self::leaf_particles(q), i % LEAF);
         let mut c = self.p0 + q;
         while c != 1 {
             let (p, lane) = ((c + 2) / 4, (c + 2) % 4);
@@ -230,7 +252,7 @@ impl Calendar for TournamentTree {
     /// at large N (the upper ones are shared by every path and stay cached).
     #[inline(always)]
     fn prefetch(&self, i: usize) {
-        let q = i / 4;
+        let q = i / LEAF;
         prefetch(&self.leaf[q]);
         let mut c = self.p0 + q;
         for _ in 0..2 {
@@ -307,9 +329,9 @@ mod tests {
     #[test]
     fn tree_and_sorted_vector_agree() {
         let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(3);
-        // From one group of four leaves (n ≤ 4) to several levels, with 0 to 11 padding leaves.
+        // From one leaf group (n ≤ 8) to several levels, with 0 to 23 padding leaves.
         for n in [
-            1usize, 2, 3, 4, 5, 7, 9, 16, 17, 33, 52, 53, 64, 100, 196, 197, 1001, 5000,
+            1usize, 2, 3, 7, 8, 9, 15, 17, 32, 33, 56, 57, 104, 105, 200, 392, 393, 1001, 5000,
         ] {
             let mut a = TournamentTree::with_len(n);
             let mut b = SortedVec::with_len(n);

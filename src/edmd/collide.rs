@@ -60,7 +60,7 @@ impl PairTable {
     }
 
     #[inline]
-    pub fn index(&self, si: u32, sj: u32) -> usize {
+    pub fn index(&self, si: u16, sj: u16) -> usize {
         si as usize * self.s + sj as usize
     }
 }

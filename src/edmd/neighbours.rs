@@ -62,6 +62,12 @@ pub fn default_shell(phi: f64) -> f64 {
 
 const NIL: u32 = u32::MAX;
 
+/// Most cells per member of a grid, about: the cells of a grid are at least one contact
+/// distance wide and made wider only where that would take more than this many cells per
+/// member (below φ ≈ 0.1 for spheres of one size). Each cell costs 4 bytes of list head and
+/// a bit of occupancy, so this bounds the heads to about 20 bytes per particle.
+const CELLS_PER_MEMBER: usize = 5;
+
 /// Cells per edge of a periodic grid whose cells must be at least `width` wide, with at most
 /// about `per_member` cells per member: the cells are made a hair wider than `width`, so that
 /// rounding in L/nc never makes one too narrow. None below 3 cells per edge (then the 27 cells
@@ -186,13 +192,12 @@ pub struct CellList {
     k: usize,
     /// Grid of the class pair (a, b) at a·K + b (symmetric).
     pair_grid: Vec<usize>,
-    /// Class of each particle.
+    /// Class of each particle (empty with one class: every particle's is 0, and the byte per
+    /// particle is better spent elsewhere).
     class: Vec<u8>,
     /// Cell coordinate and forward link of particle i in its slot b (the grid of its class
     /// with class b) at i·K + b: a scan reads both for every partner, in one cache line.
     link: Vec<Link>,
-    /// Backward links (read only when a particle leaves a cell).
-    prev: Vec<u32>,
     /// False with walls in z: no images and no wrap-around along z.
     periodic_z: bool,
 }
@@ -227,8 +232,9 @@ impl CellList {
                 } else {
                     per_class[a] + per_class[b]
                 };
-                // At most ~8 cells per member (memory).
-                let nc = cells_per_edge(l, sigma, members, 8)?.min(MAX_CELLS_PER_EDGE);
+                // At most ~5 cells per member (memory: 20 bytes of heads per particle; this
+                // widens the cells only below φ ≈ 0.1).
+                let nc = cells_per_edge(l, sigma, members, CELLS_PER_MEMBER)?.min(MAX_CELLS_PER_EDGE);
                 let lists = if a == b { 1 } else { 2 };
                 pair_grid[a * k + b] = grids.len();
                 pair_grid[b * k + a] = grids.len();
@@ -248,6 +254,8 @@ impl CellList {
                 });
             }
         }
+        // With one class every particle's is 0: no array.
+        let class = if k == 1 { Vec::new() } else { class };
         let mut c = CellList {
             grids,
             k,
@@ -260,7 +268,6 @@ impl CellList {
                 };
                 n * k
             ],
-            prev: vec![NIL; n * k],
             periodic_z,
         };
         for (i, p) in positions.iter().enumerate() {
@@ -273,10 +280,19 @@ impl CellList {
     }
 
     pub fn memory_bytes(&self) -> usize {
-        4 * self.grids.iter().map(|g| g.head.len()).sum::<usize>()
+        self.grids.iter().map(|g| 4 * g.head.len() + 8 * g.occupied.len()).sum::<usize>()
             + std::mem::size_of::<Link>() * self.link.len()
-            + 4 * self.prev.len()
             + self.class.len()
+    }
+
+    /// The size class of particle i.
+    #[inline(always)]
+    fn class_of(&self, i: usize) -> usize {
+        if self.k == 1 {
+            0
+        } else {
+            self.class[i] as usize
+        }
     }
 
     /// The slots of particle i: one per partner class.
@@ -288,7 +304,7 @@ impl CellList {
     /// The grid of particle i's slot b.
     #[inline]
     pub fn grid(&self, i: usize, b: usize) -> &Grid {
-        &self.grids[self.pair_grid[self.class[i] as usize * self.k + b]]
+        &self.grids[self.pair_grid[self.class_of(i) * self.k + b]]
     }
 
     /// Give the particles new numbers: particle `order[k]` becomes k (`inv` the inverse).
@@ -296,12 +312,13 @@ impl CellList {
     pub fn renumber(&mut self, order: &[u32], inv: &[u32]) {
         use super::ordering::permuted;
         let map = |v: u32| if v == NIL { NIL } else { inv[v as usize] };
-        self.class = permuted(&self.class, order, 1);
+        if self.k > 1 {
+            self.class = permuted(&self.class, order, 1);
+        }
         self.link = permuted(&self.link, order, self.k)
             .into_iter()
             .map(|l| Link { next: map(l.next), ..l })
             .collect();
-        self.prev = permuted(&self.prev, order, self.k).into_iter().map(map).collect();
         for g in &mut self.grids {
             for h in &mut g.head {
                 *h = map(*h);
@@ -324,39 +341,45 @@ impl CellList {
     #[inline]
     fn slot(&self, i: usize, b: usize) -> usize {
         let grid = self.grid(i, b);
-        grid.cell_index(self.coord(i, b)) * grid.lists + grid.list_of(self.class[i] as usize)
+        grid.cell_index(self.coord(i, b)) * grid.lists + grid.list_of(self.class_of(i))
     }
 
     fn insert(&mut self, i: usize, b: usize) {
         let s = self.slot(i, b);
-        let g = self.pair_grid[self.class[i] as usize * self.k + b];
-        let h = self.grids[g].head[s];
-        let x = i * self.k + b;
-        self.link[x].next = h;
-        self.prev[x] = NIL;
-        if h != NIL {
-            // Members of one list share a class, hence a slot.
-            self.prev[h as usize * self.k + b] = i as u32;
-        }
+        let g = self.pair_grid[self.class_of(i) * self.k + b];
+        self.link[i * self.k + b].next = self.grids[g].head[s];
         self.grids[g].head[s] = i as u32;
         self.grids[g].occupied[s >> 6] |= 1 << (s & 63);
     }
 
+    /// Unlink particle i from its slot-b list by walking the list from its head. The lists are
+    /// short (below one member on average in a one-class grid up to φ ≈ 0.5, a few for small
+    /// spheres in a grid shared with big ones), so the walk is mostly the head alone; a
+    /// backward link would cost 4 bytes per particle and slot and a further random write at
+    /// every insert and remove.
     fn remove(&mut self, i: usize, b: usize) {
-        let x = i * self.k + b;
-        let (p, n) = (self.prev[x], self.link[x].next);
-        if p != NIL {
-            self.link[p as usize * self.k + b].next = n;
-        } else {
-            let s = self.slot(i, b);
-            let g = self.pair_grid[self.class[i] as usize * self.k + b];
+        let s = self.slot(i, b);
+        let g = self.pair_grid[self.class_of(i) * self.k + b];
+        let n = self.link[i * self.k + b].next;
+        let h = self.grids[g].head[s];
+        if h == i as u32 {
             self.grids[g].head[s] = n;
             if n == NIL {
                 self.grids[g].occupied[s >> 6] &= !(1 << (s & 63));
             }
+            return;
         }
-        if n != NIL {
-            self.prev[n as usize * self.k + b] = p;
+        // Members of one list share a class, hence a slot.
+        let mut p = h;
+        loop {
+            debug_assert!(p != NIL, "particle {i} is not in its cell's list");
+            let y = p as usize * self.k + b;
+            let q = self.link[y].next;
+            if q == i as u32 {
+                self.link[y].next = n;
+                return;
+            }
+            p = q;
         }
     }
 
@@ -436,7 +459,7 @@ impl CellList {
         let nc = grid.nc;
         // Partners: the class-b list; their own slot in this grid is i's class.
         let list = grid.list_of(b);
-        let kj = self.class[i] as usize;
+        let kj = self.class_of(i);
         // Integer image index of a coordinate difference that is a multiple of nc; the common
         // cases without a division.
         let image = |q: i32| -> f64 {

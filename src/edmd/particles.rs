@@ -56,7 +56,9 @@ fn far_image_shift(d: f64, l: f64) -> f64 {
 }
 
 /// Everything a prediction reads about one particle, in one 64-byte cache line: a candidate
-/// partner costs one memory access, not five.
+/// partner costs one memory access, not five. The particle's pending event kind rides in the
+/// same line (the event loop reads the record of the particle whose event is due anyway): a
+/// separate array would cost 4 bytes per particle and one more cache line per event.
 #[derive(Clone, Copy, Debug, Default)]
 #[repr(C, align(64))]
 pub struct Record {
@@ -65,10 +67,12 @@ pub struct Record {
     pub vel: Vec3,
     /// Local time of the stored position.
     pub time: f64,
-    pub species: u32,
     /// Event counter: incremented whenever the particle's velocity changes, so that events
     /// predicted with an older state are recognised as stale.
     pub count: u32,
+    pub species: u16,
+    /// The kind of the particle's pending event, packed (`EventKind::pack` in `world.rs`).
+    pub event: u16,
 }
 
 #[derive(Clone, Debug, Default)]
@@ -77,6 +81,7 @@ pub struct Particles {
 }
 
 impl Particles {
+    /// Species numbers must fit 16 bits (the caller checks; `World::new` does).
     pub fn new(pos: Vec<Vec3>, vel: Vec<Vec3>, species: Vec<u32>) -> Self {
         let rec = pos
             .into_iter()
@@ -86,8 +91,9 @@ impl Particles {
                 pos,
                 vel,
                 time: 0.0,
-                species,
                 count: 0,
+                species: u16::try_from(species).expect("species number beyond 16 bits"),
+                event: 0,
             })
             .collect();
         Particles { rec }

@@ -30,7 +30,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum EventKind {
     None,
-    /// With the particle's first collision candidate (`Candidate`, kept beside the events):
+    /// With the particle's first collision candidate (`Candidate`, kept beside the records):
     /// the partner is not stored twice.
     Collision,
     Cross {
@@ -46,6 +46,41 @@ pub enum EventKind {
     },
     /// The particle leaves its neighbour-list shell: rebuild its list.
     Rebuild,
+}
+
+impl EventKind {
+    /// Into the 16 bits a `Record` keeps: the variant in the low 3 bits, its fields above.
+    /// A crossing's (slot, axis, direction) take 13 bits as slot·6 + axis·2 + up, which
+    /// leaves room for 1365 slots (there are at most 255 size classes).
+    #[inline(always)]
+    pub fn pack(self) -> u16 {
+        match self {
+            EventKind::None => 0,
+            EventKind::Collision => 1,
+            EventKind::Kick => 2,
+            EventKind::Rebuild => 3,
+            EventKind::Wall { top } => 4 | (top as u16) << 3,
+            EventKind::Cross { grid, axis, up } => 5 | (grid as u16 * 6 + axis as u16 * 2 + up as u16) << 3,
+        }
+    }
+
+    /// The inverse of `pack`.
+    #[inline(always)]
+    pub fn unpack(x: u16) -> EventKind {
+        let f = x >> 3;
+        match x & 7 {
+            1 => EventKind::Collision,
+            2 => EventKind::Kick,
+            3 => EventKind::Rebuild,
+            4 => EventKind::Wall { top: f != 0 },
+            5 => EventKind::Cross {
+                grid: (f / 6) as u8,
+                axis: (f % 6 / 2) as u8,
+                up: f % 2 == 1,
+            },
+            _ => EventKind::None,
+        }
+    }
 }
 
 /// What a collision did, in real units, as handed to observers.
@@ -104,7 +139,6 @@ impl Default for EngineOptions {
 pub struct World<C: Calendar = TournamentTree> {
     pub pairs: PairTable,
     pub p: Particles,
-    events: Vec<EventKind>,
     /// The collision candidates found by the last scan of each particle (kept across its cell
     /// crossings and list rebuilds): the earliest, and with neighbour lists the second
     /// earliest, which replaces a first that went stale (`candidates.rs`).
@@ -198,7 +232,6 @@ impl<C: Calendar> World<C> {
         let mut w = World {
             pairs,
             p,
-            events: vec![EventKind::None; n],
             cands: CandidateTable::new(n, matches!(space, Space::Lists(_))),
             calendar: C::with_len(n),
             space,
@@ -402,7 +435,7 @@ impl<C: Calendar> World<C> {
         worst
     }
 
-    /// Heap bytes held by the engine's arrays (particles, events, calendar, cells).
+    /// Heap bytes held by the engine's arrays (particles, candidates, calendar, cells).
     pub fn memory_bytes(&self) -> usize {
         fn bytes<T>(v: &Vec<T>) -> usize {
             v.capacity() * std::mem::size_of::<T>()
@@ -413,12 +446,7 @@ impl<C: Calendar> World<C> {
             Space::Lists(c) => c.memory_bytes(),
             Space::AllPairs => 0,
         };
-        bytes(&p.rec)
-            + bytes(&self.events)
-            + self.cands.memory_bytes()
-            + bytes(&self.next_kick)
-            + self.calendar.memory_bytes()
-            + cells
+        bytes(&p.rec) + self.cands.memory_bytes() + bytes(&self.next_kick) + self.calendar.memory_bytes() + cells
     }
 
     /// Recompute the kinetic energy sums from the velocities (removes accumulated round-off).
@@ -502,7 +530,7 @@ impl<C: Calendar> World<C> {
         let own = self.own_event(i, self.time);
         let other = if own.0 < cross.0 { own } else { cross };
         let e = if other.0 < coll.0 { other } else { coll };
-        self.events[i] = e.1;
+        self.p.rec[i].event = e.1.pack();
         self.calendar.set(i, e.0);
     }
 
@@ -651,7 +679,6 @@ impl<C: Calendar> World<C> {
         assert_eq!(order.len(), n, "a permutation of all particles");
         let inv = inverse(order);
         self.p.rec = permuted(&self.p.rec, order, 1);
-        self.events = permuted(&self.events, order, 1);
         self.cands.renumber(order, &inv);
         if !self.next_kick.is_empty() {
             self.next_kick = permuted(&self.next_kick, order, 1);
@@ -723,10 +750,9 @@ impl<C: Calendar> World<C> {
             // The next event's particle, likely the runner-up: its misses overlap this event.
             if let Some(r) = self.calendar.runner_up() {
                 self.prefetch_particle(r);
-                prefetch(&self.events[r]);
             }
         }
-        match self.events[i] {
+        match EventKind::unpack(self.p.rec[i].event) {
             EventKind::None => Outcome::Idle,
             EventKind::Cross { grid, axis, up } => {
                 let (g, a) = (grid as usize, axis as usize);
@@ -819,8 +845,8 @@ impl<C: Calendar> World<C> {
         let record = CollisionRecord {
             i: i as u32,
             j: j as u32,
-            species_i: si,
-            species_j: sj,
+            species_i: si.into(),
+            species_j: sj.into(),
             time: self.time(),
             impulse: impact.impulse * vu,
             virial: self.pairs.sigma[pair] * impact.impulse * vu,
@@ -846,7 +872,7 @@ impl<C: Calendar> World<C> {
         self.predict(i);
         DriveRecord {
             i: i as u32,
-            species: s,
+            species: s.into(),
             energy: de * pow2(-2 * self.scale_exp),
             wall,
         }
