@@ -160,7 +160,7 @@ fn renumbered_sequence<C: Calendar>(w: &mut World<C>, n: usize) -> Vec<(u64, u32
 }
 
 /// Every particle's species, position and velocity now, as bits, in a canonical order.
-fn state_multiset<C: Calendar>(w: &World<C>) -> Vec<(u32, [u64; 3], [u64; 3])> {
+fn state_multiset<C: Calendar>(w: &World<C>) -> Vec<(u16, [u64; 3], [u64; 3])> {
     let mut v: Vec<_> = (0..w.len())
         .map(|i| {
             let (x, u) = (w.position(i), w.velocity(i));

@@ -280,7 +280,10 @@ impl CellList {
     }
 
     pub fn memory_bytes(&self) -> usize {
-        self.grids.iter().map(|g| 4 * g.head.len() + 8 * g.occupied.len()).sum::<usize>()
+        self.grids
+            .iter()
+            .map(|g| 4 * g.head.len() + 8 * g.occupied.len())
+            .sum::<usize>()
             + std::mem::size_of::<Link>() * self.link.len()
             + self.class.len()
     }

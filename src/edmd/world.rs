@@ -1074,3 +1074,34 @@ fn wrap(x: f64, l: f64) -> f64 {
 pub fn pow2(k: i32) -> f64 {
     2f64.powi(k)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::EventKind;
+
+    /// Every event kind survives packing into a record's 16 bits, crossings of all 255 slots
+    /// included, and distinct kinds pack to distinct codes.
+    #[test]
+    fn event_kinds_round_trip_through_their_packed_form() {
+        let mut kinds = vec![
+            EventKind::None,
+            EventKind::Collision,
+            EventKind::Kick,
+            EventKind::Rebuild,
+            EventKind::Wall { top: false },
+            EventKind::Wall { top: true },
+        ];
+        for grid in 0..=u8::MAX {
+            for axis in 0..3 {
+                for up in [false, true] {
+                    kinds.push(EventKind::Cross { grid, axis, up });
+                }
+            }
+        }
+        let mut codes = std::collections::HashSet::new();
+        for &k in &kinds {
+            assert_eq!(EventKind::unpack(k.pack()), k);
+            assert!(codes.insert(k.pack()), "{k:?} shares its code");
+        }
+    }
+}
