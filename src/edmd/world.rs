@@ -50,8 +50,8 @@ pub enum EventKind {
 
 impl EventKind {
     /// Into the 16 bits a `Record` keeps: the variant in the low 3 bits, its fields above.
-    /// A crossing's (slot, axis, direction) take 13 bits as slot·6 + axis·2 + up, which
-    /// leaves room for 1365 slots (there are at most 255 size classes).
+    /// A crossing's (slot, axis, direction) take 11 bits as slot·8 + axis·2 + up
+    /// (`cross_code`; there are at most 255 slots, one per size class).
     #[inline(always)]
     pub fn pack(self) -> u16 {
         match self {
@@ -60,8 +60,14 @@ impl EventKind {
             EventKind::Kick => 2,
             EventKind::Rebuild => 3,
             EventKind::Wall { top } => 4 | (top as u16) << 3,
-            EventKind::Cross { grid, axis, up } => 5 | (grid as u16 * 6 + axis as u16 * 2 + up as u16) << 3,
+            EventKind::Cross { grid, axis, up } => Self::cross_code(grid as usize, axis as usize, up),
         }
+    }
+
+    /// The packed form of a crossing of slot `grid` along `axis`.
+    #[inline(always)]
+    pub fn cross_code(grid: usize, axis: usize, up: bool) -> u16 {
+        5 | ((grid << 3 | axis << 1 | up as usize) << 3) as u16
     }
 
     /// The inverse of `pack`.
@@ -74,9 +80,9 @@ impl EventKind {
             3 => EventKind::Rebuild,
             4 => EventKind::Wall { top: f != 0 },
             5 => EventKind::Cross {
-                grid: (f / 6) as u8,
-                axis: (f % 6 / 2) as u8,
-                up: f % 2 == 1,
+                grid: (f >> 3) as u8,
+                axis: (f >> 1 & 3) as u8,
+                up: f & 1 == 1,
             },
             _ => EventKind::None,
         }
@@ -488,11 +494,11 @@ impl<C: Calendar> World<C> {
 
     /// Earliest cell crossing of i, over every grid and axis.
     #[inline]
-    fn next_crossing(p: &Particles, cells: &CellList, i: usize, t_now: f64) -> (f64, EventKind) {
+    fn next_crossing(p: &Particles, cells: &CellList, i: usize, t_now: f64) -> (f64, u16) {
         let (x, v, ti) = (p.rec[i].pos, p.rec[i].vel, p.rec[i].time);
         // The earliest of the axis crossings, chosen without branches (which axis comes first
-        // is unpredictable); `code` is grid·6 + axis·2 + up.
-        let (mut best_t, mut code) = (f64::INFINITY, u32::MAX);
+        // is unpredictable), as its packed event kind (none at +∞).
+        let (mut best_t, mut code) = (f64::INFINITY, EventKind::None.pack());
         for g in cells.grids_of(i) {
             let grid = cells.grid(i, g);
             let u = cells.coord(i, g);
@@ -501,36 +507,27 @@ impl<C: Calendar> World<C> {
                 let (t, up) = crossing_time(x[axis], v[axis], ti, lo, grid.width, t_now);
                 let earlier = t < best_t;
                 best_t = std::hint::select_unpredictable(earlier, t, best_t);
-                code = std::hint::select_unpredictable(earlier, (g * 6 + axis * 2 + up as usize) as u32, code);
+                code = std::hint::select_unpredictable(earlier, EventKind::cross_code(g, axis, up), code);
             }
         }
-        if code == u32::MAX {
-            return (f64::INFINITY, EventKind::None);
-        }
-        let c = code as usize;
-        (
-            best_t,
-            EventKind::Cross {
-                grid: (c / 6) as u8,
-                axis: (c % 6 / 2) as u8,
-                up: c % 2 == 1,
-            },
-        )
+        (best_t, code)
     }
 
-    /// Enter the earlier of a collision candidate and a crossing as i's event.
+    /// Enter the earlier of a collision candidate and a crossing or list exit (`cross`, its
+    /// kind packed) as i's event.
     #[inline]
-    fn schedule(&mut self, i: usize, cands: Candidate, cross: (f64, EventKind)) {
+    fn schedule(&mut self, i: usize, cands: Candidate, cross: (f64, u16)) {
         self.cands.set_first(i, cands);
         let coll = if cands.is_some() {
-            (cands.t, EventKind::Collision)
+            (cands.t, EventKind::Collision.pack())
         } else {
-            (f64::INFINITY, EventKind::None)
+            (f64::INFINITY, EventKind::None.pack())
         };
         let own = self.own_event(i, self.time);
+        let own = (own.0, own.1.pack());
         let other = if own.0 < cross.0 { own } else { cross };
         let e = if other.0 < coll.0 { other } else { coll };
-        self.p.rec[i].event = e.1.pack();
+        self.p.rec[i].event = e.1;
         self.calendar.set(i, e.0);
     }
 
@@ -547,7 +544,7 @@ impl<C: Calendar> World<C> {
                 let (js, n) = nl.of_padded(i);
                 best.consider_listed(nl, xi, js, n, self.prefetch);
                 let coll = best.c;
-                let exit = (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild);
+                let exit = (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild.pack());
                 self.cands.set_second(i, coll.second);
                 self.schedule(i, coll.first, exit);
             }
@@ -584,7 +581,7 @@ impl<C: Calendar> World<C> {
                     }
                 }
                 let coll = best.c;
-                self.schedule(i, coll, (f64::INFINITY, EventKind::None));
+                self.schedule(i, coll, (f64::INFINITY, EventKind::None.pack()));
             }
         }
     }
@@ -623,7 +620,7 @@ impl<C: Calendar> World<C> {
             let mut coll = best.c;
             coll.merge(self.cands.first(i));
             coll.merge(&self.cands.second(i));
-            let exit = (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild);
+            let exit = (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild.pack());
             self.cands.set_second(i, coll.second);
             self.schedule(i, coll.first, exit);
         }
@@ -644,7 +641,7 @@ impl<C: Calendar> World<C> {
         let t_now = self.time;
         let rec = &self.p.rec[i];
         let xi = axpy(t_now - rec.time, rec.vel, rec.pos);
-        let exit = (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild);
+        let exit = (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild.pack());
         self.cands.set_second(i, Candidate::NONE);
         self.schedule(i, c, exit);
     }
