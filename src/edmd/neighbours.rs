@@ -184,7 +184,8 @@ fn unpack(c: u32) -> [i32; 3] {
     [q(0), q(COORD_BITS), q(2 * COORD_BITS)]
 }
 
-/// Pair-type cell grids with intrusive doubly linked lists (O(1) insert and remove).
+/// Pair-type cell grids with intrusive singly linked lists (O(1) insert; remove walks the short
+/// list from its head).
 #[derive(Clone, Debug)]
 pub struct CellList {
     pub grids: Vec<Grid>,
