@@ -309,3 +309,51 @@ fn driven_simulate_keeps_the_summary_keys_and_writes_profiles() {
     let o = granmix(&["simulate", "--driving", "stochastic", "--alpha", "1"]);
     assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
 }
+
+/// `bench --json` keeps the keys issue 6 names, and its figures are consistent with what the
+/// engine is: every collision is an event, stale events are a fraction of the events, a
+/// particle takes at least its 64-byte record and a 16-byte collision candidate, and the
+/// process's resident peak (where the system reports one) is positive.
+#[test]
+fn bench_prints_the_json_keys_of_issue_6() {
+    let out = granmix(&[
+        "bench",
+        "--sizes",
+        "1000",
+        "--case",
+        "phi=0.2",
+        "--warmup",
+        "0.5",
+        "--collisions",
+        "2",
+        "--repeat",
+        "1",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let results = v["results"].as_array().expect("results");
+    // "phi=0.2" picks the monodisperse state and the σ1/σ2 = 4 mixture.
+    assert_eq!(results.len(), 2);
+    for r in results {
+        for key in [
+            "case",
+            "n",
+            "phi",
+            "collisions_per_second",
+            "events_per_collision",
+            "bytes_per_particle",
+        ] {
+            assert!(!r[key].is_null(), "{key} missing in {r}");
+        }
+        assert!((r["phi"].as_f64().unwrap() - 0.2).abs() < 1e-9, "{r}");
+        assert!(r["collisions_per_second"].as_f64().unwrap() > 0.0);
+        let events = r["events_per_collision"].as_f64().unwrap();
+        assert!(events >= 1.0, "{r}");
+        assert!(r["stale_per_collision"].as_f64().unwrap() < events);
+        assert!(r["bytes_per_particle"].as_f64().unwrap() >= 80.0, "{r}");
+        if let Some(peak) = r["peak_rss_bytes_per_particle"].as_f64() {
+            assert!(peak > 0.0, "{r}");
+        }
+    }
+}

@@ -32,6 +32,31 @@ pub struct BenchResult {
     pub stale_per_collision: f64,
     /// Heap bytes of the engine's arrays per particle.
     pub bytes_per_particle: f64,
+    /// Peak resident memory of the process while this state was set up and run, per particle
+    /// (Linux: the high-water mark `VmHWM`, reset before each state through
+    /// `/proc/self/clear_refs`); null where the system does not tell. It includes the set-up's
+    /// arrays and the program itself (a few MB, which dominate at N = 10³).
+    pub peak_rss_bytes_per_particle: Option<f64>,
+    /// Resident memory of the process after the state's last segment, per particle (null where
+    /// the system does not tell).
+    pub rss_bytes_per_particle: Option<f64>,
+}
+
+/// The process's resident memory from `/proc/self/status`: (current, peak) in bytes.
+fn resident_memory() -> Option<(u64, u64)> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let field = |name: &str| -> Option<u64> {
+        let line = status.lines().find(|l| l.starts_with(name))?;
+        let kb: u64 = line[name.len()..].trim().trim_end_matches("kB").trim().parse().ok()?;
+        Some(kb * 1024)
+    };
+    Some((field("VmRSS:")?, field("VmHWM:")?))
+}
+
+/// Start a new high-water mark of resident memory at the present one (Linux ≥ 4.0; elsewhere
+/// nothing happens, and the peak is the process's).
+fn reset_peak_memory() {
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
 }
 
 /// The states of the benchmark (issue 6): monodisperse elastic spheres at φ = 0.1, 0.2, 0.45
@@ -103,6 +128,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
             Ok(w)
         };
         let restart = !mix.is_elastic();
+        reset_peak_memory();
         let mut w = fresh(7)?;
         let n = w.len() as u64;
         let per_segment = ((args.collisions * n as f64) as u64).max(1);
@@ -131,6 +157,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
             ds += w.stale_events - s0;
         }
         rates.sort_by(f64::total_cmp);
+        let rss = resident_memory();
         out.push(BenchResult {
             case: name,
             n: n as usize,
@@ -144,6 +171,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
             rebuilds_per_collision: dr as f64 / dc as f64,
             stale_per_collision: ds as f64 / dc as f64,
             bytes_per_particle: w.memory_bytes() as f64 / n as f64,
+            peak_rss_bytes_per_particle: rss.map(|(_, peak)| peak as f64 / n as f64),
+            rss_bytes_per_particle: rss.map(|(now, _)| now as f64 / n as f64),
         });
     }
     Ok(out)
@@ -155,12 +184,12 @@ pub fn execute(args: &BenchArgs) -> anyhow::Result<String> {
         return Ok(serde_json::to_string_pretty(&serde_json::json!({ "results": results }))? + "\n");
     }
     let mut s = format!(
-        "{:<34} {:>9} {:>7} {:>14} {:>12} {:>12} {:>10} {:>10} {:>10}\n",
-        "case", "N", "nbrs", "collisions/s", "best", "events/coll", "rebuild/c", "stale/c", "bytes/part"
+        "{:<34} {:>9} {:>7} {:>14} {:>12} {:>12} {:>10} {:>10} {:>10} {:>10}\n",
+        "case", "N", "nbrs", "collisions/s", "best", "events/coll", "rebuild/c", "stale/c", "bytes/part", "peak/part"
     );
     for r in &results {
         s += &format!(
-            "{:<34} {:>9} {:>7} {:>14.3e} {:>12.3e} {:>12.2} {:>10.2} {:>10.2} {:>10.0}\n",
+            "{:<34} {:>9} {:>7} {:>14.3e} {:>12.3e} {:>12.2} {:>10.2} {:>10.2} {:>10.0} {:>10}\n",
             r.case,
             r.n,
             format!("{:?}", r.neighbours).to_lowercase(),
@@ -169,7 +198,9 @@ pub fn execute(args: &BenchArgs) -> anyhow::Result<String> {
             r.events_per_collision,
             r.rebuilds_per_collision,
             r.stale_per_collision,
-            r.bytes_per_particle
+            r.bytes_per_particle,
+            r.peak_rss_bytes_per_particle
+                .map_or("-".to_string(), |b| format!("{b:.0}"))
         );
     }
     Ok(s)

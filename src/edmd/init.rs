@@ -60,23 +60,42 @@ pub fn positions<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, InputE
     }
 }
 
-/// A uniform grid of buckets for overlap tests during insertion.
+/// A uniform grid of buckets for overlap tests during insertion: a linked list per bucket
+/// (head per bucket, link per sphere), two flat arrays. (A vector per bucket left millions of
+/// small blocks behind, which the allocator kept resident after the set-up: 35 B per particle
+/// at N = 10⁶.)
 struct Grid {
     nc: usize,
     w: f64,
     l: f64,
-    buckets: Vec<Vec<u32>>,
+    head: Vec<u32>,
+    next: Vec<u32>,
 }
 
+const NONE: u32 = u32::MAX;
+
 impl Grid {
-    fn new(l: f64, reach: f64) -> Self {
+    fn new(l: f64, reach: f64, n: usize) -> Self {
         let nc = ((l / reach).floor() as usize).clamp(1, 256);
         Grid {
             nc,
             w: l / nc as f64,
             l,
-            buckets: vec![Vec::new(); nc * nc * nc],
+            head: vec![NONE; nc * nc * nc],
+            next: vec![NONE; n],
         }
+    }
+    fn insert(&mut self, cell: usize, i: usize) {
+        self.next[i] = self.head[cell];
+        self.head[cell] = i as u32;
+    }
+    /// The spheres of bucket `cell`.
+    fn members(&self, cell: usize) -> impl Iterator<Item = usize> + '_ {
+        let first = self.head[cell];
+        std::iter::successors((first != NONE).then_some(first as usize), |&k| {
+            let n = self.next[k];
+            (n != NONE).then_some(n as usize)
+        })
     }
     fn cell(&self, x: f64) -> usize {
         ((x / self.w) as usize).min(self.nc - 1)
@@ -112,7 +131,7 @@ fn random_insertion<R: Rng>(mix: &Mixture, rng: &mut R, walls: bool) -> Option<V
     // small; the search range then covers the largest contact distance.
     let reach = 0.5 * (dmax + dmin);
     let grid_w = reach.max(dmin);
-    let mut grid = Grid::new(l, grid_w);
+    let mut grid = Grid::new(l, grid_w, n);
     let mut pos = vec![[0.0; 3]; n];
     let max_attempts: u64 = 20_000 + 2_000 * n as u64;
     let mut attempts: u64 = 0;
@@ -148,12 +167,12 @@ fn random_insertion<R: Rng>(mix: &Mixture, rng: &mut R, walls: bool) -> Option<V
                                 (c[2] as i64 + dz).rem_euclid(nc) as usize,
                             ]
                         };
-                        for &k in &grid.buckets[grid.index(cc)] {
-                            let dk = diam[labels[k as usize] as usize];
+                        for k in grid.members(grid.index(cc)) {
+                            let dk = diam[labels[k] as usize];
                             let s = 0.5 * (di + dk);
                             let mut d = [0.0; 3];
                             for a in 0..3 {
-                                let v = pos[k as usize][a] - x[a];
+                                let v = pos[k][a] - x[a];
                                 d[a] = v - grid.l * (v / grid.l).round();
                             }
                             if dot(d, d) < s * s {
@@ -167,7 +186,7 @@ fn random_insertion<R: Rng>(mix: &Mixture, rng: &mut R, walls: bool) -> Option<V
             if ok {
                 pos[i] = x;
                 let idx = grid.index(c);
-                grid.buckets[idx].push(i as u32);
+                grid.insert(idx, i);
                 break;
             }
         }
