@@ -330,10 +330,13 @@ impl CellList {
         }
     }
 
-    /// Ask for particle i's cell coordinates and list links ahead of use.
+    /// Ask for particle i's cell coordinates and list links, and its size class, ahead of use.
     #[inline(always)]
     pub fn prefetch(&self, i: usize) {
         super::particles::prefetch(&self.link[i * self.k]);
+        if self.k > 1 {
+            super::particles::prefetch(&self.class[i]);
+        }
     }
 
     /// Coordinate of particle i in slot b.
