@@ -339,6 +339,15 @@ impl CellList {
         }
     }
 
+    /// Ask for the list heads of particle i's own cells, one per slot.
+    #[inline]
+    pub fn prefetch_own_heads(&self, i: usize) {
+        for b in self.grids_of(i) {
+            let g = self.pair_grid[self.class_of(i) * self.k + b];
+            super::particles::prefetch(&self.grids[g].head[self.slot(i, b)]);
+        }
+    }
+
     /// Coordinate of particle i in slot b.
     #[inline]
     pub fn coord(&self, i: usize, b: usize) -> [i32; 3] {

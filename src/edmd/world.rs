@@ -732,6 +732,19 @@ impl<C: Calendar> World<C> {
 
     /// Process the next event.
     pub fn step(&mut self) -> Outcome {
+        let o = self.handle_next();
+        if self.prefetch_next {
+            // The next event's particle had its link asked for during this event (the
+            // runner-up): now that it has arrived, ask for the list heads of its own cells,
+            // which a crossing or a move between cells reads first.
+            if let Space::Cells(cells) = &self.space {
+                cells.prefetch_own_heads(self.calendar.min().0);
+            }
+        }
+        o
+    }
+
+    fn handle_next(&mut self) -> Outcome {
         if self.reorder_every > 0 && self.collisions >= self.next_reorder {
             self.sort_spatially();
             self.next_reorder = self.collisions + self.reorder_every;
