@@ -339,12 +339,44 @@ impl CellList {
         }
     }
 
-    /// Ask for the list heads of particle i's own cells, one per slot.
+    /// Ask for the list heads and occupancy bits of the cells a scan of slot b would visit:
+    /// offsets `range` around the coordinate `u` (each row of cells along x is contiguous, so
+    /// its two ends cover it). Addresses only: nothing is read.
     #[inline]
-    pub fn prefetch_own_heads(&self, i: usize) {
+    fn prefetch_cells(&self, i: usize, b: usize, u: [i32; 3], range: [[i32; 2]; 3]) {
+        let grid = self.grid(i, b);
+        let lists = grid.lists;
+        for dz in range[2][0]..=range[2][1] {
+            for dy in range[1][0]..=range[1][1] {
+                for dx in [range[0][0], range[0][1]] {
+                    let c = grid.cell_index([u[0] + dx, u[1] + dy, u[2] + dz]) * lists;
+                    super::particles::prefetch(&grid.head[c]);
+                    super::particles::prefetch(&grid.occupied[c >> 6]);
+                }
+            }
+        }
+    }
+
+    /// Ask ahead for what particle i's crossing of slot b's grid along `axis` will read: its
+    /// old and new cells' heads and the new layer of cells its scan visits.
+    #[inline]
+    pub fn prefetch_crossing(&self, i: usize, b: usize, axis: usize, up: bool) {
+        let u = self.coord(i, b);
+        let d = if up { 1 } else { -1 };
+        let mut r = [[0, 0]; 3];
+        r[axis] = [0, d];
+        self.prefetch_cells(i, b, u, r);
+        let mut layer = [[-1, 1]; 3];
+        layer[axis] = [2 * d, 2 * d];
+        self.prefetch_cells(i, b, u, layer);
+    }
+
+    /// Ask ahead for what a full scan of particle i reads first: the heads and occupancy bits
+    /// of the 27 cells around it in every slot.
+    #[inline]
+    pub fn prefetch_around(&self, i: usize) {
         for b in self.grids_of(i) {
-            let g = self.pair_grid[self.class_of(i) * self.k + b];
-            super::particles::prefetch(&self.grids[g].head[self.slot(i, b)]);
+            self.prefetch_cells(i, b, self.coord(i, b), [[-1, 1]; 3]);
         }
     }
 

@@ -732,16 +732,23 @@ impl<C: Calendar> World<C> {
 
     /// Process the next event.
     pub fn step(&mut self) -> Outcome {
-        let o = self.handle_next();
-        if self.prefetch_next {
-            // The next event's particle had its link asked for during this event (the
-            // runner-up): now that it has arrived, ask for the list heads of its own cells,
-            // which a crossing or a move between cells reads first.
-            if let Space::Cells(cells) = &self.space {
-                cells.prefetch_own_heads(self.calendar.min().0);
-            }
+        self.handle_next()
+    }
+
+    /// The second stage of asking ahead for the next event (cells beyond 2¹⁸ particles): its
+    /// particle's record and cell link were asked for when this event began; by the middle
+    /// of this event they have arrived, and the cells its event will read (by its kind) are
+    /// asked for now, so that their misses overlap the rest of this event.
+    #[inline]
+    fn prefetch_next_cells(&self, r: Option<usize>) {
+        let (Some(r), Space::Cells(cells)) = (r, &self.space) else {
+            return;
+        };
+        match EventKind::unpack(self.p.rec[r].event) {
+            EventKind::Cross { grid, axis, up } => cells.prefetch_crossing(r, grid as usize, axis as usize, up),
+            EventKind::Collision => cells.prefetch_around(r),
+            _ => {}
         }
-        o
     }
 
     fn handle_next(&mut self) -> Outcome {
@@ -756,11 +763,14 @@ impl<C: Calendar> World<C> {
         self.events_processed += 1;
         self.time = t;
         self.prefetch_particle(i);
-        if self.prefetch_next {
-            // The next event's particle, likely the runner-up: its misses overlap this event.
-            if let Some(r) = self.calendar.runner_up() {
-                self.prefetch_particle(r);
-            }
+        // The next event's particle, likely the runner-up: its misses overlap this event.
+        let next = if self.prefetch_next {
+            self.calendar.runner_up()
+        } else {
+            None
+        };
+        if let Some(r) = next {
+            self.prefetch_particle(r);
         }
         match EventKind::unpack(self.p.rec[i].event) {
             EventKind::None => Outcome::Idle,
@@ -779,6 +789,7 @@ impl<C: Calendar> World<C> {
                     }
                     cells.set_coord(i, g, u);
                 }
+                self.prefetch_next_cells(next);
                 self.predict_after_crossing(i, g, a, up);
                 Outcome::Internal
             }
@@ -801,7 +812,9 @@ impl<C: Calendar> World<C> {
                 let c = self.cands.first(i);
                 let (j, partner_count) = (c.partner as usize, c.count);
                 self.prefetch_particle(j);
-                if self.p.rec[j].count != partner_count {
+                let stale = self.p.rec[j].count != partner_count;
+                self.prefetch_next_cells(next);
+                if stale {
                     self.stale_events += 1;
                     self.predict_after_stale(i);
                     return Outcome::Internal;
