@@ -730,11 +730,6 @@ impl<C: Calendar> World<C> {
         self.calendar.min().1
     }
 
-    /// Process the next event.
-    pub fn step(&mut self) -> Outcome {
-        self.handle_next()
-    }
-
     /// The second stage of asking ahead for the next event (cells beyond 2¹⁸ particles): its
     /// particle's record and cell link were asked for when this event began; by the middle
     /// of this event they have arrived, and the cells its event will read (by its kind) are
@@ -751,7 +746,8 @@ impl<C: Calendar> World<C> {
         }
     }
 
-    fn handle_next(&mut self) -> Outcome {
+    /// Process the next event.
+    pub fn step(&mut self) -> Outcome {
         if self.reorder_every > 0 && self.collisions >= self.next_reorder {
             self.sort_spatially();
             self.next_reorder = self.collisions + self.reorder_every;
