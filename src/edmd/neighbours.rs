@@ -363,8 +363,9 @@ impl CellList {
     pub fn prefetch_crossing(&self, i: usize, b: usize, axis: usize, up: bool) {
         let u = self.coord(i, b);
         let d = if up { 1 } else { -1 };
+        // The old and the new cell (ranges run low to high).
         let mut r = [[0, 0]; 3];
-        r[axis] = [0, d];
+        r[axis] = if up { [0, 1] } else { [-1, 0] };
         self.prefetch_cells(i, b, u, r);
         let mut layer = [[-1, 1]; 3];
         layer[axis] = [2 * d, 2 * d];
