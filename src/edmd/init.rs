@@ -62,7 +62,7 @@ pub fn positions<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, InputE
 
 /// A uniform grid of buckets for overlap tests during insertion: a linked list per bucket
 /// (head per bucket, link per sphere), two flat arrays. (A vector per bucket left millions of
-/// small blocks behind, which the allocator kept resident after the set-up: 35 B per particle
+/// small blocks behind, which the allocator kept resident after the set-up: 20 B per particle
 /// at N = 10⁶.)
 struct Grid {
     nc: usize,

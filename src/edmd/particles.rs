@@ -81,7 +81,8 @@ pub struct Particles {
 }
 
 impl Particles {
-    /// Species numbers must fit 16 bits (the caller checks; `World::new` does).
+    /// Species numbers must fit 16 bits (input validation allows at most 65536 species; a
+    /// larger number panics here).
     pub fn new(pos: Vec<Vec3>, vel: Vec<Vec3>, species: Vec<u32>) -> Self {
         let rec = pos
             .into_iter()
