@@ -1,18 +1,21 @@
 //! Spatial structures that limit the partners a particle's prediction looks at.
 //!
-//! * `Space::Cells`: cell grids, one per pair of size classes (the distinct diameters
-//!   d_1 < d_2 < …). The grid of classes (a, b) has cells at least σ_ab = (d_a + d_b)/2 wide and
-//!   holds the particles of both classes, one list per class in each cell; a particle of class a
-//!   finds its class-b partners in the 27 cells around it in that grid. A particle is therefore
-//!   listed in K grids (one per partner class), knows its cell in each, and leaves cells of
-//!   each as an event ("slot" b of a particle of class c is the grid of (c, b)). Every pair is
-//!   found the same way from both sides, in the same grid: the argument of the one-grid cell list
-//!   holds pair type by pair type. With equal sizes this is the plain 27-cell list; with
-//!   σ1/σ2 = 4 the small spheres meet each other in cells of their own size and the big ones in
-//!   cells 2.5 small diameters wide, instead of cells sized for two big spheres (a big sphere
-//!   then scans ~80 small ones instead of ~330). With at least 3 cells per edge every searched
-//!   cell is distinct, and the periodic image of a partner follows exactly from the cell
-//!   coordinates.
+//! * `Space::Cells`: nested cell grids. Every particle has a coordinate in one *fine* grid,
+//!   whose cells are at least as wide as the smallest spheres (and those within 1.5 times
+//!   their diameter), and leaves its fine cells as events. Each size class (the distinct
+//!   diameters d_1 < d_2 < …) lists its members in a grid of its own, whose cells are blocks
+//!   of 2^s fine cells per edge (s chosen so that they are about one diameter of the class
+//!   wide), so a particle's fine coordinate gives its cell in every grid and it sits in one
+//!   list only. Partners are defined in fine cells: j (class b) is a partner of i (class a)
+//!   when their fine coordinates differ by at most R_ab = ⌈σ_ab / w⌉ along every axis
+//!   (σ_ab = (d_a + d_b)/2, w the fine width), which holds every pair closer than σ_ab and
+//!   is symmetric. A full scan visits the cells of class b's grid that cover that range, and
+//!   in grids coarser than the fine one tests only the members within it; after a fine
+//!   crossing, only the new layer at distance R_ab. With equal sizes this is the plain 27-cell
+//!   list; with σ1/σ2 = 4 the small spheres meet each other in the 27 fine cells around them
+//!   and the big ones in the big spheres' grid (cells four fine cells wide), and a big sphere
+//!   finds its ~65 small partners in the 7³ fine cells around it. The periodic image of a
+//!   partner follows exactly from the cell coordinates.
 //! * `Space::AllPairs`: every other particle, in each of its 27 nearest periodic images; the
 //!   O(N²) brute-force reference, and the fallback for boxes too small for a grid.
 //!
@@ -79,18 +82,15 @@ pub fn cells_per_edge(l: f64, width: f64, members: usize, per_member: usize) -> 
     (nc >= 3.0).then_some(nc as i32)
 }
 
-/// The grid of one pair of size classes (a, b), a ≤ b: per cell, one list head per class
-/// (one list when a = b).
+/// The grid of one size class: one list of its members per cell. Its cells are blocks of
+/// 2^`shift` fine cells per edge, so that a fine coordinate u is in its cell u >> shift.
 #[derive(Clone, Debug)]
-pub struct Grid {
-    /// Cells per edge.
-    pub nc: i32,
-    /// Cell width L / nc.
-    pub width: f64,
-    /// The two classes (equal for a grid of one class).
-    classes: [u8; 2],
-    /// Lists per cell: 1 or 2.
-    lists: usize,
+struct Grid {
+    /// Cells per edge (the fine grid's, >> shift).
+    nc: i32,
+    /// 1 / nc.
+    inv_nc: f64,
+    shift: u32,
     head: Vec<u32>,
     /// One bit per list head: set when the list is not empty (lets a scan find the occupied
     /// cells of its 27 without a branch per cell).
@@ -98,14 +98,14 @@ pub struct Grid {
     /// The heads do not fit in the L2 cache: a scan asks for its occupied cells' heads
     /// together before walking them (at N = 10³ that costs more than it saves).
     prefetch_heads: bool,
-    /// Per list: how many ranks of members after the first a scan asks for ahead (3 for lists
-    /// holding a member per cell or more on average, else 1; none while the grid's members'
-    /// records fit in a typical L3 cache, `DEEP_PREFETCH_ABOVE`).
-    ranks: [u8; 2],
+    /// How many ranks of members after the first a scan asks for ahead (3 for lists holding a
+    /// member per cell or more on average, else 1; none while the records fit in a typical L3
+    /// cache, `DEEP_PREFETCH_ABOVE`).
+    ranks: u8,
 }
 
-/// Grids of more members than this (their 64-byte records beyond 16 MiB) prefetch the later
-/// members of their cells' lists too (`Grid::ranks`).
+/// Systems of more particles than this (their 64-byte records beyond 16 MiB) prefetch the
+/// later members of their cells' lists too (`Grid::ranks`).
 const DEEP_PREFETCH_ABOVE: usize = 1 << 18;
 
 /// Arrays above this size are prefetched in scans and rebuilds (a typical L2 cache is
@@ -113,33 +113,34 @@ const DEEP_PREFETCH_ABOVE: usize = 1 << 18;
 pub const PREFETCH_ABOVE: usize = 256 * 1024;
 
 impl Grid {
+    /// Index of the cell with (unwrapped) coordinate c in this grid's units.
     #[inline]
-    pub fn cell_index(&self, u: [i32; 3]) -> usize {
+    fn cell_index(&self, c: [i32; 3]) -> usize {
         let nc = self.nc;
-        let x = u[0].rem_euclid(nc) as usize;
-        let y = u[1].rem_euclid(nc) as usize;
-        let z = u[2].rem_euclid(nc) as usize;
+        let x = c[0].rem_euclid(nc) as usize;
+        let y = c[1].rem_euclid(nc) as usize;
+        let z = c[2].rem_euclid(nc) as usize;
         (z * nc as usize + y) * nc as usize + x
     }
 
-    /// Cell coordinate of a wrapped position, clamped into the box.
-    #[inline]
-    pub fn coord_of(&self, p: Vec3) -> [i32; 3] {
-        let mut u = [0; 3];
-        for k in 0..3 {
-            u[k] = ((p[k] / self.width).floor() as i32).clamp(0, self.nc - 1);
-        }
-        u
+    /// The cell holding fine coordinate u.
+    #[inline(always)]
+    fn cell_of(&self, u: [i32; 3]) -> [i32; 3] {
+        [u[0] >> self.shift, u[1] >> self.shift, u[2] >> self.shift]
     }
 
-    /// Which list of a cell holds class c.
-    #[inline]
-    fn list_of(&self, c: usize) -> usize {
-        if c == self.classes[0] as usize {
-            0
-        } else {
-            self.lists - 1
-        }
+    /// As `image`, without branches: q/nc from a multiplication by 1/nc, rounded (exact for
+    /// |q| < 2²⁰), times L, as `image` computes it.
+    #[inline(always)]
+    fn image_exact(&self, q: i32, l: f64) -> f64 {
+        (q as f64 * self.inv_nc).round() * l
+    }
+
+    /// The cells covering the fine offsets `range` around fine coordinate u, per axis.
+    #[inline(always)]
+    fn cover(&self, u: [i32; 3], range: [[i32; 2]; 3]) -> [[i32; 2]; 3] {
+        let s = self.shift;
+        [0, 1, 2].map(|k| [(u[k] + range[k][0]) >> s, (u[k] + range[k][1]) >> s])
     }
 }
 
@@ -147,9 +148,9 @@ impl Grid {
 #[derive(Clone, Copy, Debug)]
 #[repr(C, align(8))]
 struct Link {
-    /// Unwrapped cell coordinate, packed (`pack`).
+    /// Unwrapped fine cell coordinate, packed (`pack`).
     coord: u32,
-    /// Next member of the cell's list.
+    /// Next member of the list of its cell in its class's grid.
     next: u32,
 }
 
@@ -184,20 +185,86 @@ fn unpack(c: u32) -> [i32; 3] {
     [q(0), q(COORD_BITS), q(2 * COORD_BITS)]
 }
 
-/// Pair-type cell grids with intrusive singly linked lists (O(1) insert; remove walks the short
-/// list from its head).
+/// The `len` (1 to 64) occupancy bits from bit `start` on, as the low bits of a word.
+#[inline(always)]
+fn occupancy(occupied: &[u64], start: usize, len: usize) -> u64 {
+    let (w, o) = (start >> 6, start & 63);
+    let mut v = occupied[w] >> o;
+    if o != 0 && o + len > 64 {
+        v |= occupied[w + 1] << (64 - o);
+    }
+    if len == 64 {
+        v
+    } else {
+        v & ((1 << len) - 1)
+    }
+}
+
+/// What a scan offers its partners to: `visit(j, shift)` for partner j, displaced by the
+/// periodic image `shift`. Closures are visitors; the engine's pair test is one with its
+/// method marked `#[inline(always)]`, so that it is inlined into the scan whatever LLVM would
+/// decide for a closure called from several places.
+pub trait Visit {
+    fn visit(&mut self, j: usize, shift: Vec3);
+}
+
+impl<F: FnMut(usize, Vec3)> Visit for F {
+    #[inline(always)]
+    fn visit(&mut self, j: usize, shift: Vec3) {
+        self(j, shift)
+    }
+}
+
+/// Occupied cells a wide scan collects before walking them (their heads and first members
+/// asked for together; at least 27, a narrow scan's cells).
+const BATCH: usize = 32;
+
+/// A visited cell's coordinate as offsets from its scan's low corner, 10 bits per axis (a
+/// scan covers at most `MAX_CELLS_PER_EDGE` + 2 cells along an axis).
+const OFFSET_BITS: u32 = 10;
+const OFFSET_MASK: u32 = (1 << OFFSET_BITS) - 1;
+
+#[inline(always)]
+fn pack_offsets(x: usize, y: usize, z: usize) -> u32 {
+    debug_assert!(x.max(y).max(z) <= OFFSET_MASK as usize);
+    (x | y << OFFSET_BITS | z << (2 * OFFSET_BITS)) as u32
+}
+
+/// The periodic image displacement of a cell coordinate difference q that is a multiple of
+/// nc; the common cases without a division.
+#[inline(always)]
+fn image(q: i32, nc: i32, l: f64) -> f64 {
+    if q == 0 {
+        0.0
+    } else if q == nc {
+        l
+    } else if q == -nc {
+        -l
+    } else {
+        (q / nc) as f64 * l
+    }
+}
+
+/// Nested size-class grids (see the module's documentation) with intrusive singly linked
+/// lists (O(1) insert; remove walks the short list from its head).
 #[derive(Clone, Debug)]
 pub struct CellList {
-    pub grids: Vec<Grid>,
+    /// Fine cells per edge; every particle's coordinate and crossings are in these.
+    pub nc: i32,
+    /// Fine cell width L / nc.
+    pub width: f64,
+    /// The grid of each size class.
+    grids: Vec<Grid>,
     /// Number of size classes K.
     k: usize,
-    /// Grid of the class pair (a, b) at a·K + b (symmetric).
-    pair_grid: Vec<usize>,
+    /// R_ab at a·K + b: class-b partners of a class-a particle are within R_ab fine cells
+    /// along every axis.
+    reach: Vec<i32>,
     /// Class of each particle (empty with one class: every particle's is 0, and the byte per
     /// particle is better spent elsewhere).
     class: Vec<u8>,
-    /// Cell coordinate and forward link of particle i in its slot b (the grid of its class
-    /// with class b) at i·K + b: a scan reads both for every partner, in one cache line.
+    /// Fine cell coordinate and forward link of each particle: a scan reads both for every
+    /// partner, in one cache line.
     link: Vec<Link>,
     /// False with walls in z: no images and no wrap-around along z.
     periodic_z: bool,
@@ -205,13 +272,13 @@ pub struct CellList {
 
 impl CellList {
     /// Grids for a box of edge `l` holding particles of the given diameters (additive contact
-    /// distances); None if some grid cannot hold 3 cells per edge.
+    /// distances); None if the fine grid cannot hold 3 cells per edge.
     pub fn new(l: f64, diameters: &[f64], positions: &[Vec3], periodic_z: bool) -> Option<Self> {
         let n = positions.len();
         let mut sizes: Vec<f64> = diameters.to_vec();
         sizes.sort_by(f64::total_cmp);
         sizes.dedup();
-        if sizes.len() > u8::MAX as usize {
+        if sizes.is_empty() || sizes.len() > u8::MAX as usize {
             return None;
         }
         let k = sizes.len();
@@ -223,59 +290,88 @@ impl CellList {
         for &c in &class {
             per_class[c as usize] += 1;
         }
-        let mut grids = Vec::new();
-        let mut pair_grid = vec![0; k * k];
-        for a in 0..k {
-            for b in a..k {
-                let sigma = 0.5 * (sizes[a] + sizes[b]);
-                let members = if a == b {
-                    per_class[a]
-                } else {
-                    per_class[a] + per_class[b]
-                };
-                // At most ~5 cells per member (memory: 20 bytes of heads per particle; this
-                // widens the cells only below φ ≈ 0.1).
-                let nc = cells_per_edge(l, sigma, members, CELLS_PER_MEMBER)?.min(MAX_CELLS_PER_EDGE);
-                let lists = if a == b { 1 } else { 2 };
-                pair_grid[a * k + b] = grids.len();
-                pair_grid[b * k + a] = grids.len();
-                grids.push(Grid {
-                    nc,
-                    width: l / nc as f64,
-                    classes: [a as u8, b as u8],
-                    lists,
-                    head: vec![NIL; (nc as usize).pow(3) * lists],
-                    occupied: vec![0; ((nc as usize).pow(3) * lists).div_ceil(64)],
-                    prefetch_heads: 4 * (nc as usize).pow(3) * lists > PREFETCH_ABOVE,
-                    ranks: [a, b].map(|c| match per_class[c] {
-                        _ if members < DEEP_PREFETCH_ABOVE => 0,
-                        m if m >= (nc as usize).pow(3) => 3,
-                        _ => 1,
-                    }),
-                });
+        // The fine cells: as wide as the largest class within 1.5 smallest diameters (whose
+        // own cells would be fine cells anyway), at most ~5 per member of those classes.
+        let fine: Vec<usize> = (0..k).filter(|&c| sizes[c] < 1.5 * sizes[0]).collect();
+        let members = fine.iter().map(|&c| per_class[c]).sum();
+        let nc = cells_per_edge(l, sizes[fine[fine.len() - 1]], members, CELLS_PER_MEMBER)?.min(MAX_CELLS_PER_EDGE);
+        // Each class's cells: 2^s fine cells about its own diameter wide, made coarser while
+        // there would be more than ~5 per member.
+        let w0 = l / nc as f64;
+        let mut shifts: Vec<u32> = (0..k)
+            .map(|c| {
+                let mut s = (sizes[c] / w0).max(1.0).log2().round() as u32;
+                while s < 8 && ((nc >> s) as usize).pow(3) > CELLS_PER_MEMBER * per_class[c] + 64 {
+                    s += 1;
+                }
+                s
+            })
+            .collect();
+        // The fine cells per edge a multiple of every class's block: rounding down by up to
+        // 10 %, the coarsest blocks made finer if that is not enough.
+        let mut top = *shifts.iter().max().expect("a class");
+        while top > 0 && (nc - ((nc >> top) << top)) as f64 > 0.1 * nc as f64 {
+            top -= 1;
+        }
+        let nc = (nc >> top) << top;
+        for s in &mut shifts {
+            *s = (*s).min(top);
+            // At least 3 cells per edge in every grid.
+            while *s > 0 && nc >> *s < 3 {
+                *s -= 1;
             }
         }
+        let width = l / nc as f64;
+        let mut reach = vec![1; k * k];
+        for a in 0..k {
+            for b in 0..k {
+                // R w ≥ σ_ab, with a margin for round-off at the cell walls.
+                let sigma = 0.5 * (sizes[a] + sizes[b]);
+                reach[a * k + b] = ((sigma * (1.0 + 1e-9) / width).ceil() as i32).max(1);
+            }
+        }
+        // The scans take R = 1 with one size without looking (`for_each_neighbour_ahead`).
+        debug_assert!(k > 1 || reach[0] == 1);
+        let grids = (0..k)
+            .map(|c| {
+                let gc = nc >> shifts[c];
+                let cells = (gc as usize).pow(3);
+                Grid {
+                    nc: gc,
+                    inv_nc: 1.0 / gc as f64,
+                    shift: shifts[c],
+                    head: vec![NIL; cells],
+                    occupied: vec![0; cells.div_ceil(64)],
+                    prefetch_heads: 4 * cells > PREFETCH_ABOVE,
+                    ranks: match per_class[c] {
+                        _ if n < DEEP_PREFETCH_ABOVE => 0,
+                        m if m >= cells => 3,
+                        _ => 1,
+                    },
+                }
+            })
+            .collect();
         // With one class every particle's is 0: no array.
         let class = if k == 1 { Vec::new() } else { class };
         let mut c = CellList {
+            nc,
+            width,
             grids,
             k,
-            pair_grid,
+            reach,
             class,
             link: vec![
                 Link {
                     coord: pack([0; 3]),
                     next: NIL
                 };
-                n * k
+                n
             ],
             periodic_z,
         };
         for (i, p) in positions.iter().enumerate() {
-            for b in 0..k {
-                c.link[i * k + b].coord = pack(c.grid(i, b).coord_of(*p));
-                c.insert(i, b);
-            }
+            c.link[i].coord = pack(c.coord_of(*p));
+            c.insert(i);
         }
         Some(c)
     }
@@ -299,16 +395,14 @@ impl CellList {
         }
     }
 
-    /// The slots of particle i: one per partner class.
+    /// Fine cell coordinate of a wrapped position, clamped into the box.
     #[inline]
-    pub fn grids_of(&self, _i: usize) -> std::ops::Range<usize> {
-        0..self.k
-    }
-
-    /// The grid of particle i's slot b.
-    #[inline]
-    pub fn grid(&self, i: usize, b: usize) -> &Grid {
-        &self.grids[self.pair_grid[self.class_of(i) * self.k + b]]
+    pub fn coord_of(&self, p: Vec3) -> [i32; 3] {
+        let mut u = [0; 3];
+        for k in 0..3 {
+            u[k] = ((p[k] / self.width).floor() as i32).clamp(0, self.nc - 1);
+        }
+        u
     }
 
     /// Give the particles new numbers: particle `order[k]` becomes k (`inv` the inverse).
@@ -319,7 +413,7 @@ impl CellList {
         if self.k > 1 {
             self.class = permuted(&self.class, order, 1);
         }
-        self.link = permuted(&self.link, order, self.k)
+        self.link = permuted(&self.link, order, 1)
             .into_iter()
             .map(|l| Link { next: map(l.next), ..l })
             .collect();
@@ -330,26 +424,26 @@ impl CellList {
         }
     }
 
-    /// Ask for particle i's cell coordinates and list links, and its size class, ahead of use.
+    /// Ask for particle i's cell coordinate and list link, and its size class, ahead of use.
     #[inline(always)]
     pub fn prefetch(&self, i: usize) {
-        super::particles::prefetch(&self.link[i * self.k]);
+        super::particles::prefetch(&self.link[i]);
         if self.k > 1 {
             super::particles::prefetch(&self.class[i]);
         }
     }
 
-    /// Ask for the list heads and occupancy bits of the cells a scan of slot b would visit:
-    /// offsets `range` around the coordinate `u` (each row of cells along x is contiguous, so
-    /// its two ends cover it). Addresses only: nothing is read.
+    /// Ask for the list heads and occupancy bits of the cells of class b's grid covering the
+    /// fine offsets `range` around fine coordinate `u` (each row of cells along x is
+    /// contiguous, so its two ends cover it). Addresses only: nothing is read.
     #[inline]
-    fn prefetch_cells(&self, i: usize, b: usize, u: [i32; 3], range: [[i32; 2]; 3]) {
-        let grid = self.grid(i, b);
-        let lists = grid.lists;
-        for dz in range[2][0]..=range[2][1] {
-            for dy in range[1][0]..=range[1][1] {
-                for dx in [range[0][0], range[0][1]] {
-                    let c = grid.cell_index([u[0] + dx, u[1] + dy, u[2] + dz]) * lists;
+    fn prefetch_cells(&self, b: usize, u: [i32; 3], range: [[i32; 2]; 3]) {
+        let grid = &self.grids[b];
+        let [xr, yr, zr] = grid.cover(u, range);
+        for cz in zr[0]..=zr[1] {
+            for cy in yr[0]..=yr[1] {
+                for cx in [xr[0], xr[1]] {
+                    let c = grid.cell_index([cx, cy, cz]);
                     super::particles::prefetch(&grid.head[c]);
                     super::particles::prefetch(&grid.occupied[c >> 6]);
                 }
@@ -357,59 +451,67 @@ impl CellList {
         }
     }
 
-    /// Ask ahead for what particle i's crossing of slot b's grid along `axis` will read: its
-    /// old and new cells' heads and the new layer of cells its scan visits.
+    /// Ask ahead for what particle i's crossing along `axis` will read: its old and new cells'
+    /// heads in its own grid and the new layers of cells its scans visit.
     #[inline]
-    pub fn prefetch_crossing(&self, i: usize, b: usize, axis: usize, up: bool) {
-        let u = self.coord(i, b);
+    pub fn prefetch_crossing(&self, i: usize, axis: usize, up: bool) {
+        let a = self.class_of(i);
+        let u = self.coord(i);
         let d = if up { 1 } else { -1 };
+        let mut v = u;
+        v[axis] += d;
         // The old and the new cell (ranges run low to high).
         let mut r = [[0, 0]; 3];
         r[axis] = if up { [0, 1] } else { [-1, 0] };
-        self.prefetch_cells(i, b, u, r);
-        let mut layer = [[-1, 1]; 3];
-        layer[axis] = [2 * d, 2 * d];
-        self.prefetch_cells(i, b, u, layer);
-    }
-
-    /// Ask ahead for what a full scan of particle i reads first: the heads and occupancy bits
-    /// of the 27 cells around it in every slot.
-    #[inline]
-    pub fn prefetch_around(&self, i: usize) {
-        for b in self.grids_of(i) {
-            self.prefetch_cells(i, b, self.coord(i, b), [[-1, 1]; 3]);
+        self.prefetch_cells(a, u, r);
+        for b in 0..self.k {
+            let reach = self.reach[a * self.k + b];
+            let mut layer = [[-reach, reach]; 3];
+            layer[axis] = [d * reach, d * reach];
+            self.prefetch_cells(b, v, layer);
         }
     }
 
-    /// Coordinate of particle i in slot b.
+    /// Ask ahead for what a full scan of particle i reads first: the heads and occupancy bits
+    /// of the cells around it in every grid.
     #[inline]
-    pub fn coord(&self, i: usize, b: usize) -> [i32; 3] {
-        unpack(self.link[i * self.k + b].coord)
+    pub fn prefetch_around(&self, i: usize) {
+        let a = self.class_of(i);
+        let u = self.coord(i);
+        for b in 0..self.k {
+            let reach = self.reach[a * self.k + b];
+            self.prefetch_cells(b, u, [[-reach, reach]; 3]);
+        }
     }
 
+    /// Fine cell coordinate of particle i.
     #[inline]
-    fn slot(&self, i: usize, b: usize) -> usize {
-        let grid = self.grid(i, b);
-        grid.cell_index(self.coord(i, b)) * grid.lists + grid.list_of(self.class_of(i))
+    pub fn coord(&self, i: usize) -> [i32; 3] {
+        unpack(self.link[i].coord)
     }
 
-    fn insert(&mut self, i: usize, b: usize) {
-        let s = self.slot(i, b);
-        let g = self.pair_grid[self.class_of(i) * self.k + b];
-        self.link[i * self.k + b].next = self.grids[g].head[s];
+    /// Particle i's grid and the index of its cell there.
+    #[inline]
+    fn slot(&self, i: usize) -> (usize, usize) {
+        let c = self.class_of(i);
+        let grid = &self.grids[c];
+        (c, grid.cell_index(grid.cell_of(self.coord(i))))
+    }
+
+    fn insert(&mut self, i: usize) {
+        let (g, s) = self.slot(i);
+        self.link[i].next = self.grids[g].head[s];
         self.grids[g].head[s] = i as u32;
         self.grids[g].occupied[s >> 6] |= 1 << (s & 63);
     }
 
-    /// Unlink particle i from its slot-b list by walking the list from its head. The lists are
-    /// short (below one member on average in a one-class grid up to φ ≈ 0.5, a few for small
-    /// spheres in a grid shared with big ones), so the walk is mostly the head alone; a
-    /// backward link would cost 4 bytes per particle and slot and a further random write at
-    /// every insert and remove.
-    fn remove(&mut self, i: usize, b: usize) {
-        let s = self.slot(i, b);
-        let g = self.pair_grid[self.class_of(i) * self.k + b];
-        let n = self.link[i * self.k + b].next;
+    /// Unlink particle i from its cell's list by walking the list from its head. The lists are
+    /// short (below one member on average in a grid of one size up to φ ≈ 0.5), so the walk is
+    /// mostly the head alone; a backward link would cost 4 bytes per particle and a further
+    /// random write at every insert and remove.
+    fn remove(&mut self, i: usize) {
+        let (g, s) = self.slot(i);
+        let n = self.link[i].next;
         let h = self.grids[g].head[s];
         if h == i as u32 {
             self.grids[g].head[s] = n;
@@ -418,49 +520,44 @@ impl CellList {
             }
             return;
         }
-        // Members of one list share a class, hence a slot.
         let mut p = h;
         loop {
             debug_assert!(p != NIL, "particle {i} is not in its cell's list");
-            let y = p as usize * self.k + b;
-            let q = self.link[y].next;
+            let q = self.link[p as usize].next;
             if q == i as u32 {
-                self.link[y].next = n;
+                self.link[p as usize].next = n;
                 return;
             }
             p = q;
         }
     }
 
-    /// Set particle i's coordinate in slot b (`representable`), moving it between cell lists if
-    /// needed.
+    /// Set particle i's fine coordinate (`representable`), moving it between the cell lists of
+    /// its grid if needed.
     #[inline]
-    pub fn set_coord(&mut self, i: usize, b: usize, u: [i32; 3]) {
-        let x = i * self.k + b;
-        let grid = self.grid(i, b);
-        if grid.cell_index(u) != grid.cell_index(self.coord(i, b)) {
-            self.remove(i, b);
-            self.link[x].coord = pack(u);
-            self.insert(i, b);
+    pub fn set_coord(&mut self, i: usize, u: [i32; 3]) {
+        let grid = &self.grids[self.class_of(i)];
+        if grid.cell_index(grid.cell_of(u)) != grid.cell_index(grid.cell_of(self.coord(i))) {
+            self.remove(i);
+            self.link[i].coord = pack(u);
+            self.insert(i);
         } else {
-            self.link[x].coord = pack(u);
+            self.link[i].coord = pack(u);
         }
     }
 
-    /// Reset every coordinate of particle i from its wrapped position.
+    /// Reset particle i's coordinate from its wrapped position.
     #[inline]
     pub fn relocate(&mut self, i: usize, p: Vec3) {
-        for b in self.grids_of(i) {
-            let u = self.grid(i, b).coord_of(p);
-            self.set_coord(i, b, u);
-        }
+        let u = self.coord_of(p);
+        self.set_coord(i, u);
     }
 
     /// Call `f(j, shift)` for every possible partner j of particle i (j = i included), with
     /// `shift` the periodic image displacement to add to j's position.
     #[inline]
-    pub fn for_each_neighbour(&self, i: usize, l: f64, f: impl FnMut(usize, Vec3)) {
-        self.for_each_neighbour_ahead(i, l, |_| {}, f);
+    pub fn for_each_neighbour(&self, i: usize, l: f64, mut f: impl FnMut(usize, Vec3)) {
+        self.for_each_neighbour_ahead(i, l, |_| {}, &mut f);
     }
 
     /// As `for_each_neighbour`, with `ahead(j)` called before any partner is visited for the
@@ -468,32 +565,51 @@ impl CellList {
     /// says (in grids whose heads exceed `PREFETCH_ABOVE` only): the caller asks for j's data
     /// there.
     #[inline]
-    pub fn for_each_neighbour_ahead(&self, i: usize, l: f64, ahead: impl Fn(usize), mut f: impl FnMut(usize, Vec3)) {
-        for b in self.grids_of(i) {
-            self.for_each_in(i, b, l, [[-1, 1]; 3], &ahead, &mut f);
+    pub fn for_each_neighbour_ahead(&self, i: usize, l: f64, ahead: impl Fn(usize), f: &mut impl Visit) {
+        if self.k == 1 {
+            // One size: R = 1 (the cells are at least one diameter wide), as a constant.
+            self.for_each_in(i, 0, l, [[-1, 1]; 3], &ahead, f);
+            return;
+        }
+        let a = self.class_of(i);
+        for b in 0..self.k {
+            let reach = self.reach[a * self.k + b];
+            self.for_each_in(i, b, l, [[-reach, reach]; 3], &ahead, f);
         }
     }
 
-    /// The partners in the cells of slot b's grid that became neighbours when particle i moved
-    /// one cell of that grid along `axis` (up or down): the layer of 9 cells at offset ±1 on that
-    /// axis. `ahead` as in `for_each_neighbour_ahead`.
+    /// The partners that became neighbours when particle i moved one fine cell along `axis` (up
+    /// or down): in each class b, those in the layer of fine cells at distance R_ab on that
+    /// side. `ahead` as in `for_each_neighbour_ahead`.
     #[inline]
     pub fn for_each_in_new_layer(
         &self,
         i: usize,
-        b: usize,
         (axis, up): (usize, bool),
         l: f64,
         ahead: impl Fn(usize),
-        mut f: impl FnMut(usize, Vec3),
+        f: &mut impl Visit,
     ) {
-        let mut r = [[-1, 1]; 3];
         let d = if up { 1 } else { -1 };
-        r[axis] = [d, d];
-        self.for_each_in(i, b, l, r, &ahead, &mut f);
+        if self.k == 1 {
+            let mut r = [[-1, 1]; 3];
+            r[axis] = [d, d];
+            self.for_each_in(i, 0, l, r, &ahead, f);
+            return;
+        }
+        let a = self.class_of(i);
+        for b in 0..self.k {
+            let reach = self.reach[a * self.k + b];
+            let mut r = [[-reach, reach]; 3];
+            r[axis] = [d * reach, d * reach];
+            self.for_each_in(i, b, l, r, &ahead, f);
+        }
     }
 
-    #[inline]
+    /// Offer f the class-b partners of i within the fine offsets `range`: through `scan` when
+    /// they lie in at most 3 × 3 × 3 cells of b's grid (the common case), else `scan_wide` (a
+    /// big sphere's small partners lie in 7³ fine cells at σ1/σ2 = 4).
+    #[inline(always)]
     fn for_each_in(
         &self,
         i: usize,
@@ -501,27 +617,44 @@ impl CellList {
         l: f64,
         range: [[i32; 2]; 3],
         ahead: &impl Fn(usize),
-        f: &mut impl FnMut(usize, Vec3),
+        f: &mut impl Visit,
     ) {
-        let grid = self.grid(i, b);
-        let ui = self.coord(i, b);
-        let nc = grid.nc;
-        // Partners: the class-b list; their own slot in this grid is i's class.
-        let list = grid.list_of(b);
-        let kj = self.class_of(i);
-        // Integer image index of a coordinate difference that is a multiple of nc; the common
-        // cases without a division.
-        let image = |q: i32| -> f64 {
-            if q == 0 {
-                0.0
-            } else if q == nc {
-                l
-            } else if q == -nc {
-                -l
+        let grid = &self.grids[b];
+        let ui = self.coord(i);
+        let narrow = |cover: [[i32; 2]; 3]| cover.iter().all(|r| r[1] - r[0] < 3);
+        if grid.shift == 0 {
+            // Fine cells: the cover is the range itself, whose extent (with one size, a
+            // constant) the scan's loops then unroll with.
+            let cover = [0, 1, 2].map(|k| [ui[k] + range[k][0], ui[k] + range[k][1]]);
+            if narrow(range) {
+                self.scan(grid, ui, range, cover, l, ahead, f);
             } else {
-                (q / nc) as f64 * l
+                self.scan_wide(grid, ui, range, cover, l, ahead, f);
             }
-        };
+        } else {
+            let cover = grid.cover(ui, range);
+            if narrow(cover) {
+                self.scan(grid, ui, range, cover, l, ahead, f);
+            } else {
+                self.scan_wide(grid, ui, range, cover, l, ahead, f);
+            }
+        }
+    }
+
+    /// Scan of at most 3 × 3 × 3 cells of `grid` (`cover`).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn scan(
+        &self,
+        grid: &Grid,
+        ui: [i32; 3],
+        range: [[i32; 2]; 3],
+        cover: [[i32; 2]; 3],
+        l: f64,
+        ahead: &impl Fn(usize),
+        f: &mut impl Visit,
+    ) {
+        let nc = grid.nc;
         let wrap = |x: i32| -> usize {
             if (0..nc).contains(&x) {
                 x as usize
@@ -530,29 +663,32 @@ impl CellList {
             }
         };
         let ncu = nc as usize;
-        let lists = grid.lists;
         let bit = |slot: usize| -> u32 { ((grid.occupied[slot >> 6] >> (slot & 63)) & 1) as u32 };
         // Pass 1, without branches on the data: one bit per visited cell (up to 27) telling
         // whether its list is occupied; most are not at low density, and testing each head
         // would cost a mispredicted branch per cell.
-        let [xr, yr, zr] = range;
+        let [xr, yr, zr] = cover;
         let (nx, ny) = ((xr[1] - xr[0] + 1) as usize, (yr[1] - yr[0] + 1) as usize);
+        // k / d for k < 27 and d = 1, 2, 3 as (k · ⌈256/d⌉) >> 8, without a division (the
+        // extent of a scan is known only at run time).
+        let recip = |d: usize| [0, 256, 128, 86][d];
+        let (rx, ry) = (recip(nx), recip(ny));
+        let div = |k: usize, r: usize| (k * r) >> 8;
         let mut xw = [0usize; 3];
         for (k, w) in xw.iter_mut().enumerate().take(nx) {
-            *w = wrap(ui[0] + xr[0] + k as i32);
+            *w = wrap(xr[0] + k as i32);
         }
         let mut row = [usize::MAX; 9];
         let mut mask: u32 = 0;
         let mut bitpos = 0;
-        for (iz, dz) in (zr[0]..=zr[1]).enumerate() {
-            let cz = ui[2] + dz;
+        for (iz, cz) in (zr[0]..=zr[1]).enumerate() {
             let z_ok = self.periodic_z || (0..nc).contains(&cz);
-            for (iy, dy) in (yr[0]..=yr[1]).enumerate() {
+            for (iy, cy) in (yr[0]..=yr[1]).enumerate() {
                 let r = iz * ny + iy;
-                let base = (wrap(cz) * ncu + wrap(ui[1] + dy)) * ncu;
+                let base = (wrap(cz) * ncu + wrap(cy)) * ncu;
                 row[r] = base;
                 for &x in &xw[..nx] {
-                    let occ = if z_ok { bit((base + x) * lists + list) } else { 0 };
+                    let occ = if z_ok { bit(base + x) } else { 0 };
                     mask |= occ << bitpos;
                     bitpos += 1;
                 }
@@ -563,8 +699,8 @@ impl CellList {
         while m != 0 {
             let k = m.trailing_zeros() as usize;
             m &= m - 1;
-            let (r, ix) = (k / nx, k % nx);
-            super::particles::prefetch(&grid.head[(row[r] + xw[ix]) * lists + list]);
+            let r = div(k, rx);
+            super::particles::prefetch(&grid.head[row[r] + xw[k - r * nx]]);
         }
         // Then the first members' links and data, together (each behind its head's miss).
         let mut m = if grid.prefetch_heads { mask } else { 0 };
@@ -573,24 +709,23 @@ impl CellList {
         while m != 0 {
             let k = m.trailing_zeros() as usize;
             m &= m - 1;
-            let (r, ix) = (k / nx, k % nx);
-            let j = grid.head[(row[r] + xw[ix]) * lists + list];
+            let r = div(k, rx);
+            let j = grid.head[row[r] + xw[k - r * nx]];
             // An occupied bit means a non-empty list.
             debug_assert!(j != NIL);
-            super::particles::prefetch(&self.link[j as usize * self.k + kj]);
+            super::particles::prefetch(&self.link[j as usize]);
             ahead(j as usize);
             firsts[nf] = j;
             nf += 1;
         }
         // And the further members', a rank of all lists at a time (each behind the rank before:
-        // dense lists, like those of small spheres in the grid shared with big ones, would
-        // otherwise be walked one miss after another).
-        for _ in 0..grid.ranks[list] {
+        // dense lists would otherwise be walked one miss after another).
+        for _ in 0..grid.ranks {
             let mut nn = 0;
             for q in 0..nf {
-                let n = self.link[firsts[q] as usize * self.k + kj].next;
+                let n = self.link[firsts[q] as usize].next;
                 if n != NIL {
-                    super::particles::prefetch(&self.link[n as usize * self.k + kj]);
+                    super::particles::prefetch(&self.link[n as usize]);
                     ahead(n as usize);
                     firsts[nn] = n;
                     nn += 1;
@@ -605,23 +740,183 @@ impl CellList {
         while mask != 0 {
             let k = mask.trailing_zeros() as usize;
             mask &= mask - 1;
-            let (r, ix) = (k / nx, k % nx);
-            let (iz, iy) = (r / ny, r % ny);
-            let cu = [
-                ui[0] + xr[0] + ix as i32,
-                ui[1] + yr[0] + iy as i32,
-                ui[2] + zr[0] + iz as i32,
-            ];
-            let mut j = grid.head[(row[r] + xw[ix]) * lists + list];
-            while j != NIL {
-                let Link { coord, next } = self.link[j as usize * self.k + kj];
-                let uj = unpack(coord);
-                // (cu − uj) is a multiple of nc: the image index per axis.
-                let shift = [image(cu[0] - uj[0]), image(cu[1] - uj[1]), image(cu[2] - uj[2])];
-                f(j as usize, shift);
-                j = next;
+            let r = div(k, rx);
+            let ix = k - r * nx;
+            let iz = div(r, ry);
+            let iy = r - iz * ny;
+            let cu = [xr[0] + ix as i32, yr[0] + iy as i32, zr[0] + iz as i32];
+            self.walk(grid, grid.head[row[r] + xw[ix]], cu, ui, range, l, f);
+        }
+    }
+
+    /// Scan of any block of cells of `grid` (`cover`): its occupied cells are collected,
+    /// `BATCH` at a time (`occupied_wide`), and their heads and first members asked for
+    /// together before they are walked.
+    #[inline(never)]
+    #[allow(clippy::too_many_arguments)]
+    fn scan_wide(
+        &self,
+        grid: &Grid,
+        ui: [i32; 3],
+        range: [[i32; 2]; 3],
+        cover: [[i32; 2]; 3],
+        l: f64,
+        ahead: &impl Fn(usize),
+        f: &mut impl Visit,
+    ) {
+        let lo = [cover[0][0], cover[1][0], cover[2][0]];
+        // Cell indices and their coordinates, packed as offsets from `lo` (`Offsets`).
+        let mut cells = [0u32; BATCH];
+        let mut offs = [0u32; BATCH];
+        // Where a wide scan resumes: the next cell of `cover`, as (z, y, x).
+        let mut at = [cover[2][0], cover[1][0], cover[0][0]];
+        loop {
+            let (n, more) = self.occupied_wide(grid, cover, &mut at, &mut cells, &mut offs);
+            let (cells, offs) = (&cells[..n], &offs[..n]);
+            if grid.prefetch_heads {
+                // The occupied cells' list heads, asked for together (each a cache miss at
+                // large N).
+                for &c in cells {
+                    super::particles::prefetch(&grid.head[c as usize]);
+                }
+                // Then the first members' links and data, together (each behind its head's
+                // miss).
+                let mut firsts = [0u32; BATCH];
+                for (q, &c) in cells.iter().enumerate() {
+                    let j = grid.head[c as usize];
+                    // An occupied bit means a non-empty list.
+                    debug_assert!(j != NIL);
+                    super::particles::prefetch(&self.link[j as usize]);
+                    ahead(j as usize);
+                    firsts[q] = j;
+                }
+                // And the further members', a rank of all lists at a time (each behind the
+                // rank before: dense lists would otherwise be walked one miss after another).
+                let mut nf = n;
+                for _ in 0..grid.ranks {
+                    let mut nn = 0;
+                    for q in 0..nf {
+                        let m = self.link[firsts[q] as usize].next;
+                        if m != NIL {
+                            super::particles::prefetch(&self.link[m as usize]);
+                            ahead(m as usize);
+                            firsts[nn] = m;
+                            nn += 1;
+                        }
+                    }
+                    nf = nn;
+                    if nf == 0 {
+                        break;
+                    }
+                }
+            }
+            for (&c, &o) in cells.iter().zip(offs) {
+                let cu = [
+                    lo[0] + (o & OFFSET_MASK) as i32,
+                    lo[1] + (o >> OFFSET_BITS & OFFSET_MASK) as i32,
+                    lo[2] + (o >> (2 * OFFSET_BITS)) as i32,
+                ];
+                self.walk(grid, grid.head[c as usize], cu, ui, range, l, f);
+            }
+            if !more {
+                break;
             }
         }
+    }
+
+    /// Offer the members of list `j` (visited as the cell of unwrapped coordinate `cu` in
+    /// `grid`) to f with their periodic images; in a grid coarser than the fine one, only those
+    /// within the fine offsets `range` of ui.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn walk(
+        &self,
+        grid: &Grid,
+        mut j: u32,
+        cu: [i32; 3],
+        ui: [i32; 3],
+        range: [[i32; 2]; 3],
+        l: f64,
+        f: &mut impl Visit,
+    ) {
+        let (s, nc) = (grid.shift, grid.nc);
+        while j != NIL {
+            let Link { coord, next } = self.link[j as usize];
+            let uf = unpack(coord);
+            // (cu − j's cell) is a multiple of nc: the image index per axis.
+            let q = [cu[0] - (uf[0] >> s), cu[1] - (uf[1] >> s), cu[2] - (uf[2] >> s)];
+            if s == 0 {
+                // Fine cells: every member is within range, and q is nearly always 0 (the
+                // branches predict well).
+                f.visit(j as usize, q.map(|q| image(q, nc, l)));
+            } else {
+                // Coarse cells, few to the box at small N: images are common, and whether a
+                // member is within range is a coin toss; one branch for both.
+                let mut within = true;
+                for k in 0..3 {
+                    let d = uf[k] + (q[k] << s) - ui[k];
+                    within &= (range[k][0] <= d) & (d <= range[k][1]);
+                }
+                if within {
+                    f.visit(j as usize, q.map(|q| grid.image_exact(q, l)));
+                }
+            }
+            j = next;
+        }
+    }
+
+    /// The next occupied cells of `cover` from `at` on (z, y, x), up to `BATCH`, into `cells`
+    /// and `offs`; returns how many, and whether cells are left (then `at` is where to resume).
+    #[inline(never)]
+    fn occupied_wide(
+        &self,
+        grid: &Grid,
+        cover: [[i32; 2]; 3],
+        at: &mut [i32; 3],
+        cells: &mut [u32; BATCH],
+        offs: &mut [u32; BATCH],
+    ) -> (usize, bool) {
+        let nc = grid.nc;
+        let ncu = nc as usize;
+        let wrap = |x: i32| x.rem_euclid(nc) as usize;
+        let [xr, yr, zr] = cover;
+        let mut n = 0;
+        let [mut cz, mut cy, mut cx] = *at;
+        while cz <= zr[1] {
+            if self.periodic_z || (0..nc).contains(&cz) {
+                while cy <= yr[1] {
+                    let base = (wrap(cz) * ncu + wrap(cy)) * ncu;
+                    // The row in runs of cells contiguous in memory (a run ends where the row
+                    // wraps around the box), their occupancy bits taken 64 at a time.
+                    while cx <= xr[1] {
+                        let w = wrap(cx);
+                        let len = ((xr[1] - cx + 1) as usize).min(ncu - w).min(64);
+                        let mut bits = occupancy(&grid.occupied, base + w, len);
+                        while bits != 0 {
+                            let k = bits.trailing_zeros() as usize;
+                            if n == BATCH {
+                                *at = [cz, cy, cx + k as i32];
+                                return (n, true);
+                            }
+                            bits &= bits - 1;
+                            cells[n] = (base + w + k) as u32;
+                            offs[n] = pack_offsets(
+                                (cx + k as i32 - xr[0]) as usize,
+                                (cy - yr[0]) as usize,
+                                (cz - zr[0]) as usize,
+                            );
+                            n += 1;
+                        }
+                        cx += len as i32;
+                    }
+                    cx = xr[0];
+                    cy += 1;
+                }
+            }
+            cy = yr[0];
+            cz += 1;
+        }
+        (n, false)
     }
 }
 
@@ -638,6 +933,98 @@ pub enum Space {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
+    use std::collections::HashSet;
+
+    /// Partners offered to i by a full scan, as (j, image index per axis).
+    fn offered(c: &CellList, i: usize, l: f64) -> HashSet<(usize, [i64; 3])> {
+        let mut out = HashSet::new();
+        c.for_each_neighbour(i, l, |j, s| {
+            out.insert((j, s.map(|x| (x / l).round() as i64)));
+        });
+        out
+    }
+
+    /// Random (overlapping) spheres of the given diameters and counts in a box of edge l.
+    fn spheres(l: f64, kinds: &[(f64, usize)], seed: u64) -> (Vec<f64>, Vec<Vec3>) {
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed);
+        let mut d = Vec::new();
+        let mut x = Vec::new();
+        for &(sigma, n) in kinds {
+            for _ in 0..n {
+                d.push(sigma);
+                x.push([0, 1, 2].map(|_| rng.gen::<f64>() * l));
+            }
+        }
+        (d, x)
+    }
+
+    /// The nested grids' partner relation, checked against all pairs: every pair closer than
+    /// its contact distance in some periodic image is offered with that image (in both
+    /// orders), the relation is symmetric, and after a move by one fine cell the new layer
+    /// holds every partner the full scan did not hold before; with σ1/σ2 = 4 (coarse big cells,
+    /// wide scans for the big spheres) and three sizes.
+    #[test]
+    fn nested_grids_offer_every_close_pair_and_new_partners_in_the_layer() {
+        let l = 24.0;
+        for (kinds, seed) in [
+            (vec![(1.0, 1000), (4.0, 25)], 1),
+            (vec![(1.0, 600), (1.5, 300), (2.0, 150)], 2),
+        ] {
+            let (d, x) = spheres(l, &kinds, seed);
+            let mut c = CellList::new(l, &d, &x, true).expect("grids");
+            if kinds[1].0 == 4.0 {
+                // The big spheres' cells are 4 fine cells wide and their small partners lie
+                // beyond 3 fine cells (the wide scan).
+                assert_eq!(c.grids[1].shift, 2);
+                assert!(c.reach[1] >= 2 && c.reach[3] >= 3, "{:?}", c.reach);
+            }
+            let found: Vec<_> = (0..x.len()).map(|i| offered(&c, i, l)).collect();
+            let mut close = 0;
+            for i in 0..x.len() {
+                for j in 0..x.len() {
+                    if i == j {
+                        continue;
+                    }
+                    let sigma = 0.5 * (d[i] + d[j]);
+                    for m in 0..27 {
+                        let img = [m % 3 - 1, m / 3 % 3 - 1, m / 9 - 1].map(|q| q as i64);
+                        let r2: f64 = (0..3).map(|k| (x[j][k] + img[k] as f64 * l - x[i][k]).powi(2)).sum();
+                        if r2 < sigma * sigma {
+                            close += 1;
+                            assert!(found[i].contains(&(j, img)), "pair ({i}, {j}) image {img:?} missed");
+                        }
+                    }
+                }
+                for &(j, img) in &found[i] {
+                    if j != i {
+                        assert!(found[j].contains(&(i, img.map(|q| -q))), "({i}, {j}) one-sided");
+                    }
+                }
+            }
+            assert!(close > 100, "only {close} close pairs tested");
+            // Moves by one fine cell, both ways along each axis.
+            let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed + 10);
+            for _ in 0..300 {
+                let i = rng.gen_range(0..x.len());
+                let (axis, up) = (rng.gen_range(0..3), rng.gen::<bool>());
+                let before = offered(&c, i, l);
+                let mut u = c.coord(i);
+                u[axis] += if up { 1 } else { -1 };
+                c.set_coord(i, u);
+                let mut layer = HashSet::new();
+                c.for_each_in_new_layer(i, (axis, up), l, |_| {}, &mut |j, s: Vec3| {
+                    layer.insert((j, s.map(|v| (v / l).round() as i64)));
+                });
+                for p in offered(&c, i, l) {
+                    assert!(
+                        p.0 == i || before.contains(&p) || layer.contains(&p),
+                        "{p:?} not in the new layer of {i}"
+                    );
+                }
+            }
+        }
+    }
 
     #[test]
     fn packed_coordinates_round_trip_over_the_whole_margin() {

@@ -416,7 +416,7 @@ impl ShellLists {
 enum AnchorIndex {
     /// Equal spheres: cells of fixed capacity holding copies of the anchors.
     Slots(SlotGrid),
-    /// Several sizes: the pair-type cell grids of `neighbours.rs` over the widened diameters.
+    /// Several sizes: the nested size-class grids of `neighbours.rs` over the widened diameters.
     Cells(CellList),
 }
 

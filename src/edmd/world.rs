@@ -33,8 +33,8 @@ pub enum EventKind {
     /// With the particle's first collision candidate (`Candidate`, kept beside the records):
     /// the partner is not stored twice.
     Collision,
+    /// Leaving a fine cell (`CellList`) along `axis`, up or down.
     Cross {
-        grid: u8,
         axis: u8,
         up: bool,
     },
@@ -50,8 +50,7 @@ pub enum EventKind {
 
 impl EventKind {
     /// Into the 16 bits a `Record` keeps: the variant in the low 3 bits, its fields above.
-    /// A crossing's (slot, axis, direction) take 11 bits as slot·8 + axis·2 + up
-    /// (`cross_code`; there are at most 255 slots, one per size class).
+    /// A crossing's (axis, direction) take 3 bits as axis·2 + up (`cross_code`).
     #[inline(always)]
     pub fn pack(self) -> u16 {
         match self {
@@ -60,14 +59,14 @@ impl EventKind {
             EventKind::Kick => 2,
             EventKind::Rebuild => 3,
             EventKind::Wall { top } => 4 | (top as u16) << 3,
-            EventKind::Cross { grid, axis, up } => Self::cross_code(grid as usize, axis as usize, up),
+            EventKind::Cross { axis, up } => Self::cross_code(axis as usize, up),
         }
     }
 
-    /// The packed form of a crossing of slot `grid` along `axis`.
+    /// The packed form of a crossing along `axis`.
     #[inline(always)]
-    pub fn cross_code(grid: usize, axis: usize, up: bool) -> u16 {
-        5 | ((grid << 3 | axis << 1 | up as usize) << 3) as u16
+    pub fn cross_code(axis: usize, up: bool) -> u16 {
+        5 | ((axis << 1 | up as usize) << 3) as u16
     }
 
     /// The inverse of `pack`.
@@ -80,7 +79,6 @@ impl EventKind {
             3 => EventKind::Rebuild,
             4 => EventKind::Wall { top: f != 0 },
             5 => EventKind::Cross {
-                grid: (f >> 3) as u8,
                 axis: (f >> 1 & 3) as u8,
                 up: f & 1 == 1,
             },
@@ -492,23 +490,20 @@ impl<C: Calendar> World<C> {
         }
     }
 
-    /// Earliest cell crossing of i, over every grid and axis.
+    /// Earliest fine cell crossing of i, over the three axes.
     #[inline]
     fn next_crossing(p: &Particles, cells: &CellList, i: usize, t_now: f64) -> (f64, u16) {
         let (x, v, ti) = (p.rec[i].pos, p.rec[i].vel, p.rec[i].time);
         // The earliest of the axis crossings, chosen without branches (which axis comes first
         // is unpredictable), as its packed event kind (none at +∞).
         let (mut best_t, mut code) = (f64::INFINITY, EventKind::None.pack());
-        for g in cells.grids_of(i) {
-            let grid = cells.grid(i, g);
-            let u = cells.coord(i, g);
-            for axis in 0..3 {
-                let lo = u[axis] as f64 * grid.width;
-                let (t, up) = crossing_time(x[axis], v[axis], ti, lo, grid.width, t_now);
-                let earlier = t < best_t;
-                best_t = std::hint::select_unpredictable(earlier, t, best_t);
-                code = std::hint::select_unpredictable(earlier, EventKind::cross_code(g, axis, up), code);
-            }
+        let u = cells.coord(i);
+        for axis in 0..3 {
+            let lo = u[axis] as f64 * cells.width;
+            let (t, up) = crossing_time(x[axis], v[axis], ti, lo, cells.width, t_now);
+            let earlier = t < best_t;
+            best_t = std::hint::select_unpredictable(earlier, t, best_t);
+            code = std::hint::select_unpredictable(earlier, EventKind::cross_code(axis, up), code);
         }
         (best_t, code)
     }
@@ -551,7 +546,7 @@ impl<C: Calendar> World<C> {
             Space::Cells(cells) => {
                 let mut best = Earliest::<Candidate>::new(p, &self.pairs, i, t_now);
                 let ahead = |j: usize| prefetch(&p.rec[j]);
-                cells.for_each_neighbour_ahead(i, l, ahead, |j, shift| best.consider(j, shift));
+                cells.for_each_neighbour_ahead(i, l, ahead, &mut best);
                 let coll = best.c;
                 let cross = Self::next_crossing(p, cells, i, t_now);
                 self.schedule(i, coll, cross);
@@ -586,18 +581,18 @@ impl<C: Calendar> World<C> {
         }
     }
 
-    /// After i moved one cell along `axis`: only the new layer of 9 cells can hold partners not
-    /// yet seen. The collision candidate of the last full scan stays valid as a lower bound for
+    /// After i moved one fine cell along `axis`: only the new layer of cells can hold partners
+    /// not yet seen (`CellList::for_each_in_new_layer`). The collision candidate of the last full scan stays valid as a lower bound for
     /// the old neighbours: their stored states (and so their contact times with i) are unchanged
     /// unless they collided, and then they predicted against i themselves.
-    fn predict_after_crossing(&mut self, i: usize, grid: usize, axis: usize, up: bool) {
+    fn predict_after_crossing(&mut self, i: usize, axis: usize, up: bool) {
         let t_now = self.time;
         let l = self.box_length;
         let p = &self.p;
         if let Space::Cells(cells) = &self.space {
             let mut best = Earliest::<Candidate>::new(p, &self.pairs, i, t_now);
             let ahead = |j: usize| prefetch(&p.rec[j]);
-            cells.for_each_in_new_layer(i, grid, (axis, up), l, ahead, |j, shift| best.consider(j, shift));
+            cells.for_each_in_new_layer(i, (axis, up), l, ahead, &mut best);
             let mut coll = best.c;
             coll.merge(self.cands.first(i));
             let cross = Self::next_crossing(p, cells, i, t_now);
@@ -740,7 +735,7 @@ impl<C: Calendar> World<C> {
             return;
         };
         match EventKind::unpack(self.p.rec[r].event) {
-            EventKind::Cross { grid, axis, up } => cells.prefetch_crossing(r, grid as usize, axis as usize, up),
+            EventKind::Cross { axis, up } => cells.prefetch_crossing(r, axis as usize, up),
             EventKind::Collision => cells.prefetch_around(r),
             _ => {}
         }
@@ -770,10 +765,10 @@ impl<C: Calendar> World<C> {
         }
         match EventKind::unpack(self.p.rec[i].event) {
             EventKind::None => Outcome::Idle,
-            EventKind::Cross { grid, axis, up } => {
-                let (g, a) = (grid as usize, axis as usize);
+            EventKind::Cross { axis, up } => {
+                let a = axis as usize;
                 if let Space::Cells(cells) = &mut self.space {
-                    let mut u = cells.coord(i, g);
+                    let mut u = cells.coord(i);
                     u[a] += if up { 1 } else { -1 };
                     if !super::neighbours::representable(u) {
                         // Hundreds of cells out of the box since its last collision: move
@@ -783,10 +778,10 @@ impl<C: Calendar> World<C> {
                         self.predict(i);
                         return Outcome::Internal;
                     }
-                    cells.set_coord(i, g, u);
+                    cells.set_coord(i, u);
                 }
                 self.prefetch_next_cells(next);
-                self.predict_after_crossing(i, g, a, up);
+                self.predict_after_crossing(i, a, up);
                 Outcome::Internal
             }
             EventKind::Rebuild => {
@@ -973,6 +968,13 @@ struct Earliest<'a, R: Ranking> {
     c: R,
 }
 
+impl<R: Ranking> super::neighbours::Visit for Earliest<'_, R> {
+    #[inline(always)]
+    fn visit(&mut self, j: usize, shift: Vec3) {
+        self.consider(j, shift);
+    }
+}
+
 impl<'a, R: Ranking> Earliest<'a, R> {
     #[inline]
     fn new(p: &'a Particles, pairs: &'a PairTable, i: usize, t_now: f64) -> Self {
@@ -1098,8 +1100,8 @@ pub fn pow2(k: i32) -> f64 {
 mod tests {
     use super::EventKind;
 
-    /// Every event kind survives packing into a record's 16 bits, crossings of all 255 slots
-    /// included, and distinct kinds pack to distinct codes.
+    /// Every event kind survives packing into a record's 16 bits, and distinct kinds pack to
+    /// distinct codes.
     #[test]
     fn event_kinds_round_trip_through_their_packed_form() {
         let mut kinds = vec![
@@ -1110,11 +1112,9 @@ mod tests {
             EventKind::Wall { top: false },
             EventKind::Wall { top: true },
         ];
-        for grid in 0..=u8::MAX {
-            for axis in 0..3 {
-                for up in [false, true] {
-                    kinds.push(EventKind::Cross { grid, axis, up });
-                }
+        for axis in 0..3 {
+            for up in [false, true] {
+                kinds.push(EventKind::Cross { axis, up });
             }
         }
         let mut codes = std::collections::HashSet::new();
