@@ -564,11 +564,11 @@ impl CellList {
     /// first member j of every occupied cell, and for later members as far as `Grid::ranks`
     /// says (in grids whose heads exceed `PREFETCH_ABOVE` only): the caller asks for j's data
     /// there.
-    #[inline]
+    #[inline(always)]
     pub fn for_each_neighbour_ahead(&self, i: usize, l: f64, ahead: impl Fn(usize), f: &mut impl Visit) {
         if self.k == 1 {
             // One size: R = 1 (the cells are at least one diameter wide), as a constant.
-            self.for_each_in(i, 0, l, [[-1, 1]; 3], &ahead, f);
+            self.for_each_in_one_size(i, l, [[-1, 1]; 3], &ahead, f);
             return;
         }
         let a = self.class_of(i);
@@ -581,7 +581,7 @@ impl CellList {
     /// The partners that became neighbours when particle i moved one fine cell along `axis` (up
     /// or down): in each class b, those in the layer of fine cells at distance R_ab on that
     /// side. `ahead` as in `for_each_neighbour_ahead`.
-    #[inline]
+    #[inline(always)]
     pub fn for_each_in_new_layer(
         &self,
         i: usize,
@@ -594,7 +594,7 @@ impl CellList {
         if self.k == 1 {
             let mut r = [[-1, 1]; 3];
             r[axis] = [d, d];
-            self.for_each_in(i, 0, l, r, &ahead, f);
+            self.for_each_in_one_size(i, l, r, &ahead, f);
             return;
         }
         let a = self.class_of(i);
@@ -621,24 +621,21 @@ impl CellList {
     ) {
         let grid = &self.grids[b];
         let ui = self.coord(i);
-        let narrow = |cover: [[i32; 2]; 3]| cover.iter().all(|r| r[1] - r[0] < 3);
-        if grid.shift == 0 {
-            // Fine cells: the cover is the range itself, whose extent (with one size, a
-            // constant) the scan's loops then unroll with.
-            let cover = [0, 1, 2].map(|k| [ui[k] + range[k][0], ui[k] + range[k][1]]);
-            if narrow(range) {
-                self.scan(grid, ui, range, cover, l, ahead, f);
-            } else {
-                self.scan_wide(grid, ui, range, cover, l, ahead, f);
-            }
+        let cover = grid.cover(ui, range);
+        if cover.iter().all(|r| r[1] - r[0] < 3) {
+            self.scan(grid, ui, range, cover, l, ahead, f);
         } else {
-            let cover = grid.cover(ui, range);
-            if narrow(cover) {
-                self.scan(grid, ui, range, cover, l, ahead, f);
-            } else {
-                self.scan_wide(grid, ui, range, cover, l, ahead, f);
-            }
+            self.scan_wide(grid, ui, range, cover, l, ahead, f);
         }
+    }
+
+    /// With one size: the scan of the fine cells `range` around i (the range a constant, which
+    /// the scan's loops unroll with).
+    #[inline(always)]
+    fn for_each_in_one_size(&self, i: usize, l: f64, range: [[i32; 2]; 3], ahead: &impl Fn(usize), f: &mut impl Visit) {
+        let ui = self.coord(i);
+        let cover = [0, 1, 2].map(|k| [ui[k] + range[k][0], ui[k] + range[k][1]]);
+        self.scan(&self.grids[0], ui, range, cover, l, ahead, f);
     }
 
     /// Scan of at most 3 × 3 × 3 cells of `grid` (`cover`).
