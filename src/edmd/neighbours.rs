@@ -148,7 +148,7 @@ impl Grid {
 #[derive(Clone, Copy, Debug)]
 #[repr(C, align(8))]
 struct Link {
-    /// Unwrapped fine cell coordinate, packed (`pack`).
+    /// Unwrapped fine cell coordinate, packed (`pack`), and the size class above it.
     coord: u32,
     /// Next member of the list of its cell in its class's grid.
     next: u32,
@@ -157,6 +157,11 @@ struct Link {
 /// Bits per axis of a packed cell coordinate.
 const COORD_BITS: u32 = 10;
 const COORD_MASK: u32 = (1 << COORD_BITS) - 1;
+/// The bits of a link's `coord` that hold the coordinate; the two above hold the particle's
+/// size class when there are at most `LINK_CLASSES` (−1 byte per particle).
+const COORD_BITS_MASK: u32 = (1 << (3 * COORD_BITS)) - 1;
+const CLASS_SHIFT: u32 = 3 * COORD_BITS;
+const LINK_CLASSES: usize = 1 << (32 - CLASS_SHIFT);
 /// Offset of the packed coordinates: the unwrapped coordinate of a particle in flight may run
 /// from −256 to 767, a margin of at least 256 cells beyond the box on either side.
 const COORD_OFFSET: i32 = 256;
@@ -260,8 +265,8 @@ pub struct CellList {
     /// R_ab at a·K + b: class-b partners of a class-a particle are within R_ab fine cells
     /// along every axis.
     reach: Vec<i32>,
-    /// Class of each particle (empty with one class: every particle's is 0, and the byte per
-    /// particle is better spent elsewhere).
+    /// Class of each particle when there are more than `LINK_CLASSES` (else empty: with one
+    /// class every particle's is 0, and with up to four it rides in its link's spare bits).
     class: Vec<u8>,
     /// Fine cell coordinate and forward link of each particle: a scan reads both for every
     /// partner, in one cache line.
@@ -351,8 +356,14 @@ impl CellList {
                 }
             })
             .collect();
-        // With one class every particle's is 0: no array.
-        let class = if k == 1 { Vec::new() } else { class };
+        // Classes in the links' spare bits (or none, with one), else a byte per particle.
+        let in_links = k <= LINK_CLASSES;
+        let spare: Vec<u32> = if in_links {
+            class.iter().map(|&c| (c as u32) << CLASS_SHIFT).collect()
+        } else {
+            vec![0; n]
+        };
+        let class = if in_links { Vec::new() } else { class };
         let mut c = CellList {
             nc,
             width,
@@ -370,7 +381,7 @@ impl CellList {
             periodic_z,
         };
         for (i, p) in positions.iter().enumerate() {
-            c.link[i].coord = pack(c.coord_of(*p));
+            c.link[i].coord = pack(c.coord_of(*p)) | spare[i];
             c.insert(i);
         }
         Some(c)
@@ -390,6 +401,8 @@ impl CellList {
     fn class_of(&self, i: usize) -> usize {
         if self.k == 1 {
             0
+        } else if self.k <= LINK_CLASSES {
+            (self.link[i].coord >> CLASS_SHIFT) as usize
         } else {
             self.class[i] as usize
         }
@@ -410,7 +423,7 @@ impl CellList {
     pub fn renumber(&mut self, order: &[u32], inv: &[u32]) {
         use super::ordering::permuted;
         let map = |v: u32| if v == NIL { NIL } else { inv[v as usize] };
-        if self.k > 1 {
+        if self.k > LINK_CLASSES {
             self.class = permuted(&self.class, order, 1);
         }
         self.link = permuted(&self.link, order, 1)
@@ -428,7 +441,7 @@ impl CellList {
     #[inline(always)]
     pub fn prefetch(&self, i: usize) {
         super::particles::prefetch(&self.link[i]);
-        if self.k > 1 {
+        if self.k > LINK_CLASSES {
             super::particles::prefetch(&self.class[i]);
         }
     }
@@ -537,12 +550,14 @@ impl CellList {
     #[inline]
     pub fn set_coord(&mut self, i: usize, u: [i32; 3]) {
         let grid = &self.grids[self.class_of(i)];
+        // The class bits stay.
+        let packed = pack(u) | self.link[i].coord & !COORD_BITS_MASK;
         if grid.cell_index(grid.cell_of(u)) != grid.cell_index(grid.cell_of(self.coord(i))) {
             self.remove(i);
-            self.link[i].coord = pack(u);
+            self.link[i].coord = packed;
             self.insert(i);
         } else {
-            self.link[i].coord = pack(u);
+            self.link[i].coord = packed;
         }
     }
 
@@ -960,16 +975,20 @@ mod tests {
     /// its contact distance in some periodic image is offered with that image (in both
     /// orders), the relation is symmetric, and after a move by one fine cell the new layer
     /// holds every partner the full scan did not hold before; with σ1/σ2 = 4 (coarse big cells,
-    /// wide scans for the big spheres) and three sizes.
+    /// wide scans for the big spheres), three sizes and five.
     #[test]
     fn nested_grids_offer_every_close_pair_and_new_partners_in_the_layer() {
         let l = 24.0;
-        for (kinds, seed) in [
+        // Two, three and five sizes (more than `LINK_CLASSES`: the classes in their own array).
+        let cases = [
             (vec![(1.0, 1000), (4.0, 25)], 1),
             (vec![(1.0, 600), (1.5, 300), (2.0, 150)], 2),
-        ] {
+            (vec![(1.0, 400), (1.2, 200), (1.5, 100), (2.0, 60), (3.0, 20)], 3),
+        ];
+        for (kinds, seed) in cases {
             let (d, x) = spheres(l, &kinds, seed);
             let mut c = CellList::new(l, &d, &x, true).expect("grids");
+            assert_eq!(c.class.is_empty(), kinds.len() <= LINK_CLASSES);
             if kinds[1].0 == 4.0 {
                 // The big spheres' cells are 4 fine cells wide and their small partners lie
                 // beyond 3 fine cells (the wide scan).
