@@ -232,8 +232,15 @@ fn renumbering_in_space_order_leaves_the_dynamics_unchanged() {
 #[test]
 fn every_neighbour_structure_matches_brute_force_between_driving_walls() {
     // Walls at z = 0 and L (no images along z), the bottom one driving: cells and lists must
-    // give the brute-force collision sequence here too.
-    let mix = Mixture::new(&MixtureSpec::binary(2.0, 1.0, 1.0, 0.2, 300, 0.9, 0.9, 0.9)).unwrap();
+    // give the brute-force collision sequence here too, for equal sizes and for σ1/σ2 = 3 (the
+    // big spheres in coarse cells, which the walls cut too).
+    for size_ratio in [1.0, 3.0] {
+        walls_match_brute_force(size_ratio);
+    }
+}
+
+fn walls_match_brute_force(size_ratio: f64) {
+    let mix = Mixture::new(&MixtureSpec::binary(2.0, size_ratio, 1.0, 0.2, 300, 0.9, 0.9, 0.9)).unwrap();
     let drive = granmix::edmd::Drive::Walls {
         wall_speed: 1.0,
         top_driving: false,
@@ -256,13 +263,19 @@ fn every_neighbour_structure_matches_brute_force_between_driving_walls() {
     let (l0, p0, v0, o0) = start(make(NeighbourMethod::AllPairs));
     let mut slow: World<SortedVec> = World::new(&mix, l0, p0, v0, o0);
     let b = sequence(&mut slow, 8_000);
-    for method in [NeighbourMethod::Cells, NeighbourMethod::Lists] {
+    // (The box of 300 spheres with σ1/σ2 = 3 is too small for lists with this shell.)
+    let methods: &[NeighbourMethod] = if size_ratio == 1.0 {
+        &[NeighbourMethod::Cells, NeighbourMethod::Lists]
+    } else {
+        &[NeighbourMethod::Cells]
+    };
+    for &method in methods {
         let (l1, p1, v1, o1) = start(make(method));
         let mut fast: World<TournamentTree> = World::new(&mix, l1, p1, v1, o1);
         assert_eq!(fast.neighbour_method(), method);
         let a = sequence(&mut fast, 8_000);
         for (k, (x, y)) in a.iter().zip(&b).enumerate() {
-            assert_eq!(x, y, "{method:?}: collision {k} differs");
+            assert_eq!(x, y, "{method:?}, σ1/σ2 = {size_ratio}: collision {k} differs");
         }
     }
 }
