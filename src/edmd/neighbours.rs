@@ -583,13 +583,17 @@ impl CellList {
     pub fn for_each_neighbour_ahead(&self, i: usize, l: f64, ahead: impl Fn(usize), f: &mut impl Visit) {
         if self.k == 1 {
             // One size: R = 1 (the cells are at least one diameter wide), as a constant.
-            self.for_each_in_one_size(i, l, [[-1, 1]; 3], &ahead, f);
+            self.for_each_in_fine(i, 0, l, [[-1, 1]; 3], &ahead, f);
             return;
         }
         let a = self.class_of(i);
         for b in 0..self.k {
             let reach = self.reach[a * self.k + b];
-            self.for_each_in(i, b, l, [[-reach, reach]; 3], &ahead, f);
+            if reach == 1 && self.grids[b].shift == 0 {
+                self.for_each_in_fine(i, b, l, [[-1, 1]; 3], &ahead, f);
+            } else {
+                self.for_each_in(i, b, l, [[-reach, reach]; 3], &ahead, f);
+            }
         }
     }
 
@@ -609,7 +613,7 @@ impl CellList {
         if self.k == 1 {
             let mut r = [[-1, 1]; 3];
             r[axis] = [d, d];
-            self.for_each_in_one_size(i, l, r, &ahead, f);
+            self.for_each_in_fine(i, 0, l, r, &ahead, f);
             return;
         }
         let a = self.class_of(i);
@@ -617,7 +621,13 @@ impl CellList {
             let reach = self.reach[a * self.k + b];
             let mut r = [[-reach, reach]; 3];
             r[axis] = [d * reach, d * reach];
-            self.for_each_in(i, b, l, r, &ahead, f);
+            if reach == 1 && self.grids[b].shift == 0 {
+                let mut r = [[-1, 1]; 3];
+                r[axis] = [d, d];
+                self.for_each_in_fine(i, b, l, r, &ahead, f);
+            } else {
+                self.for_each_in(i, b, l, r, &ahead, f);
+            }
         }
     }
 
@@ -644,13 +654,23 @@ impl CellList {
         }
     }
 
-    /// With one size: the scan of the fine cells `range` around i (the range a constant, which
-    /// the scan's loops unroll with).
+    /// The scan of the fine cells `range` around i in class b's grid of fine cells (with
+    /// R_ab = 1: with one size, and among the small spheres of a mixture), the range a
+    /// constant, which the scan's loops unroll with.
     #[inline(always)]
-    fn for_each_in_one_size(&self, i: usize, l: f64, range: [[i32; 2]; 3], ahead: &impl Fn(usize), f: &mut impl Visit) {
+    fn for_each_in_fine(
+        &self,
+        i: usize,
+        b: usize,
+        l: f64,
+        range: [[i32; 2]; 3],
+        ahead: &impl Fn(usize),
+        f: &mut impl Visit,
+    ) {
+        debug_assert_eq!(self.grids[b].shift, 0);
         let ui = self.coord(i);
         let cover = [0, 1, 2].map(|k| [ui[k] + range[k][0], ui[k] + range[k][1]]);
-        self.scan(&self.grids[0], ui, range, cover, l, ahead, f);
+        self.scan(&self.grids[b], ui, range, cover, l, ahead, f);
     }
 
     /// Scan of at most 3 × 3 × 3 cells of `grid` (`cover`).
