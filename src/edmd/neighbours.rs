@@ -221,11 +221,11 @@ impl<F: FnMut(usize, Vec3)> Visit for F {
 }
 
 /// Occupied cells a wide scan collects before walking them (their heads and first members
-/// asked for together; at least 27, a narrow scan's cells).
+/// asked for together).
 const BATCH: usize = 32;
 
-/// A visited cell's coordinate as offsets from its scan's low corner, 10 bits per axis (a
-/// scan covers at most `MAX_CELLS_PER_EDGE` + 2 cells along an axis).
+/// A visited cell's coordinate as offsets from its scan's low corner, 10 bits per axis
+/// (`CellList::new` declines partner ranges that would not fit).
 const OFFSET_BITS: u32 = 10;
 const OFFSET_MASK: u32 = (1 << OFFSET_BITS) - 1;
 
@@ -334,6 +334,10 @@ impl CellList {
                 let sigma = 0.5 * (sizes[a] + sizes[b]);
                 reach[a * k + b] = ((sigma * (1.0 + 1e-9) / width).ceil() as i32).max(1);
             }
+        }
+        // A scan's offsets must fit `pack_offsets` (spheres nearly as large as the box).
+        if reach.iter().any(|&r| 2 * r + 1 > OFFSET_MASK as i32) {
+            return None;
         }
         // The scans take R = 1 with one size without looking (`for_each_neighbour_ahead`).
         debug_assert!(k > 1 || reach[0] == 1);

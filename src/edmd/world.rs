@@ -582,9 +582,10 @@ impl<C: Calendar> World<C> {
     }
 
     /// After i moved one fine cell along `axis`: only the new layer of cells can hold partners
-    /// not yet seen (`CellList::for_each_in_new_layer`). The collision candidate of the last full scan stays valid as a lower bound for
-    /// the old neighbours: their stored states (and so their contact times with i) are unchanged
-    /// unless they collided, and then they predicted against i themselves.
+    /// not yet seen (`CellList::for_each_in_new_layer`). The collision candidate of the last
+    /// full scan stays valid as a lower bound for the old neighbours: their stored states (and
+    /// so their contact times with i) are unchanged unless they collided, and then they
+    /// predicted against i themselves.
     fn predict_after_crossing(&mut self, i: usize, axis: usize, up: bool) {
         let t_now = self.time;
         let l = self.box_length;
