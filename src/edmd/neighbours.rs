@@ -914,7 +914,18 @@ impl CellList {
     ) -> (usize, bool) {
         let nc = grid.nc;
         let ncu = nc as usize;
-        let wrap = |x: i32| x.rem_euclid(nc) as usize;
+        // Without a division for a coordinate within a box of the grid (nearly all of them).
+        let wrap = |x: i32| -> usize {
+            if (0..nc).contains(&x) {
+                x as usize
+            } else if (-nc..0).contains(&x) {
+                (x + nc) as usize
+            } else if (nc..2 * nc).contains(&x) {
+                (x - nc) as usize
+            } else {
+                x.rem_euclid(nc) as usize
+            }
+        };
         let [xr, yr, zr] = cover;
         let mut n = 0;
         let [mut cz, mut cy, mut cx] = *at;
