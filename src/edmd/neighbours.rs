@@ -1,7 +1,7 @@
 //! Spatial structures that limit the partners a particle's prediction looks at.
 //!
 //! * `Space::Cells`: nested cell grids. Every particle has a coordinate in one *fine* grid,
-//!   whose cells are at least as wide as the smallest spheres (and those within 1.5 times
+//!   whose cells are at least as wide as the smallest spheres (and those within 1.6 times
 //!   their diameter), and leaves its fine cells as events. Each size class (the distinct
 //!   diameters d_1 < d_2 < …) lists its members in a grid of its own, whose cells are blocks
 //!   of 2^s fine cells per edge (s chosen so that they are about one diameter of the class
@@ -295,9 +295,11 @@ impl CellList {
         for &c in &class {
             per_class[c as usize] += 1;
         }
-        // The fine cells: as wide as the largest class within 1.5 smallest diameters (whose
-        // own cells would be fine cells anyway), at most ~5 per member of those classes.
-        let fine: Vec<usize> = (0..k).filter(|&c| sizes[c] < 1.5 * sizes[0]).collect();
+        // The fine cells: as wide as the largest class within 1.6 smallest diameters, at most
+        // ~5 per member of those classes. (Cells of one small diameter would give those classes
+        // R = 2, and a scan of 5³ cells for each of their members; up to σ1/σ2 ≈ 1.6 wider
+        // cells for all cost less. Measured in docs/PERFORMANCE.md, "Ninth session".)
+        let fine: Vec<usize> = (0..k).filter(|&c| sizes[c] < 1.6 * sizes[0]).collect();
         let members = fine.iter().map(|&c| per_class[c]).sum();
         let nc = cells_per_edge(l, sizes[fine[fine.len() - 1]], members, CELLS_PER_MEMBER)?.min(MAX_CELLS_PER_EDGE);
         // Each class's cells: 2^s fine cells about its own diameter wide, made coarser while
