@@ -756,8 +756,27 @@ impl CellList {
             firsts[nf] = j;
             nf += 1;
         }
-        // And the further members', a rank of all lists at a time (each behind the rank before:
-        // dense lists would otherwise be walked one miss after another).
+        self.prefetch_ranks(grid, &mut firsts[..nf], ahead);
+        // Pass 2: the occupied cells only.
+        while mask != 0 {
+            let k = mask.trailing_zeros() as usize;
+            mask &= mask - 1;
+            let r = div(k, rx);
+            let ix = k - r * nx;
+            let iz = div(r, ry);
+            let iy = r - iz * ny;
+            let cu = [xr[0] + ix as i32, yr[0] + iy as i32, zr[0] + iz as i32];
+            self.walk(grid, grid.head[row[r] + xw[ix]], cu, ui, range, l, f);
+        }
+    }
+
+    /// Ask for the further members of the lists whose first members are `firsts` (their links
+    /// already asked for), a rank of all lists at a time, `grid.ranks` ranks deep: each rank
+    /// waits for the one before, and dense lists would otherwise be walked one miss after
+    /// another. Overwrites `firsts`.
+    #[inline(always)]
+    fn prefetch_ranks(&self, grid: &Grid, firsts: &mut [u32], ahead: &impl Fn(usize)) {
+        let mut nf = firsts.len();
         for _ in 0..grid.ranks {
             let mut nn = 0;
             for q in 0..nf {
@@ -773,17 +792,6 @@ impl CellList {
             if nf == 0 {
                 break;
             }
-        }
-        // Pass 2: the occupied cells only.
-        while mask != 0 {
-            let k = mask.trailing_zeros() as usize;
-            mask &= mask - 1;
-            let r = div(k, rx);
-            let ix = k - r * nx;
-            let iz = div(r, ry);
-            let iy = r - iz * ny;
-            let cu = [xr[0] + ix as i32, yr[0] + iy as i32, zr[0] + iz as i32];
-            self.walk(grid, grid.head[row[r] + xw[ix]], cu, ui, range, l, f);
         }
     }
 
@@ -828,25 +836,7 @@ impl CellList {
                     ahead(j as usize);
                     firsts[q] = j;
                 }
-                // And the further members', a rank of all lists at a time (each behind the
-                // rank before: dense lists would otherwise be walked one miss after another).
-                let mut nf = n;
-                for _ in 0..grid.ranks {
-                    let mut nn = 0;
-                    for q in 0..nf {
-                        let m = self.link[firsts[q] as usize].next;
-                        if m != NIL {
-                            super::particles::prefetch(&self.link[m as usize]);
-                            ahead(m as usize);
-                            firsts[nn] = m;
-                            nn += 1;
-                        }
-                    }
-                    nf = nn;
-                    if nf == 0 {
-                        break;
-                    }
-                }
+                self.prefetch_ranks(grid, &mut firsts[..n], ahead);
             }
             for (&c, &o) in cells.iter().zip(offs) {
                 let cu = [
