@@ -811,7 +811,7 @@ impl CellList {
         f: &mut impl Visit,
     ) {
         let lo = [cover[0][0], cover[1][0], cover[2][0]];
-        // Cell indices and their coordinates, packed as offsets from `lo` (`Offsets`).
+        // Cell indices and their coordinates, packed as offsets from `lo` (`pack_offsets`).
         let mut cells = [0u32; BATCH];
         let mut offs = [0u32; BATCH];
         // Where a wide scan resumes: the next cell of `cover`, as (z, y, x).
