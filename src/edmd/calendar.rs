@@ -33,6 +33,12 @@ pub trait Calendar {
     fn runner_up(&self) -> Option<usize> {
         None
     }
+    /// The particles with the second and third earliest entries, if the calendar knows them
+    /// cheaply: the next two events' (a hint for prefetching two events ahead).
+    #[inline(always)]
+    fn next_two(&self) -> (Option<usize>, Option<usize>) {
+        (self.runner_up(), None)
+    }
 }
 
 /// A four-way tournament tree over the particles, with eight-way leaf groups: O(log N) update,
@@ -65,6 +71,8 @@ pub struct TournamentTree {
 
 /// Particles per leaf group.
 const LEAF: usize = 8;
+
+const PREFETCH_LEVELS: usize = 4;
 
 /// The times of one leaf group, in one cache line.
 #[derive(Clone, Copy, Debug)]
@@ -248,6 +256,66 @@ impl Calendar for TournamentTree {
         best.0.is_finite().then_some(best.1 as usize)
     }
 
+    /// The second and third entries. The second is the earliest rival r along the winner's
+    /// path (`runner_up`), won at node c. The third is the earliest of the other rivals along
+    /// that path, the runner-up within c's group, and r's own rivals below c: its leaf mates
+    /// and its siblings on the way up to c. r's path below c is the one its own event will
+    /// update, asked for when r was the third (`prefetch`).
+    fn next_two(&self) -> (Option<usize>, Option<usize>) {
+        // The earliest rival at each level of the winner's path (level 0: its leaf mates),
+        // and the best two of those, kept without branches on the times: which level wins is
+        // unpredictable.
+        let i = self.root.1 as usize;
+        let q = i / LEAF;
+        let mut first = leaf_winner_without(&self.leaf[q].0, Self::leaf_particles(q), i % LEAF);
+        let mut second = (f64::INFINITY, u32::MAX);
+        // The group holding `first` (0: i's leaf group) and its lane there.
+        let (mut group, mut lane) = (0usize, 0usize);
+        let mut c = self.p0 + q;
+        while c != 1 {
+            let (p, l) = ((c + 2) / 4, (c + 2) % 4);
+            let g = &self.kids[p];
+            let b = winner_without(&g.t, g.i, l);
+            let b_wins = earlier(first, b) != first;
+            second = earlier(second, if b_wins { first } else { b });
+            first = if b_wins { b } else { first };
+            group = std::hint::select_unpredictable(b_wins, p, group);
+            lane = std::hint::select_unpredictable(b_wins, l, lane);
+            c = p;
+        }
+        if !first.0.is_finite() {
+            return (None, None);
+        }
+        let r = first.1 as usize;
+        let mut third = second;
+        if group == 0 {
+            // r is i's leaf mate: its rivals are all on i's path.
+            let mut ts = self.leaf[q].0;
+            ts[r % LEAF] = f64::INFINITY;
+            third = earlier(third, leaf_winner_without(&ts, Self::leaf_particles(q), i % LEAF));
+        } else {
+            let g = &self.kids[group];
+            let wl = (0..4).find(|&k| g.i[k] == first.1).unwrap_or(lane);
+            let mut ts = g.t;
+            ts[wl] = f64::INFINITY;
+            third = earlier(third, winner_without(&ts, g.i, lane));
+            let node = 4 * group - 2 + wl;
+            let q = r / LEAF;
+            third = earlier(
+                third,
+                leaf_winner_without(&self.leaf[q].0, Self::leaf_particles(q), r % LEAF),
+            );
+            let mut c = self.p0 + q;
+            while c != node && c > 1 {
+                let (p, l) = ((c + 2) / 4, (c + 2) % 4);
+                let g = &self.kids[p];
+                third = earlier(third, winner_without(&g.t, g.i, l));
+                c = p;
+            }
+        }
+        (Some(r), third.0.is_finite().then_some(third.1 as usize))
+    }
+
     /// The leaf group and the two lowest levels of i's path: the ones that are cache misses
     /// at large N (the upper ones are shared by every path and stay cached).
     #[inline(always)]
@@ -255,7 +323,7 @@ impl Calendar for TournamentTree {
         let q = i / LEAF;
         prefetch(&self.leaf[q]);
         let mut c = self.p0 + q;
-        for _ in 0..2 {
+        for _ in 0..PREFETCH_LEVELS {
             if c == 1 {
                 break;
             }
@@ -346,6 +414,11 @@ mod tests {
                     // The second entry of the sorted vector (ties by particle, as in the tree).
                     let (t2, i2) = b.entries[1];
                     assert_eq!(a.runner_up(), t2.is_finite().then_some(i2));
+                    assert_eq!(a.next_two().0, a.runner_up());
+                }
+                if n > 2 {
+                    let (t3, i3) = b.entries[2];
+                    assert_eq!(a.next_two().1, t3.is_finite().then_some(i3), "n = {n}");
                 }
             }
         }

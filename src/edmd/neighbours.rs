@@ -123,6 +123,16 @@ impl Grid {
         (z * nc as usize + y) * nc as usize + x
     }
 
+    /// A cell coordinate wrapped into the grid: a division only off the edges.
+    #[inline(always)]
+    fn wrap(&self, x: i32) -> usize {
+        if (0..self.nc).contains(&x) {
+            x as usize
+        } else {
+            x.rem_euclid(self.nc) as usize
+        }
+    }
+
     /// The cell holding fine coordinate u.
     #[inline(always)]
     fn cell_of(&self, u: [i32; 3]) -> [i32; 3] {
@@ -459,12 +469,15 @@ impl CellList {
     fn prefetch_cells(&self, b: usize, u: [i32; 3], range: [[i32; 2]; 3]) {
         let grid = &self.grids[b];
         let [xr, yr, zr] = grid.cover(u, range);
+        let ncu = grid.nc as usize;
+        let ends = [grid.wrap(xr[0]), grid.wrap(xr[1])];
         for cz in zr[0]..=zr[1] {
+            let z = grid.wrap(cz) * ncu;
             for cy in yr[0]..=yr[1] {
-                for cx in [xr[0], xr[1]] {
-                    let c = grid.cell_index([cx, cy, cz]);
-                    super::particles::prefetch(&grid.head[c]);
-                    super::particles::prefetch(&grid.occupied[c >> 6]);
+                let base = (z + grid.wrap(cy)) * ncu;
+                for x in ends {
+                    super::particles::prefetch(&grid.head[base + x]);
+                    super::particles::prefetch(&grid.occupied[(base + x) >> 6]);
                 }
             }
         }
@@ -500,6 +513,71 @@ impl CellList {
         for b in 0..self.k {
             let reach = self.reach[a * self.k + b];
             self.prefetch_cells(b, u, [[-reach, reach]; 3]);
+        }
+    }
+
+    /// Ask for the first members (their links, and through `ahead` their data) of the
+    /// occupied cells of class b's grid covering the fine offsets `range` around u, whose
+    /// heads and occupancy bits were asked for before (`prefetch_cells`). Blocks wider than
+    /// 3 × 3 × 3 cells (a big sphere's small partners) are left to their scan.
+    #[inline]
+    fn prefetch_members(&self, b: usize, u: [i32; 3], range: [[i32; 2]; 3], ahead: &impl Fn(usize)) {
+        let grid = &self.grids[b];
+        let [xr, yr, zr] = grid.cover(u, range);
+        if [xr, yr, zr].iter().any(|r| r[1] - r[0] >= 3) {
+            return;
+        }
+        let ncu = grid.nc as usize;
+        let mut xs = [0usize; 3];
+        let nx = (xr[1] - xr[0] + 1) as usize;
+        for (k, x) in xs.iter_mut().enumerate().take(nx) {
+            *x = grid.wrap(xr[0] + k as i32);
+        }
+        // The occupied cells collected without a branch per cell, then their heads read.
+        let mut cells = [0usize; 27];
+        let mut n = 0;
+        for cz in zr[0]..=zr[1] {
+            let z = grid.wrap(cz) * ncu;
+            for cy in yr[0]..=yr[1] {
+                let base = (z + grid.wrap(cy)) * ncu;
+                for &x in &xs[..nx] {
+                    let c = base + x;
+                    cells[n] = c;
+                    n += ((grid.occupied[c >> 6] >> (c & 63)) & 1) as usize;
+                }
+            }
+        }
+        for &c in &cells[..n] {
+            let j = grid.head[c] as usize;
+            super::particles::prefetch(&self.link[j]);
+            ahead(j);
+        }
+    }
+
+    /// The first members of the new layers of cells that particle i's crossing along `axis`
+    /// will scan (as `prefetch_crossing` asks for their heads).
+    #[inline]
+    pub fn prefetch_crossing_members(&self, i: usize, axis: usize, up: bool, ahead: impl Fn(usize)) {
+        let a = self.class_of(i);
+        let d = if up { 1 } else { -1 };
+        let mut v = self.coord(i);
+        v[axis] += d;
+        for b in 0..self.k {
+            let reach = self.reach[a * self.k + b];
+            let mut layer = [[-reach, reach]; 3];
+            layer[axis] = [d * reach, d * reach];
+            self.prefetch_members(b, v, layer, &ahead);
+        }
+    }
+
+    /// The first members of the cells around particle i that a full scan of it reads.
+    #[inline]
+    pub fn prefetch_members_around(&self, i: usize, ahead: impl Fn(usize)) {
+        let a = self.class_of(i);
+        let u = self.coord(i);
+        for b in 0..self.k {
+            let reach = self.reach[a * self.k + b];
+            self.prefetch_members(b, u, [[-reach, reach]; 3], &ahead);
         }
     }
 

@@ -726,10 +726,11 @@ impl<C: Calendar> World<C> {
         self.calendar.min().1
     }
 
-    /// The second stage of asking ahead for the next event (cells beyond 2¹⁸ particles): its
-    /// particle's record and cell link were asked for when this event began; by the middle
-    /// of this event they have arrived, and the cells its event will read (by its kind) are
-    /// asked for now, so that their misses overlap the rest of this event.
+    /// The second stage of asking ahead for the next event's particle r (cells beyond 2¹⁸
+    /// particles). Its record and cell link were asked for when the event before this one
+    /// began, r then being the calendar's third entry; they have arrived, and the heads and
+    /// occupancy bits of the cells r's event will read (by its kind) are asked for now, at
+    /// the start of this event.
     #[inline]
     fn prefetch_next_cells(&self, r: Option<usize>) {
         let (Some(r), Space::Cells(cells)) = (r, &self.space) else {
@@ -738,6 +739,25 @@ impl<C: Calendar> World<C> {
         match EventKind::unpack(self.p.rec[r].event) {
             EventKind::Cross { axis, up } => cells.prefetch_crossing(r, axis as usize, up),
             EventKind::Collision => cells.prefetch_around(r),
+            _ => {}
+        }
+    }
+
+    /// The third stage, at the end of this event: the heads asked for at its start have
+    /// arrived, and the first members of r's occupied cells, links and records, are asked
+    /// for, so that r's scan, next, finds them in cache. Only if r is still the next event.
+    #[inline]
+    fn prefetch_next_members(&self, r: Option<usize>) {
+        let (Some(r), Space::Cells(cells)) = (r, &self.space) else {
+            return;
+        };
+        if self.calendar.min().0 != r {
+            return;
+        }
+        let ahead = |j: usize| prefetch(&self.p.rec[j]);
+        match EventKind::unpack(self.p.rec[r].event) {
+            EventKind::Cross { axis, up } => cells.prefetch_crossing_members(r, axis as usize, up, ahead),
+            EventKind::Collision => cells.prefetch_members_around(r, ahead),
             _ => {}
         }
     }
@@ -755,15 +775,28 @@ impl<C: Calendar> World<C> {
         self.events_processed += 1;
         self.time = t;
         self.prefetch_particle(i);
-        // The next event's particle, likely the runner-up: its misses overlap this event.
-        let next = if self.prefetch_next {
-            self.calendar.runner_up()
+        // The next two events' particles, likely the calendar's second and third entries: a
+        // pipeline two events deep, whose misses overlap this event (`prefetch_next_cells`).
+        let (next, after) = if self.prefetch_next {
+            self.calendar.next_two()
         } else {
-            None
+            (None, None)
         };
+        if let Some(r) = after {
+            self.prefetch_particle(r);
+        }
         if let Some(r) = next {
             self.prefetch_particle(r);
         }
+        self.prefetch_next_cells(next);
+        let out = self.process(i, t);
+        self.prefetch_next_members(next);
+        out
+    }
+
+    /// Process particle i's event, due at time t.
+    #[inline(always)]
+    fn process(&mut self, i: usize, t: f64) -> Outcome {
         match EventKind::unpack(self.p.rec[i].event) {
             EventKind::None => Outcome::Idle,
             EventKind::Cross { axis, up } => {
@@ -781,7 +814,6 @@ impl<C: Calendar> World<C> {
                     }
                     cells.set_coord(i, u);
                 }
-                self.prefetch_next_cells(next);
                 self.predict_after_crossing(i, a, up);
                 Outcome::Internal
             }
@@ -805,7 +837,6 @@ impl<C: Calendar> World<C> {
                 let (j, partner_count) = (c.partner as usize, c.count);
                 self.prefetch_particle(j);
                 let stale = self.p.rec[j].count != partner_count;
-                self.prefetch_next_cells(next);
                 if stale {
                     self.stale_events += 1;
                     self.predict_after_stale(i);
