@@ -135,6 +135,33 @@ fn leaf_winner_without(t: &[f64; LEAF], i: [u32; LEAF], lane: usize) -> (f64, u3
     leaf_winner(&t, i)
 }
 
+/// The earlier of two entries by time alone (on a tie, either): for hints, where ties do not
+/// matter and the index comparison would double the chain of dependent operations.
+#[inline(always)]
+fn sooner(a: (f64, u32), b: (f64, u32)) -> (f64, u32) {
+    let b_wins = b.0 < a.0;
+    (
+        select_f64(b_wins, b.0, a.0),
+        std::hint::select_unpredictable(b_wins, b.1, a.1),
+    )
+}
+
+/// As `winner_without`, by time alone (`sooner`).
+#[inline(always)]
+fn sooner_without(t: &[f64; 4], i: [u32; 4], lane: usize) -> (f64, u32) {
+    let e = |k: usize| (select_f64(k == lane, f64::INFINITY, t[k]), i[k]);
+    sooner(sooner(e(0), e(1)), sooner(e(2), e(3)))
+}
+
+/// As `leaf_winner_without`, by time alone (`sooner`).
+#[inline(always)]
+fn leaf_sooner_without(t: &[f64; LEAF], i: [u32; LEAF], lane: usize) -> (f64, u32) {
+    let e = |k: usize| (select_f64(k == lane, f64::INFINITY, t[k]), i[k]);
+    let lo = sooner(sooner(e(0), e(1)), sooner(e(2), e(3)));
+    let hi = sooner(sooner(e(4), e(5)), sooner(e(6), e(7)));
+    sooner(lo, hi)
+}
+
 impl TournamentTree {
     /// The particles of leaf group q.
     #[inline(always)]
@@ -267,7 +294,7 @@ impl Calendar for TournamentTree {
         // unpredictable.
         let i = self.root.1 as usize;
         let q = i / LEAF;
-        let mut first = leaf_winner_without(&self.leaf[q].0, Self::leaf_particles(q), i % LEAF);
+        let mut first = leaf_sooner_without(&self.leaf[q].0, Self::leaf_particles(q), i % LEAF);
         let mut second = (f64::INFINITY, u32::MAX);
         // The group holding `first` (0: i's leaf group) and its lane there.
         let (mut group, mut lane) = (0usize, 0usize);
@@ -275,9 +302,9 @@ impl Calendar for TournamentTree {
         while c != 1 {
             let (p, l) = ((c + 2) / 4, (c + 2) % 4);
             let g = &self.kids[p];
-            let b = winner_without(&g.t, g.i, l);
-            let b_wins = earlier(first, b) != first;
-            second = earlier(second, if b_wins { first } else { b });
+            let b = sooner_without(&g.t, g.i, l);
+            let b_wins = b.0 < first.0;
+            second = sooner(second, if b_wins { first } else { b });
             first = if b_wins { b } else { first };
             group = std::hint::select_unpredictable(b_wins, p, group);
             lane = std::hint::select_unpredictable(b_wins, l, lane);
@@ -292,24 +319,24 @@ impl Calendar for TournamentTree {
             // r is i's leaf mate: its rivals are all on i's path.
             let mut ts = self.leaf[q].0;
             ts[r % LEAF] = f64::INFINITY;
-            third = earlier(third, leaf_winner_without(&ts, Self::leaf_particles(q), i % LEAF));
+            third = sooner(third, leaf_sooner_without(&ts, Self::leaf_particles(q), i % LEAF));
         } else {
             let g = &self.kids[group];
             let wl = (0..4).find(|&k| g.i[k] == first.1).unwrap_or(lane);
             let mut ts = g.t;
             ts[wl] = f64::INFINITY;
-            third = earlier(third, winner_without(&ts, g.i, lane));
+            third = sooner(third, sooner_without(&ts, g.i, lane));
             let node = 4 * group - 2 + wl;
             let q = r / LEAF;
-            third = earlier(
+            third = sooner(
                 third,
-                leaf_winner_without(&self.leaf[q].0, Self::leaf_particles(q), r % LEAF),
+                leaf_sooner_without(&self.leaf[q].0, Self::leaf_particles(q), r % LEAF),
             );
             let mut c = self.p0 + q;
             while c != node && c > 1 {
                 let (p, l) = ((c + 2) / 4, (c + 2) % 4);
                 let g = &self.kids[p];
-                third = earlier(third, winner_without(&g.t, g.i, l));
+                third = sooner(third, sooner_without(&g.t, g.i, l));
                 c = p;
             }
         }
@@ -414,11 +441,14 @@ mod tests {
                     // The second entry of the sorted vector (ties by particle, as in the tree).
                     let (t2, i2) = b.entries[1];
                     assert_eq!(a.runner_up(), t2.is_finite().then_some(i2));
-                    assert_eq!(a.next_two().0, a.runner_up());
+                    // By time: on a tie the hint may name either entry.
+                    let time = |e: Option<usize>| e.map_or(f64::INFINITY, |k| a.time(k));
+                    assert_eq!(time(a.next_two().0), t2);
                 }
                 if n > 2 {
-                    let (t3, i3) = b.entries[2];
-                    assert_eq!(a.next_two().1, t3.is_finite().then_some(i3), "n = {n}");
+                    let t3 = b.entries[2].0;
+                    let time = |e: Option<usize>| e.map_or(f64::INFINITY, |k| a.time(k));
+                    assert_eq!(time(a.next_two().1), t3, "n = {n}");
                 }
             }
         }

@@ -490,6 +490,17 @@ impl CellList {
         let a = self.class_of(i);
         let u = self.coord(i);
         let d = if up { 1 } else { -1 };
+        if self.k == 1 {
+            let grid = &self.grids[0];
+            let mut v = u;
+            v[axis] += d;
+            let (old, new) = (grid.cell_index(u), grid.cell_index(v));
+            for c in self.fine_layer(u, axis, 2 * d).into_iter().chain([old, new]) {
+                super::particles::prefetch(&grid.head[c]);
+                super::particles::prefetch(&grid.occupied[c >> 6]);
+            }
+            return;
+        }
         let mut v = u;
         v[axis] += d;
         // The old and the new cell (ranges run low to high).
@@ -554,12 +565,43 @@ impl CellList {
         }
     }
 
+    /// With one size: the 3 × 3 fine cells at offset `at` along `axis` from u (−1, 0, +1 along
+    /// the other two axes), in a fixed order, so that the loops over them have constant trip
+    /// counts whatever the axis.
+    #[inline(always)]
+    fn fine_layer(&self, u: [i32; 3], axis: usize, at: i32) -> [usize; 9] {
+        let grid = &self.grids[0];
+        let ncu = grid.nc as usize;
+        let stride = [1, ncu, ncu * ncu];
+        let (p, q) = ((axis + 1) % 3, (axis + 2) % 3);
+        let w = |k: usize, o: i32| grid.wrap(u[k] + o) * stride[k];
+        let fixed = w(axis, at);
+        let (wp, wq) = ([w(p, -1), w(p, 0), w(p, 1)], [w(q, -1), w(q, 0), w(q, 1)]);
+        std::array::from_fn(|k| fixed + wp[k % 3] + wq[k / 3])
+    }
+
     /// The first members of the new layers of cells that particle i's crossing along `axis`
     /// will scan (as `prefetch_crossing` asks for their heads).
     #[inline]
     pub fn prefetch_crossing_members(&self, i: usize, axis: usize, up: bool, ahead: impl Fn(usize)) {
         let a = self.class_of(i);
         let d = if up { 1 } else { -1 };
+        if self.k == 1 {
+            let grid = &self.grids[0];
+            let layer = self.fine_layer(self.coord(i), axis, 2 * d);
+            let mut cells = [0usize; 9];
+            let mut n = 0;
+            for c in layer {
+                cells[n] = c;
+                n += ((grid.occupied[c >> 6] >> (c & 63)) & 1) as usize;
+            }
+            for &c in &cells[..n] {
+                let j = grid.head[c] as usize;
+                super::particles::prefetch(&self.link[j]);
+                ahead(j);
+            }
+            return;
+        }
         let mut v = self.coord(i);
         v[axis] += d;
         for b in 0..self.k {
