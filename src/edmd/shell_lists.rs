@@ -300,17 +300,24 @@ impl ShellLists {
         self.added.resize(self.added_len.div_ceil(CHUNK) * CHUNK, i as u32);
     }
 
+    /// Ask for what a rebuild of i's list around `x` reads first: its neighbours' rows and
+    /// the anchor cells around x.
+    #[inline]
+    pub fn prefetch_rebuild(&self, i: usize, x: Vec3) {
+        for &j in self.of(i) {
+            prefetch(&self.len[j as usize]);
+            prefetch(&self.list.row(j as usize)[0]);
+        }
+        self.index.prefetch_near(x);
+    }
+
     /// Rebuild particle i's list around its new anchor `x` (wrapped into the box).
     pub fn rebuild(&mut self, i: usize, x: Vec3) {
         // Everything below reads the old neighbours' rows and the cells around x, and at
         // large N each is a cache miss: ask for them all at once (N = 10⁶, φ = 0.45: +20–25 %).
         let n_old = self.len[i] as usize;
         if self.prefetch_rows {
-            for &j in &self.list.row(i)[..n_old] {
-                prefetch(&self.len[j as usize]);
-                prefetch(&self.list.row(j as usize)[0]);
-            }
-            self.index.prefetch_near(x);
+            self.prefetch_rebuild(i, x);
         }
         // Leave the old neighbours' lists.
         self.old.clear();

@@ -270,7 +270,7 @@ impl<C: Calendar> World<C> {
             prefetch: n * std::mem::size_of::<super::particles::Record>() > PREFETCH_ABOVE,
             prefetch_next: false,
         };
-        w.prefetch_next = matches!(w.space, Space::Cells(_))
+        w.prefetch_next = !matches!(w.space, Space::AllPairs)
             && n * std::mem::size_of::<super::particles::Record>() > PREFETCH_NEXT_ABOVE;
         if n >= REORDER_FROM_N {
             w.set_reorder_every(REORDER_COLLISIONS_PER_PARTICLE * n as u64);
@@ -726,38 +726,67 @@ impl<C: Calendar> World<C> {
         self.calendar.min().1
     }
 
-    /// The second stage of asking ahead for the next event's particle r (cells beyond 2¹⁸
-    /// particles). Its record and cell link were asked for when the event before this one
-    /// began, r then being the calendar's third entry; they have arrived, and the heads and
-    /// occupancy bits of the cells r's event will read (by its kind) are asked for now, at
-    /// the start of this event.
+    /// The second stage of asking ahead for the next event's particle r (records beyond
+    /// 16 MiB). Its record, candidate and cell link or list were asked for when the event
+    /// before this one began, r then being the calendar's third entry; they have arrived, and
+    /// what r's event will read next (by its kind) is asked for now, at the start of this
+    /// event: with cells, the heads and occupancy bits of the cells it scans; with lists, its
+    /// neighbours' records (and a collision's partner), or for a rebuild their rows and the
+    /// anchor cells around it.
     #[inline]
     fn prefetch_next_cells(&self, r: Option<usize>) {
-        let (Some(r), Space::Cells(cells)) = (r, &self.space) else {
+        let Some(r) = r else {
             return;
         };
-        match EventKind::unpack(self.p.rec[r].event) {
-            EventKind::Cross { axis, up } => cells.prefetch_crossing(r, axis as usize, up),
-            EventKind::Collision => cells.prefetch_around(r),
+        let kind = EventKind::unpack(self.p.rec[r].event);
+        // With lists, a collision's partner too (with cells that lost: 0.95-0.98 at φ = 0.2).
+        if kind == EventKind::Collision && matches!(self.space, Space::Lists(_)) {
+            self.prefetch_particle(self.cands.first(r).partner as usize);
+        }
+        match (&self.space, kind) {
+            (Space::Cells(cells), EventKind::Cross { axis, up }) => cells.prefetch_crossing(r, axis as usize, up),
+            (Space::Cells(cells), EventKind::Collision) => cells.prefetch_around(r),
+            (Space::Lists(nl), EventKind::Collision) => {
+                for &k in nl.of(r) {
+                    prefetch(&self.p.rec[k as usize]);
+                }
+            }
+            (Space::Lists(nl), EventKind::Rebuild) => {
+                let mut x = self.p.position_at(r, self.calendar.time(r));
+                for xk in &mut x[..self.periodic_axes()] {
+                    *xk = wrap(*xk, self.box_length);
+                }
+                nl.prefetch_rebuild(r, x);
+            }
             _ => {}
         }
     }
 
-    /// The third stage, at the end of this event: the heads asked for at its start have
-    /// arrived, and the first members of r's occupied cells, links and records, are asked
-    /// for, so that r's scan, next, finds them in cache. Only if r is still the next event.
+    /// The third stage, at the end of this event: what the second asked for has arrived, and
+    /// with cells the first members of r's occupied cells, links and records, are asked for,
+    /// so that r's scan, next, finds them in cache; with lists, a collision's partner's
+    /// neighbours. Only if r is still the next event.
     #[inline]
     fn prefetch_next_members(&self, r: Option<usize>) {
-        let (Some(r), Space::Cells(cells)) = (r, &self.space) else {
+        let Some(r) = r else {
             return;
         };
         if self.calendar.min().0 != r {
             return;
         }
         let ahead = |j: usize| prefetch(&self.p.rec[j]);
-        match EventKind::unpack(self.p.rec[r].event) {
-            EventKind::Cross { axis, up } => cells.prefetch_crossing_members(r, axis as usize, up, ahead),
-            EventKind::Collision => cells.prefetch_members_around(r, ahead),
+        let kind = EventKind::unpack(self.p.rec[r].event);
+        let partner = self.cands.first(r).partner as usize;
+        match (&self.space, kind) {
+            (Space::Cells(cells), EventKind::Cross { axis, up }) => {
+                cells.prefetch_crossing_members(r, axis as usize, up, ahead)
+            }
+            (Space::Cells(cells), EventKind::Collision) => cells.prefetch_members_around(r, ahead),
+            (Space::Lists(nl), EventKind::Collision) => {
+                for &k in nl.of(partner) {
+                    prefetch(&self.p.rec[k as usize]);
+                }
+            }
             _ => {}
         }
     }
