@@ -34,10 +34,40 @@ pub trait Calendar {
         None
     }
     /// The particles with the second and third earliest entries, if the calendar knows them
-    /// cheaply: the next two events' (a hint for prefetching two events ahead).
+    /// cheaply: the next two events' (a hint for prefetching two events ahead). `memo` carries
+    /// work from one call to the next (`Lookahead`); a fresh one is always right.
     #[inline(always)]
-    fn next_two(&self) -> (Option<usize>, Option<usize>) {
+    fn next_two(&self, _memo: &mut Lookahead) -> (Option<usize>, Option<usize>) {
         (self.runner_up(), None)
+    }
+}
+
+/// What `TournamentTree::next_two` learns about the path of the second entry r below the
+/// node c it won: the best two of r's rivals there (r's leaf mates and siblings), and where
+/// the best is. When r's event comes next, as it nearly always does, the call then walks r's
+/// path from c up only: the events in between update other paths (c's subtree holds
+/// neither the particle they move nor, mostly, its partner). If one did update it, the
+/// hint is only less exact.
+#[derive(Clone, Copy, Debug)]
+pub struct Lookahead {
+    r: u32,
+    node: usize,
+    first: (f64, u32),
+    second: (f64, u32),
+    group: usize,
+    lane: usize,
+}
+
+impl Default for Lookahead {
+    fn default() -> Self {
+        Lookahead {
+            r: u32::MAX,
+            node: 0,
+            first: (f64::INFINITY, u32::MAX),
+            second: (f64::INFINITY, u32::MAX),
+            group: 0,
+            lane: 0,
+        }
     }
 }
 
@@ -288,17 +318,19 @@ impl Calendar for TournamentTree {
     /// that path, the runner-up within c's group, and r's own rivals below c: its leaf mates
     /// and its siblings on the way up to c. r's path below c is the one its own event will
     /// update, asked for when r was the third (`prefetch`).
-    fn next_two(&self) -> (Option<usize>, Option<usize>) {
+    fn next_two(&self, memo: &mut Lookahead) -> (Option<usize>, Option<usize>) {
         // The earliest rival at each level of the winner's path (level 0: its leaf mates),
         // and the best two of those, kept without branches on the times: which level wins is
-        // unpredictable.
+        // unpredictable. The levels below `memo.node` come from the last call if it walked
+        // this path.
         let i = self.root.1 as usize;
         let q = i / LEAF;
-        let mut first = leaf_sooner_without(&self.leaf[q].0, Self::leaf_particles(q), i % LEAF);
-        let mut second = (f64::INFINITY, u32::MAX);
-        // The group holding `first` (0: i's leaf group) and its lane there.
-        let (mut group, mut lane) = (0usize, 0usize);
-        let mut c = self.p0 + q;
+        let (mut first, mut second, mut group, mut lane, mut c) = if memo.r == i as u32 {
+            (memo.first, memo.second, memo.group, memo.lane, memo.node)
+        } else {
+            let first = leaf_sooner_without(&self.leaf[q].0, Self::leaf_particles(q), i % LEAF);
+            (first, (f64::INFINITY, u32::MAX), 0, 0, self.p0 + q)
+        };
         while c != 1 {
             let (p, l) = ((c + 2) / 4, (c + 2) % 4);
             let g = &self.kids[p];
@@ -310,13 +342,15 @@ impl Calendar for TournamentTree {
             lane = std::hint::select_unpredictable(b_wins, l, lane);
             c = p;
         }
+        memo.r = u32::MAX;
         if !first.0.is_finite() {
             return (None, None);
         }
         let r = first.1 as usize;
         let mut third = second;
         if group == 0 {
-            // r is i's leaf mate: its rivals are all on i's path.
+            // r is i's leaf mate: its rivals are all on i's path (and nothing is kept: i's
+            // own time, a rival of r, is about to change).
             let mut ts = self.leaf[q].0;
             ts[r % LEAF] = f64::INFINITY;
             third = sooner(third, leaf_sooner_without(&ts, Self::leaf_particles(q), i % LEAF));
@@ -326,18 +360,30 @@ impl Calendar for TournamentTree {
             let mut ts = g.t;
             ts[wl] = f64::INFINITY;
             third = sooner(third, sooner_without(&ts, g.i, lane));
+            // r's own rivals below the node it won, kept as the best two for the next call.
             let node = 4 * group - 2 + wl;
             let q = r / LEAF;
-            third = sooner(
-                third,
-                leaf_sooner_without(&self.leaf[q].0, Self::leaf_particles(q), r % LEAF),
-            );
+            let mut m = Lookahead {
+                r: r as u32,
+                node,
+                first: leaf_sooner_without(&self.leaf[q].0, Self::leaf_particles(q), r % LEAF),
+                ..Lookahead::default()
+            };
             let mut c = self.p0 + q;
             while c != node && c > 1 {
                 let (p, l) = ((c + 2) / 4, (c + 2) % 4);
                 let g = &self.kids[p];
-                third = sooner(third, sooner_without(&g.t, g.i, l));
+                let b = sooner_without(&g.t, g.i, l);
+                let b_wins = b.0 < m.first.0;
+                m.second = sooner(m.second, if b_wins { m.first } else { b });
+                m.first = if b_wins { b } else { m.first };
+                m.group = std::hint::select_unpredictable(b_wins, p, m.group);
+                m.lane = std::hint::select_unpredictable(b_wins, l, m.lane);
                 c = p;
+            }
+            third = sooner(third, m.first);
+            if c == node {
+                *memo = m;
             }
         }
         (Some(r), third.0.is_finite().then_some(third.1 as usize))
@@ -441,15 +487,50 @@ mod tests {
                     // The second entry of the sorted vector (ties by particle, as in the tree).
                     let (t2, i2) = b.entries[1];
                     assert_eq!(a.runner_up(), t2.is_finite().then_some(i2));
-                    // By time: on a tie the hint may name either entry.
+                    // By time: on a tie the hint may name either entry. A fresh memo: these
+                    // updates touch any path, not the events' pattern it relies on.
                     let time = |e: Option<usize>| e.map_or(f64::INFINITY, |k| a.time(k));
-                    assert_eq!(time(a.next_two().0), t2);
+                    assert_eq!(time(a.next_two(&mut Lookahead::default()).0), t2);
                 }
                 if n > 2 {
                     let t3 = b.entries[2].0;
                     let time = |e: Option<usize>| e.map_or(f64::INFINITY, |k| a.time(k));
-                    assert_eq!(time(a.next_two().1), t3, "n = {n}");
+                    assert_eq!(time(a.next_two(&mut Lookahead::default()).1), t3, "n = {n}");
                 }
+            }
+        }
+    }
+    #[test]
+    fn lookahead_memo_follows_the_events() {
+        // Events as the engine runs them: the earliest entry is moved to a later time, and the
+        // next two are asked for with the memo kept from call to call. The hint must stay exact.
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(5);
+        for n in [3usize, 9, 33, 200, 5000, 20_000] {
+            let mut a = TournamentTree::with_len(n);
+            let mut b = SortedVec::with_len(n);
+            for k in 0..n {
+                let t = rng.gen_range(0.0..1.0);
+                a.set(k, t);
+                b.set(k, t);
+            }
+            let mut memo = Lookahead::default();
+            let mut reused = 0;
+            for _ in 0..20_000 {
+                let (i, t) = a.min();
+                if memo.r == i as u32 {
+                    reused += 1;
+                }
+                let (r, r2) = a.next_two(&mut memo);
+                assert_eq!(r.map(|k| a.time(k)), Some(b.entries[1].0), "n = {n}");
+                assert_eq!(r2.map(|k| a.time(k)), Some(b.entries[2].0), "n = {n}");
+                let t_new = t + rng.gen_range(0.0..1.0);
+                a.set(i, t_new);
+                b.set(i, t_new);
+            }
+            // The memo is used: the runner-up's event comes next unless i's new time is
+            // earlier, and r is i's leaf mate (no memo) about once in 8 for the larger n.
+            if n >= 5000 {
+                assert!(reused > 10_000, "memo reused {reused} times of 20000, n = {n}");
             }
         }
     }

@@ -13,7 +13,7 @@
 //! exactly the same number in the new units: the collision sequence is bit-for-bit unchanged.
 //! Real (unscaled) quantities follow from `scale_exp` K: v_real = v·2^−K, t_real = t·2^K.
 
-use super::calendar::{Calendar, TournamentTree};
+use super::calendar::{Calendar, Lookahead, TournamentTree};
 use super::candidates::{Candidate, CandidateTable, Ranking, TwoCandidates};
 use super::collide::{self, PairTable};
 use super::drivers::{Drive, DriveRecord};
@@ -188,6 +188,8 @@ pub struct World<C: Calendar = TournamentTree> {
     /// also asks for the calendar's runner-up, the likely next event's particle. Where the
     /// records fit in the L3 cache, finding the runner-up costs more than it saves.
     prefetch_next: bool,
+    /// Carried from one event's `Calendar::next_two` to the next.
+    lookahead: Lookahead,
 }
 
 /// Systems from this size on are renumbered in space order as they run (below it their data
@@ -269,6 +271,7 @@ impl<C: Calendar> World<C> {
             next_reorder: 0,
             prefetch: n * std::mem::size_of::<super::particles::Record>() > PREFETCH_ABOVE,
             prefetch_next: false,
+            lookahead: Lookahead::default(),
         };
         w.prefetch_next = !matches!(w.space, Space::AllPairs)
             && n * std::mem::size_of::<super::particles::Record>() > PREFETCH_NEXT_ABOVE;
@@ -681,6 +684,7 @@ impl<C: Calendar> World<C> {
             cal.set(k, self.calendar.time(o as usize));
         }
         self.calendar = cal;
+        self.lookahead = Lookahead::default();
         match &mut self.space {
             Space::Lists(nl) => nl.renumber(order, &inv),
             Space::Cells(c) => c.renumber(order, &inv),
@@ -807,7 +811,7 @@ impl<C: Calendar> World<C> {
         // The next two events' particles, likely the calendar's second and third entries: a
         // pipeline two events deep, whose misses overlap this event (`prefetch_next_cells`).
         let (next, after) = if self.prefetch_next {
-            self.calendar.next_two()
+            self.calendar.next_two(&mut self.lookahead)
         } else {
             (None, None)
         };
