@@ -184,9 +184,10 @@ pub struct World<C: Calendar = TournamentTree> {
     /// The particle records exceed 256 KiB (N > 4096): prefetching an event's data pays. In
     /// smaller systems everything sits in the L2 cache and prefetches only cost instructions.
     prefetch: bool,
-    /// With cells, and records beyond 16 MiB (N > 2¹⁸, past a typical L3 cache): each event
-    /// also asks for the calendar's runner-up, the likely next event's particle. Where the
-    /// records fit in the L3 cache, finding the runner-up costs more than it saves.
+    /// Cells or lists, and records beyond 16 MiB (N > 2¹⁸, past a typical L3 cache): each
+    /// event also asks the calendar for its second and third entries, the likely next two
+    /// events' particles, and asks ahead for what they will read (`step`). Where the records
+    /// fit in the L3 cache, finding those entries costs more than it saves.
     prefetch_next: bool,
     /// Carried from one event's `Calendar::next_two` to the next.
     lookahead: Lookahead,
