@@ -102,6 +102,9 @@ pub struct TournamentTree {
 /// Particles per leaf group.
 const LEAF: usize = 8;
 
+/// Levels of a path above its leaf group that `prefetch` asks for: at N = 10⁶ the lower four
+/// are cache misses (their groups span 2 MB to 31 kB); four won over two (1.06) and over six
+/// (1.02), docs/PERFORMANCE.md, tenth session.
 const PREFETCH_LEVELS: usize = 4;
 
 /// The times of one leaf group, in one cache line.
@@ -389,8 +392,8 @@ impl Calendar for TournamentTree {
         (Some(r), third.0.is_finite().then_some(third.1 as usize))
     }
 
-    /// The leaf group and the two lowest levels of i's path: the ones that are cache misses
-    /// at large N (the upper ones are shared by every path and stay cached).
+    /// The leaf group and the `PREFETCH_LEVELS` lowest levels of i's path: the ones that are cache
+    /// misses at large N (the upper ones are shared by every path and stay cached).
     #[inline(always)]
     fn prefetch(&self, i: usize) {
         let q = i / LEAF;

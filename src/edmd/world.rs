@@ -781,14 +781,14 @@ impl<C: Calendar> World<C> {
         }
         let ahead = |j: usize| prefetch(&self.p.rec[j]);
         let kind = EventKind::unpack(self.p.rec[r].event);
-        let partner = self.cands.first(r).partner as usize;
         match (&self.space, kind) {
             (Space::Cells(cells), EventKind::Cross { axis, up }) => {
                 cells.prefetch_crossing_members(r, axis as usize, up, ahead)
             }
             (Space::Cells(cells), EventKind::Collision) => cells.prefetch_members_around(r, ahead),
             (Space::Lists(nl), EventKind::Collision) => {
-                for &k in nl.of(partner) {
+                // A collision event has its partner in the candidate entered with it.
+                for &k in nl.of(self.cands.first(r).partner as usize) {
                     prefetch(&self.p.rec[k as usize]);
                 }
             }
