@@ -27,18 +27,12 @@ pub trait Calendar {
     /// Ask for what `set(i, _)` will read, ahead of the call (a hint; no effect by default).
     #[inline(always)]
     fn prefetch(&self, _i: usize) {}
-    /// The particle with the second earliest entry, if the calendar knows it cheaply: the next
-    /// event's, unless the current one schedules an earlier event (a hint for prefetching).
-    #[inline(always)]
-    fn runner_up(&self) -> Option<usize> {
-        None
-    }
     /// The particles with the second and third earliest entries, if the calendar knows them
     /// cheaply: the next two events' (a hint for prefetching two events ahead). `memo` carries
     /// work from one call to the next (`Lookahead`); a fresh one is always right.
     #[inline(always)]
     fn next_two(&self, _memo: &mut Lookahead) -> (Option<usize>, Option<usize>) {
-        (self.runner_up(), None)
+        (None, None)
     }
 }
 
@@ -298,26 +292,9 @@ impl Calendar for TournamentTree {
         std::mem::size_of::<Times>() * self.leaf.len() + std::mem::size_of::<Group>() * self.kids.len()
     }
 
-    /// The earliest of the winner's rivals along its path: its seven leaf-group mates and, at
-    /// each level, the winners of its node's three siblings (None if that is at +∞).
-    #[inline]
-    fn runner_up(&self) -> Option<usize> {
-        let i = self.root.1 as usize;
-        let q = i / LEAF;
-        let mut best = leaf_winner_without(&self.leaf[q].0, Self::leaf_particles(q), i % LEAF);
-        let mut c = self.p0 + q;
-        while c != 1 {
-            let (p, lane) = ((c + 2) / 4, (c + 2) % 4);
-            let g = &self.kids[p];
-            best = earlier(best, winner_without(&g.t, g.i, lane));
-            c = p;
-        }
-        // At +∞ it may be a padding leaf, and there is no next event to ask for anyway.
-        best.0.is_finite().then_some(best.1 as usize)
-    }
-
     /// The second and third entries. The second is the earliest rival r along the winner's
-    /// path (`runner_up`), won at node c. The third is the earliest of the other rivals along
+    /// path (its seven leaf-group mates and, at each level, the winners of its node's three
+    /// siblings), won at node c. The third is the earliest of the other rivals along
     /// that path, the runner-up within c's group, and r's own rivals below c: its leaf mates
     /// and its siblings on the way up to c. r's path below c is the one its own event will
     /// update, asked for when r was the third (`prefetch`).
@@ -487,9 +464,7 @@ mod tests {
                 b.set(i, t);
                 assert_eq!(a.min(), b.min());
                 if n > 1 {
-                    // The second entry of the sorted vector (ties by particle, as in the tree).
-                    let (t2, i2) = b.entries[1];
-                    assert_eq!(a.runner_up(), t2.is_finite().then_some(i2));
+                    let t2 = b.entries[1].0;
                     // By time: on a tie the hint may name either entry. A fresh memo: these
                     // updates touch any path, not the events' pattern it relies on.
                     let time = |e: Option<usize>| e.map_or(f64::INFINITY, |k| a.time(k));
