@@ -8,7 +8,7 @@
 //! Ties are broken by particle index (lower first) in every implementation, so that the fast
 //! tree and the sorted-vector reference pop events in exactly the same order.
 
-use super::particles::{prefetch, select_f64};
+use super::particles::{prefetch_to, select_f64};
 
 /// What every calendar offers.
 pub trait Calendar {
@@ -24,9 +24,10 @@ pub trait Calendar {
     fn scale_times(&mut self, f: f64);
     /// Heap bytes held.
     fn memory_bytes(&self) -> usize;
-    /// Ask for what `set(i, _)` will read, ahead of the call (a hint; no effect by default).
+    /// Ask for what `set(i, _)` will read, ahead of the call (a hint; no effect by default), for
+    /// this event or with `AHEAD` a later one (`particles::prefetch_to`).
     #[inline(always)]
-    fn prefetch(&self, _i: usize) {}
+    fn prefetch<const AHEAD: bool>(&self, _i: usize) {}
     /// The particles with the second and third earliest entries, if the calendar knows them
     /// cheaply: the next two events' (a hint for prefetching two events ahead). `memo` carries
     /// work from one call to the next (`Lookahead`); a fresh one is always right.
@@ -372,16 +373,16 @@ impl Calendar for TournamentTree {
     /// The leaf group and the `PREFETCH_LEVELS` lowest levels of i's path: the ones that are cache
     /// misses at large N (the upper ones are shared by every path and stay cached).
     #[inline(always)]
-    fn prefetch(&self, i: usize) {
+    fn prefetch<const AHEAD: bool>(&self, i: usize) {
         let q = i / LEAF;
-        prefetch(&self.leaf[q]);
+        prefetch_to::<AHEAD, _>(&self.leaf[q]);
         let mut c = self.p0 + q;
         for _ in 0..PREFETCH_LEVELS {
             if c == 1 {
                 break;
             }
             let p = (c + 2) / 4;
-            prefetch(&self.kids[p]);
+            prefetch_to::<AHEAD, _>(&self.kids[p]);
             c = p;
         }
     }

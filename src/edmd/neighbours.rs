@@ -25,7 +25,7 @@
 //! flight to 256 cells beyond the box; a particle about to fly further is re-referenced into
 //! the box (its stored state moved to the present, which leaves its trajectory unchanged).
 
-use super::particles::Vec3;
+use super::particles::{prefetch_ahead, prefetch_to, Vec3};
 
 /// Which neighbour structure a run uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
@@ -453,12 +453,13 @@ impl CellList {
         }
     }
 
-    /// Ask for particle i's cell coordinate and list link, and its size class, ahead of use.
+    /// Ask for particle i's cell coordinate and list link, and its size class, ahead of use
+    /// (with `AHEAD`, for a later event: `particles::prefetch_to`).
     #[inline(always)]
-    pub fn prefetch(&self, i: usize) {
-        super::particles::prefetch(&self.link[i]);
+    pub fn prefetch<const AHEAD: bool>(&self, i: usize) {
+        prefetch_to::<AHEAD, _>(&self.link[i]);
         if self.k > LINK_CLASSES {
-            super::particles::prefetch(&self.class[i]);
+            prefetch_to::<AHEAD, _>(&self.class[i]);
         }
     }
 
@@ -476,8 +477,8 @@ impl CellList {
             for cy in yr[0]..=yr[1] {
                 let base = (z + grid.wrap(cy)) * ncu;
                 for x in ends {
-                    super::particles::prefetch(&grid.head[base + x]);
-                    super::particles::prefetch(&grid.occupied[(base + x) >> 6]);
+                    prefetch_ahead(&grid.head[base + x]);
+                    prefetch_ahead(&grid.occupied[(base + x) >> 6]);
                 }
             }
         }
@@ -496,8 +497,8 @@ impl CellList {
             v[axis] += d;
             let (old, new) = (grid.cell_index(u), grid.cell_index(v));
             for c in self.fine_layer(u, axis, 2 * d).into_iter().chain([old, new]) {
-                super::particles::prefetch(&grid.head[c]);
-                super::particles::prefetch(&grid.occupied[c >> 6]);
+                prefetch_ahead(&grid.head[c]);
+                prefetch_ahead(&grid.occupied[c >> 6]);
             }
             return;
         }
@@ -560,7 +561,7 @@ impl CellList {
         }
         for &c in &cells[..n] {
             let j = grid.head[c] as usize;
-            super::particles::prefetch(&self.link[j]);
+            prefetch_ahead(&self.link[j]);
             ahead(j);
         }
     }
@@ -597,7 +598,7 @@ impl CellList {
             }
             for &c in &cells[..n] {
                 let j = grid.head[c] as usize;
-                super::particles::prefetch(&self.link[j]);
+                prefetch_ahead(&self.link[j]);
                 ahead(j);
             }
             return;

@@ -116,17 +116,41 @@ impl Particles {
     }
 }
 
-/// Ask the memory system for `x`'s cache line ahead of its use. Neighbour records are reached
-/// in random order; issuing all of a particle's prefetches before its pair tests lets their
-/// cache misses overlap instead of queueing behind each ~150-instruction test.
+/// Ask the memory system for `x`'s cache line ahead of its use in this event (into the L1
+/// cache). Neighbour records are reached in random order; issuing all of a particle's
+/// prefetches before its pair tests lets their cache misses overlap instead of queueing behind
+/// each ~150-instruction test.
 #[inline(always)]
 pub fn prefetch<T>(x: &T) {
+    prefetch_to::<false, T>(x);
+}
+
+/// Ask for `x`'s cache line for a later event (into the L2 cache only, where the CPU honours
+/// the hint: AMD's Zen 4 does, and x86 documents it so). What the asking ahead of `World::step`
+/// fetches an event or two before use then neither holds one of the L1 cache's few miss
+/// buffers nor evicts what this event reads: 1.06 (φ = 0.1) to 1.16 (lists, φ = 0.45) at
+/// N = 10⁶ against L1 hints (docs/PERFORMANCE.md, eleventh session).
+#[inline(always)]
+pub fn prefetch_ahead<T>(x: &T) {
+    prefetch_to::<true, T>(x);
+}
+
+/// `prefetch` (L1) or, with `AHEAD`, `prefetch_ahead` (L2).
+#[inline(always)]
+pub fn prefetch_to<const AHEAD: bool, T>(x: &T) {
     #[cfg(target_arch = "x86_64")]
     {
-        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0, _MM_HINT_T1};
+        let p = (x as *const T).cast::<i8>();
         // SAFETY: a prefetch is only a hint; it never faults and never reads into a value, and the
         // address comes from a valid reference.
-        unsafe { _mm_prefetch::<_MM_HINT_T0>((x as *const T).cast::<i8>()) };
+        unsafe {
+            if AHEAD {
+                _mm_prefetch::<_MM_HINT_T1>(p)
+            } else {
+                _mm_prefetch::<_MM_HINT_T0>(p)
+            }
+        };
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = x;

@@ -17,7 +17,7 @@
 //! particle needs predicting again.
 
 use super::neighbours::{cells_per_edge, CellList, PREFETCH_ABOVE};
-use super::particles::{dot, image_shift, prefetch, select_f64, sub, Vec3};
+use super::particles::{dot, image_shift, prefetch_to, select_f64, sub, Vec3};
 
 /// Rows of `stride` entries (a multiple of `CHUNK`), one per particle, in one array whose rows
 /// start on 64-byte boundaries: a 16-entry row is then one cache line, not two. (The alignment
@@ -268,10 +268,10 @@ impl ShellLists {
 
     /// Ask for what a prediction of i reads (its anchor, list length and list) ahead of use.
     #[inline(always)]
-    pub fn prefetch(&self, i: usize) {
-        prefetch(&self.anchor[i]);
-        prefetch(&self.len[i]);
-        prefetch(&self.list.row(i)[0]);
+    pub fn prefetch<const AHEAD: bool>(&self, i: usize) {
+        prefetch_to::<AHEAD, _>(&self.anchor[i]);
+        prefetch_to::<AHEAD, _>(&self.len[i]);
+        prefetch_to::<AHEAD, _>(&self.list.row(i)[0]);
     }
 
     /// The neighbours the last rebuild added (not in the list before it).
@@ -303,12 +303,12 @@ impl ShellLists {
     /// Ask for what a rebuild of i's list around `x` reads first: its neighbours' rows and
     /// the anchor cells around x.
     #[inline]
-    pub fn prefetch_rebuild(&self, i: usize, x: Vec3) {
+    pub fn prefetch_rebuild<const AHEAD: bool>(&self, i: usize, x: Vec3) {
         for &j in self.of(i) {
-            prefetch(&self.len[j as usize]);
-            prefetch(&self.list.row(j as usize)[0]);
+            prefetch_to::<AHEAD, _>(&self.len[j as usize]);
+            prefetch_to::<AHEAD, _>(&self.list.row(j as usize)[0]);
         }
-        self.index.prefetch_near(x);
+        self.index.prefetch_near::<AHEAD>(x);
     }
 
     /// Rebuild particle i's list around its new anchor `x` (wrapped into the box).
@@ -317,7 +317,7 @@ impl ShellLists {
         // large N each is a cache miss: ask for them all at once (N = 10⁶, φ = 0.45: +20–25 %).
         let n_old = self.len[i] as usize;
         if self.prefetch_rows {
-            self.prefetch_rebuild(i, x);
+            self.prefetch_rebuild::<false>(i, x);
         }
         // Leave the old neighbours' lists.
         self.old.clear();
@@ -483,9 +483,9 @@ impl AnchorIndex {
 
     /// Ask for the cells a search around x reads.
     #[inline]
-    fn prefetch_near(&self, x: Vec3) {
+    fn prefetch_near<const AHEAD: bool>(&self, x: Vec3) {
         if let AnchorIndex::Slots(g) = self {
-            g.prefetch_near(x);
+            g.prefetch_near::<AHEAD>(x);
         }
     }
 
@@ -598,14 +598,14 @@ impl SlotGrid {
 
     /// Ask for the counts and first slots of the 27 cells around x.
     #[inline]
-    fn prefetch_near(&self, x: Vec3) {
+    fn prefetch_near<const AHEAD: bool>(&self, x: Vec3) {
         let (_, [xs, ys, zs]) = self.around(x);
         for &(wz, _) in &zs {
             for &(wy, _) in &ys {
                 for &(wx, _) in &xs {
                     let c = self.cell([wx, wy, wz]);
-                    prefetch(&self.count[c]);
-                    prefetch(&self.slot[c * self.cap]);
+                    prefetch_to::<AHEAD, _>(&self.count[c]);
+                    prefetch_to::<AHEAD, _>(&self.slot[c * self.cap]);
                 }
             }
         }

@@ -18,7 +18,7 @@ use super::candidates::{Candidate, CandidateTable, Ranking, TwoCandidates};
 use super::collide::{self, PairTable};
 use super::drivers::{Drive, DriveRecord};
 use super::neighbours::{default_shell, CellList, NeighbourMethod, Space, PREFETCH_ABOVE};
-use super::particles::{axpy, dot, image_shift, prefetch, sub, Particles, Vec3};
+use super::particles::{axpy, dot, image_shift, prefetch, prefetch_ahead, prefetch_to, sub, Particles, Vec3};
 use super::predict::{contact_time, contact_times_nearest, crossing_time, Partners, LANES};
 use super::shell_lists::ShellLists;
 use crate::mixture::Mixture;
@@ -695,18 +695,19 @@ impl<C: Calendar> World<C> {
 
     /// Ask the memory system for everything an event of particle i reads about it, at once:
     /// at large N each is a cache miss, and issued together they overlap instead of each
-    /// waiting for the code to reach it.
+    /// waiting for the code to reach it. With `AHEAD`, for a later event: into the L2 cache
+    /// only (`particles::prefetch_ahead`), as everything the asking ahead of `step` fetches.
     #[inline(always)]
-    fn prefetch_particle(&self, i: usize) {
+    fn prefetch_particle<const AHEAD: bool>(&self, i: usize) {
         if !self.prefetch {
             return;
         }
-        prefetch(&self.p.rec[i]);
-        prefetch(self.cands.first(i));
-        self.calendar.prefetch(i);
+        prefetch_to::<AHEAD, _>(&self.p.rec[i]);
+        prefetch_to::<AHEAD, _>(self.cands.first(i));
+        self.calendar.prefetch::<AHEAD>(i);
         match &self.space {
-            Space::Lists(nl) => nl.prefetch(i),
-            Space::Cells(c) => c.prefetch(i),
+            Space::Lists(nl) => nl.prefetch::<AHEAD>(i),
+            Space::Cells(c) => c.prefetch::<AHEAD>(i),
             Space::AllPairs => {}
         }
     }
@@ -746,14 +747,14 @@ impl<C: Calendar> World<C> {
         let kind = EventKind::unpack(self.p.rec[r].event);
         // With lists, a collision's partner too (with cells that lost: 0.95-0.98 at φ = 0.2).
         if kind == EventKind::Collision && matches!(self.space, Space::Lists(_)) {
-            self.prefetch_particle(self.cands.first(r).partner as usize);
+            self.prefetch_particle::<true>(self.cands.first(r).partner as usize);
         }
         match (&self.space, kind) {
             (Space::Cells(cells), EventKind::Cross { axis, up }) => cells.prefetch_crossing(r, axis as usize, up),
             (Space::Cells(cells), EventKind::Collision) => cells.prefetch_around(r),
             (Space::Lists(nl), EventKind::Collision) => {
                 for &k in nl.of(r) {
-                    prefetch(&self.p.rec[k as usize]);
+                    prefetch_ahead(&self.p.rec[k as usize]);
                 }
             }
             (Space::Lists(nl), EventKind::Rebuild) => {
@@ -761,7 +762,7 @@ impl<C: Calendar> World<C> {
                 for xk in &mut x[..self.periodic_axes()] {
                     *xk = wrap(*xk, self.box_length);
                 }
-                nl.prefetch_rebuild(r, x);
+                nl.prefetch_rebuild::<true>(r, x);
             }
             _ => {}
         }
@@ -779,7 +780,7 @@ impl<C: Calendar> World<C> {
         if self.calendar.min().0 != r {
             return;
         }
-        let ahead = |j: usize| prefetch(&self.p.rec[j]);
+        let ahead = |j: usize| prefetch_ahead(&self.p.rec[j]);
         let kind = EventKind::unpack(self.p.rec[r].event);
         match (&self.space, kind) {
             (Space::Cells(cells), EventKind::Cross { axis, up }) => {
@@ -789,7 +790,7 @@ impl<C: Calendar> World<C> {
             (Space::Lists(nl), EventKind::Collision) => {
                 // A collision event has its partner in the candidate entered with it.
                 for &k in nl.of(self.cands.first(r).partner as usize) {
-                    prefetch(&self.p.rec[k as usize]);
+                    prefetch_ahead(&self.p.rec[k as usize]);
                 }
             }
             _ => {}
@@ -808,7 +809,7 @@ impl<C: Calendar> World<C> {
         }
         self.events_processed += 1;
         self.time = t;
-        self.prefetch_particle(i);
+        self.prefetch_particle::<false>(i);
         // The next two events' particles, likely the calendar's second and third entries: a
         // pipeline two events deep, whose misses overlap this event (`prefetch_next_cells`).
         let (next, after) = if self.prefetch_next {
@@ -817,10 +818,10 @@ impl<C: Calendar> World<C> {
             (None, None)
         };
         if let Some(r) = after {
-            self.prefetch_particle(r);
+            self.prefetch_particle::<true>(r);
         }
         if let Some(r) = next {
-            self.prefetch_particle(r);
+            self.prefetch_particle::<true>(r);
         }
         self.prefetch_next_cells(next);
         let out = self.process(i, t);
@@ -869,7 +870,7 @@ impl<C: Calendar> World<C> {
             EventKind::Collision => {
                 let c = self.cands.first(i);
                 let (j, partner_count) = (c.partner as usize, c.count);
-                self.prefetch_particle(j);
+                self.prefetch_particle::<false>(j);
                 let stale = self.p.rec[j].count != partner_count;
                 if stale {
                     self.stale_events += 1;
