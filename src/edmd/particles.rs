@@ -125,11 +125,11 @@ pub fn prefetch<T>(x: &T) {
     prefetch_to::<false, T>(x);
 }
 
-/// Ask for `x`'s cache line for a later event (into the L2 cache only, where the CPU honours
-/// the hint: AMD's Zen 4 does, and x86 documents it so). What the asking ahead of `World::step`
-/// fetches an event or two before use then neither holds one of the L1 cache's few miss
-/// buffers nor evicts what this event reads: 1.06 (φ = 0.1) to 1.16 (lists, φ = 0.45) at
-/// N = 10⁶ against L1 hints (docs/PERFORMANCE.md, eleventh session).
+/// Ask for `x`'s cache line for a later event: PREFETCHT1, which the AMD64 manual documents as
+/// filling L2 but not L1 (Zen 4 does so). What the asking ahead of `World::step` fetches an
+/// event or two before use then neither holds one of the L1 cache's few miss buffers nor
+/// evicts what this event reads: the lists 1.17–1.23 at N = 10⁶, the cells within noise
+/// (docs/PERFORMANCE.md, eleventh session). A CPU that ignores the hint fetches into L1.
 #[inline(always)]
 pub fn prefetch_ahead<T>(x: &T) {
     prefetch_to::<true, T>(x);
