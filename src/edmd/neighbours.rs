@@ -465,7 +465,8 @@ impl CellList {
 
     /// Ask for the list heads and occupancy bits of the cells of class b's grid covering the
     /// fine offsets `range` around fine coordinate `u` (each row of cells along x is
-    /// contiguous, so its two ends cover it). Addresses only: nothing is read.
+    /// contiguous, so its two ends cover it). Addresses only: nothing is read. Like every
+    /// `prefetch_*` helper below, for a later event (`World::step`'s stages), into L2 only.
     #[inline]
     fn prefetch_cells(&self, b: usize, u: [i32; 3], range: [[i32; 2]; 3]) {
         let grid = &self.grids[b];

@@ -745,7 +745,8 @@ impl<C: Calendar> World<C> {
             return;
         };
         let kind = EventKind::unpack(self.p.rec[r].event);
-        // With lists, a collision's partner too (with cells that lost: 0.95-0.98 at φ = 0.2).
+        // With lists, a collision's partner too (with cells that lost: 0.95-0.98 at φ = 0.2
+        // with L1 hints, 0.98-1.00 with L2 hints).
         if kind == EventKind::Collision && matches!(self.space, Space::Lists(_)) {
             self.prefetch_particle::<true>(self.cands.first(r).partner as usize);
         }
