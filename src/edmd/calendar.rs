@@ -53,6 +53,21 @@ pub struct Lookahead {
     lane: usize,
 }
 
+impl Lookahead {
+    /// One level of a walk up a path, from the child in lane `l` of node p's group `g`: its
+    /// three siblings' earliest is met, and the best two so far kept without branches on the
+    /// times (which level wins is unpredictable).
+    #[inline(always)]
+    fn meet(&mut self, p: usize, l: usize, g: &Group) {
+        let b = sooner_without(&g.t, g.i, l);
+        let b_wins = b.0 < self.first.0;
+        self.second = sooner(self.second, if b_wins { self.first } else { b });
+        self.first = if b_wins { b } else { self.first };
+        self.group = std::hint::select_unpredictable(b_wins, p, self.group);
+        self.lane = std::hint::select_unpredictable(b_wins, l, self.lane);
+    }
+}
+
 impl Default for Lookahead {
     fn default() -> Self {
         Lookahead {
@@ -306,23 +321,29 @@ impl Calendar for TournamentTree {
         // this path.
         let i = self.root.1 as usize;
         let q = i / LEAF;
-        let (mut first, mut second, mut group, mut lane, mut c) = if memo.r == i as u32 {
-            (memo.first, memo.second, memo.group, memo.lane, memo.node)
+        let mut w = if memo.r == i as u32 {
+            *memo
         } else {
-            let first = leaf_sooner_without(&self.leaf[q].0, Self::leaf_particles(q), i % LEAF);
-            (first, (f64::INFINITY, u32::MAX), 0, 0, self.p0 + q)
+            Lookahead {
+                r: i as u32,
+                node: self.p0 + q,
+                first: leaf_sooner_without(&self.leaf[q].0, Self::leaf_particles(q), i % LEAF),
+                ..Lookahead::default()
+            }
         };
+        let mut c = w.node;
         while c != 1 {
-            let (p, l) = ((c + 2) / 4, (c + 2) % 4);
-            let g = &self.kids[p];
-            let b = sooner_without(&g.t, g.i, l);
-            let b_wins = b.0 < first.0;
-            second = sooner(second, if b_wins { first } else { b });
-            first = if b_wins { b } else { first };
-            group = std::hint::select_unpredictable(b_wins, p, group);
-            lane = std::hint::select_unpredictable(b_wins, l, lane);
+            let p = (c + 2) / 4;
+            w.meet(p, (c + 2) % 4, &self.kids[p]);
             c = p;
         }
+        let Lookahead {
+            first,
+            second,
+            group,
+            lane,
+            ..
+        } = w;
         memo.r = u32::MAX;
         if !first.0.is_finite() {
             return (None, None);
@@ -352,14 +373,8 @@ impl Calendar for TournamentTree {
             };
             let mut c = self.p0 + q;
             while c != node && c > 1 {
-                let (p, l) = ((c + 2) / 4, (c + 2) % 4);
-                let g = &self.kids[p];
-                let b = sooner_without(&g.t, g.i, l);
-                let b_wins = b.0 < m.first.0;
-                m.second = sooner(m.second, if b_wins { m.first } else { b });
-                m.first = if b_wins { b } else { m.first };
-                m.group = std::hint::select_unpredictable(b_wins, p, m.group);
-                m.lane = std::hint::select_unpredictable(b_wins, l, m.lane);
+                let p = (c + 2) / 4;
+                m.meet(p, (c + 2) % 4, &self.kids[p]);
                 c = p;
             }
             third = sooner(third, m.first);
