@@ -59,7 +59,7 @@ impl Lookahead {
     /// times (which level wins is unpredictable).
     #[inline(always)]
     fn meet(&mut self, p: usize, l: usize, g: &Group) {
-        let b = sooner_without(&g.t, g.i, l);
+        let b = sooner_without(&g.t, &g.i, l);
         let b_wins = b.0 < self.first.0;
         self.second = sooner(self.second, if b_wins { self.first } else { b });
         self.first = if b_wins { b } else { self.first };
@@ -81,26 +81,23 @@ impl Default for Lookahead {
     }
 }
 
-/// A four-way tournament tree over the particles, with eight-way leaf groups: O(log N) update,
-/// O(1) minimum.
+/// A `WAYS`-way tournament tree over the particles, with eight-way leaf groups: O(log N)
+/// update, O(1) minimum.
 ///
-/// Internal nodes are numbered 1 ..= m (m ≡ 1 mod 4) and the children of node k are nodes
-/// 4k − 2 ..= 4k + 1, so that the parent of node c is (c + 2)/4 and the four children of a node
-/// lie side by side. The nodes p0 ..= m (p0 = ⌈m/4⌉), whose children would lie beyond m, are
-/// the lowest: node p0 + q holds leaf group q, the times of particles 8q ..= 8q + 7 (padding at
-/// +∞) in one cache line. Each other node's winner (time, particle) is stored with its three
-/// siblings' in its parent's group, one cache line: an update walks from the leaf group to the
-/// root and reads one line per level. Against a binary tree (two lines per level: times and
-/// particles) this cuts the levels from 20 to 10 at N = 10⁶ and the lines of the lower levels,
-/// the cache misses at large N, still more; the addresses of every level are known in advance,
-/// so that those misses overlap. It stores 8 bytes per particle for the times and 64/24 for
-/// the groups (four-way leaf groups would take 64/12: the eight-way ones save 2.7 bytes per
-/// particle for four more comparisons per update).
+/// Internal nodes are numbered 1 ..= m (m ≡ 1 mod `WAYS`) and the children of node k are
+/// nodes W(k − 1) + 2 ..= Wk + 1 (W = `WAYS`), so that the parent of node c is (c + W − 2)/W
+/// and the W children of a node lie side by side. The nodes p0 ..= m (p0 = ⌈m/W⌉), whose
+/// children would lie beyond m, are the lowest: node p0 + q holds leaf group q, the times of
+/// particles 8q ..= 8q + 7 (padding at +∞) in one cache line. Each other node's winner (time,
+/// particle) is stored with its siblings' in its parent's group: an update walks from the leaf
+/// group to the root and reads one group per level. The addresses of every level are known in
+/// advance, so that the cache misses of the lower levels overlap; what is left is the chain of
+/// dependent comparisons, one per level, which the width of a node shortens (`WAYS`).
 #[derive(Clone, Debug)]
 pub struct TournamentTree {
     /// Leaf times in groups of eight: particle i at `leaf[i / LEAF].0[i % LEAF]`.
     leaf: Vec<Times>,
-    /// The first of the lowest nodes: ⌈m/4⌉ (node p0 + q holds leaf group q).
+    /// The first of the lowest nodes: ⌈m/W⌉ (node p0 + q holds leaf group q).
     p0: usize,
     /// For each internal node p < p0 (whose children are internal): its children's winners
     /// (index 0 unused).
@@ -112,22 +109,35 @@ pub struct TournamentTree {
 /// Particles per leaf group.
 const LEAF: usize = 8;
 
-/// Levels of a path above its leaf group that `prefetch` asks for: at N = 10⁶ the lower four
-/// are cache misses (their groups span 2 MB to 31 kB); four won over two (1.06) and over six
-/// (1.02), docs/PERFORMANCE.md, tenth session.
-const PREFETCH_LEVELS: usize = 4;
+/// Children per internal node. Eight: at N = 10⁶ a path has 6 levels above its leaf group
+/// instead of 10, and with a group's earliest found by two vector reductions
+/// (`winner_without`) an update does less work: 1.05–1.15 at N = 10³ and 3.2 × 10⁴ against the
+/// four-way tree, level at 10⁶ (the lists 1.07); eight-way nodes reduced by scalar `earlier`s
+/// measured 0.95–0.99 at 10³ (docs/PERFORMANCE.md, twelfth session). A group takes two cache
+/// lines (times, particles) instead of one.
+const WAYS: usize = 8;
+
+/// Levels of a path above its leaf group that `prefetch` asks for: at N = 10⁶ the lower
+/// three are cache misses (their groups span 2 MB to 31 kB).
+const PREFETCH_LEVELS: usize = 3;
+
+/// The parent of node c and c's lane in the parent's group.
+#[inline(always)]
+fn parent(c: usize) -> (usize, usize) {
+    ((c + WAYS - 2) / WAYS, (c + WAYS - 2) % WAYS)
+}
 
 /// The times of one leaf group, in one cache line.
 #[derive(Clone, Copy, Debug)]
 #[repr(C, align(64))]
 struct Times([f64; LEAF]);
 
-/// The winners of four sibling nodes, times and particles, in one cache line.
+/// The winners of `WAYS` sibling nodes, times and particles.
 #[derive(Clone, Copy, Debug)]
 #[repr(C, align(64))]
 struct Group {
-    t: [f64; 4],
-    i: [u32; 4],
+    t: [f64; WAYS],
+    i: [u32; WAYS],
 }
 
 /// The earlier of two entries; on a tie the lower particle index. Without a branch: which
@@ -141,43 +151,6 @@ fn earlier(a: (f64, u32), b: (f64, u32)) -> (f64, u32) {
     )
 }
 
-/// The earliest of a group of four (two levels of `earlier`, the pairs side by side).
-#[inline(always)]
-fn winner(t: &[f64; 4], i: [u32; 4]) -> (f64, u32) {
-    earlier(earlier((t[0], i[0]), (t[1], i[1])), earlier((t[2], i[2]), (t[3], i[3])))
-}
-
-/// The earliest of a group of four other than entry `lane` (which loses to any entry). It
-/// does not depend on the entry that replaces `lane`'s, so an update's chain of dependent
-/// operations is one `earlier` per level, not a store, a reload and two `earlier`.
-#[inline(always)]
-fn winner_without(t: &[f64; 4], i: [u32; 4], lane: usize) -> (f64, u32) {
-    let e = |k: usize| {
-        let out = k == lane;
-        (
-            select_f64(out, f64::INFINITY, t[k]),
-            std::hint::select_unpredictable(out, u32::MAX, i[k]),
-        )
-    };
-    earlier(earlier(e(0), e(1)), earlier(e(2), e(3)))
-}
-
-/// The earliest of a leaf group (three levels of `earlier`, each level's pairs side by side).
-#[inline(always)]
-fn leaf_winner(t: &[f64; LEAF], i: [u32; LEAF]) -> (f64, u32) {
-    let lo = winner(&[t[0], t[1], t[2], t[3]], [i[0], i[1], i[2], i[3]]);
-    let hi = winner(&[t[4], t[5], t[6], t[7]], [i[4], i[5], i[6], i[7]]);
-    earlier(lo, hi)
-}
-
-/// The earliest of a leaf group other than entry `lane`, as `winner_without`.
-#[inline(always)]
-fn leaf_winner_without(t: &[f64; LEAF], i: [u32; LEAF], lane: usize) -> (f64, u32) {
-    let t: [f64; LEAF] = std::array::from_fn(|k| select_f64(k == lane, f64::INFINITY, t[k]));
-    let i: [u32; LEAF] = std::array::from_fn(|k| std::hint::select_unpredictable(k == lane, u32::MAX, i[k]));
-    leaf_winner(&t, i)
-}
-
 /// The earlier of two entries by time alone (on a tie, either): for hints, where ties do not
 /// matter and the index comparison would double the chain of dependent operations.
 #[inline(always)]
@@ -189,20 +162,59 @@ fn sooner(a: (f64, u32), b: (f64, u32)) -> (f64, u32) {
     )
 }
 
-/// As `winner_without`, by time alone (`sooner`).
+/// The least of K times (K a power of two), halves against halves: log2 K levels of
+/// vector minima. `b < a ? b : a` is what one `vminpd` computes (no NaN handling: calendar
+/// times are never NaN).
 #[inline(always)]
-fn sooner_without(t: &[f64; 4], i: [u32; 4], lane: usize) -> (f64, u32) {
-    let e = |k: usize| (select_f64(k == lane, f64::INFINITY, t[k]), i[k]);
-    sooner(sooner(e(0), e(1)), sooner(e(2), e(3)))
+fn least<const K: usize>(mut t: [f64; K]) -> f64 {
+    let mut w = K;
+    while w > 1 {
+        w /= 2;
+        for k in 0..w {
+            t[k] = if t[k + w] < t[k] { t[k + w] } else { t[k] };
+        }
+    }
+    t[0]
 }
 
-/// As `leaf_winner_without`, by time alone (`sooner`).
+/// The least of K indices, as `least`.
 #[inline(always)]
-fn leaf_sooner_without(t: &[f64; LEAF], i: [u32; LEAF], lane: usize) -> (f64, u32) {
-    let e = |k: usize| (select_f64(k == lane, f64::INFINITY, t[k]), i[k]);
-    let lo = sooner(sooner(e(0), e(1)), sooner(e(2), e(3)));
-    let hi = sooner(sooner(e(4), e(5)), sooner(e(6), e(7)));
-    sooner(lo, hi)
+fn lowest<const K: usize>(mut i: [u32; K]) -> u32 {
+    let mut w = K;
+    while w > 1 {
+        w /= 2;
+        for k in 0..w {
+            i[k] = i[k].min(i[k + w]);
+        }
+    }
+    i[0]
+}
+
+/// The earliest of a group other than entry `lane` (which loses to any entry; `lane` ≥ K
+/// leaves none out), on a tie the lowest particle index: the least time, then the lowest
+/// index among the entries that have it. Two vector reductions instead of K − 1 scalar
+/// `earlier`s, and no dependence on the entry that replaces `lane`'s, so an update's chain of
+/// dependent operations is one `earlier` per level.
+#[inline(always)]
+fn winner_without<const K: usize>(t: &[f64; K], i: &[u32; K], lane: usize) -> (f64, u32) {
+    let t: [f64; K] = std::array::from_fn(|k| select_f64(k == lane, f64::INFINITY, t[k]));
+    let m = least(t);
+    // An index left out becomes u32::MAX by a mask, not a select: the compiler makes
+    // branches of selects here.
+    let i: [u32; K] = std::array::from_fn(|k| i[k] | (((t[k] == m) & (k != lane)) as u32).wrapping_sub(1));
+    (m, lowest(i))
+}
+
+/// The earliest of a group.
+#[inline(always)]
+fn winner<const K: usize>(t: &[f64; K], i: &[u32; K]) -> (f64, u32) {
+    winner_without(t, i, K)
+}
+
+/// As `winner_without`, for hints (the same: the exact order of ties costs little here).
+#[inline(always)]
+fn sooner_without<const K: usize>(t: &[f64; K], i: &[u32; K], lane: usize) -> (f64, u32) {
+    winner_without(t, i, lane)
 }
 
 impl TournamentTree {
@@ -218,9 +230,9 @@ impl TournamentTree {
         if c == 1 {
             self.root = w;
         } else {
-            let g = &mut self.kids[(c + 2) / 4];
-            g.t[(c + 2) % 4] = w.0;
-            g.i[(c + 2) % 4] = w.1;
+            let (p, lane) = parent(c);
+            self.kids[p].t[lane] = w.0;
+            self.kids[p].i[lane] = w.1;
         }
     }
 
@@ -232,13 +244,13 @@ impl TournamentTree {
                 self.root = w;
                 return;
             }
-            let (p, lane) = ((c + 2) / 4, (c + 2) % 4);
+            let (p, lane) = parent(c);
             let g = &mut self.kids[p];
             // A node whose winner is unchanged changes nothing above it.
             if (g.t[lane] == w.0) & (g.i[lane] == w.1) {
                 return;
             }
-            let o = winner_without(&g.t, g.i, lane);
+            let o = winner_without(&g.t, &g.i, lane);
             g.t[lane] = w.0;
             g.i[lane] = w.1;
             w = earlier(w, o);
@@ -249,17 +261,17 @@ impl TournamentTree {
 
 impl Calendar for TournamentTree {
     fn with_len(n: usize) -> Self {
-        // The least m ≡ 1 (mod 4) whose (3m + 1)/4 lowest nodes hold n leaves, eight each
-        // (each step of m adds 3 lowest nodes, 24 leaves).
-        let m = 1 + 4 * n.saturating_sub(LEAF).div_ceil(3 * LEAF);
-        let p0 = m.div_ceil(4);
+        // The least m ≡ 1 (mod W) whose ((W − 1)m + 1)/W lowest nodes hold n leaves, eight
+        // each (each step of m adds W − 1 lowest nodes).
+        let m = 1 + WAYS * n.saturating_sub(LEAF).div_ceil((WAYS - 1) * LEAF);
+        let p0 = m.div_ceil(WAYS);
         let mut t = TournamentTree {
-            leaf: vec![Times([f64::INFINITY; LEAF]); (3 * m + 1) / 4],
+            leaf: vec![Times([f64::INFINITY; LEAF]); ((WAYS - 1) * m + 1) / WAYS],
             p0,
             kids: vec![
                 Group {
-                    t: [f64::INFINITY; 4],
-                    i: [0; 4]
+                    t: [f64::INFINITY; WAYS],
+                    i: [0; WAYS]
                 };
                 p0
             ],
@@ -267,11 +279,11 @@ impl Calendar for TournamentTree {
         };
         // Winners bottom-up: a node's children are numbered above it.
         for q in 0..t.leaf.len() {
-            let w = leaf_winner(&t.leaf[q].0, Self::leaf_particles(q));
+            let w = winner(&t.leaf[q].0, &Self::leaf_particles(q));
             t.put(p0 + q, w);
         }
         for c in (1..p0).rev() {
-            let w = winner(&t.kids[c].t, t.kids[c].i);
+            let w = winner(&t.kids[c].t, &t.kids[c].i);
             t.put(c, w);
         }
         t
@@ -280,7 +292,7 @@ impl Calendar for TournamentTree {
     #[inline]
     fn set(&mut self, i: usize, t: f64) {
         let q = i / LEAF;
-        let o = leaf_winner_without(&self.leaf[q].0, Self::leaf_particles(q), i % LEAF);
+        let o = winner_without(&self.leaf[q].0, &Self::leaf_particles(q), i % LEAF);
         self.leaf[q].0[i % LEAF] = t;
         self.carry(self.p0 + q, earlier((t, i as u32), o));
     }
@@ -309,7 +321,7 @@ impl Calendar for TournamentTree {
     }
 
     /// The second and third entries. The second is the earliest rival r along the winner's
-    /// path (its seven leaf-group mates and, at each level, the winners of its node's three
+    /// path (its seven leaf-group mates and, at each level, the winners of its node's
     /// siblings), won at node c. The third is the earliest of the other rivals along
     /// that path, the runner-up within c's group, and r's own rivals below c: its leaf mates
     /// and its siblings on the way up to c. r's path below c is the one its own event will
@@ -327,14 +339,14 @@ impl Calendar for TournamentTree {
             Lookahead {
                 r: i as u32,
                 node: self.p0 + q,
-                first: leaf_sooner_without(&self.leaf[q].0, Self::leaf_particles(q), i % LEAF),
+                first: sooner_without(&self.leaf[q].0, &Self::leaf_particles(q), i % LEAF),
                 ..Lookahead::default()
             }
         };
         let mut c = w.node;
         while c != 1 {
-            let p = (c + 2) / 4;
-            w.meet(p, (c + 2) % 4, &self.kids[p]);
+            let (p, l) = parent(c);
+            w.meet(p, l, &self.kids[p]);
             c = p;
         }
         let Lookahead {
@@ -355,26 +367,26 @@ impl Calendar for TournamentTree {
             // own time, a rival of r, is about to change).
             let mut ts = self.leaf[q].0;
             ts[r % LEAF] = f64::INFINITY;
-            third = sooner(third, leaf_sooner_without(&ts, Self::leaf_particles(q), i % LEAF));
+            third = sooner(third, sooner_without(&ts, &Self::leaf_particles(q), i % LEAF));
         } else {
             let g = &self.kids[group];
-            let wl = (0..4).find(|&k| g.i[k] == first.1).unwrap_or(lane);
+            let wl = (0..WAYS).find(|&k| g.i[k] == first.1).unwrap_or(lane);
             let mut ts = g.t;
             ts[wl] = f64::INFINITY;
-            third = sooner(third, sooner_without(&ts, g.i, lane));
+            third = sooner(third, sooner_without(&ts, &g.i, lane));
             // r's own rivals below the node it won, kept as the best two for the next call.
-            let node = 4 * group - 2 + wl;
+            let node = WAYS * (group - 1) + 2 + wl;
             let q = r / LEAF;
             let mut m = Lookahead {
                 r: r as u32,
                 node,
-                first: leaf_sooner_without(&self.leaf[q].0, Self::leaf_particles(q), r % LEAF),
+                first: sooner_without(&self.leaf[q].0, &Self::leaf_particles(q), r % LEAF),
                 ..Lookahead::default()
             };
             let mut c = self.p0 + q;
             while c != node && c > 1 {
-                let p = (c + 2) / 4;
-                m.meet(p, (c + 2) % 4, &self.kids[p]);
+                let (p, l) = parent(c);
+                m.meet(p, l, &self.kids[p]);
                 c = p;
             }
             third = sooner(third, m.first);
@@ -385,8 +397,8 @@ impl Calendar for TournamentTree {
         (Some(r), third.0.is_finite().then_some(third.1 as usize))
     }
 
-    /// The leaf group and the `PREFETCH_LEVELS` lowest levels of i's path: the ones that are cache
-    /// misses at large N (the upper ones are shared by every path and stay cached).
+    /// The leaf group and the `PREFETCH_LEVELS` lowest levels of i's path: the ones that are
+    /// cache misses at large N (the upper ones are shared by every path and stay cached).
     #[inline(always)]
     fn prefetch<const AHEAD: bool>(&self, i: usize) {
         let q = i / LEAF;
@@ -396,8 +408,12 @@ impl Calendar for TournamentTree {
             if c == 1 {
                 break;
             }
-            let p = (c + 2) / 4;
-            prefetch_to::<AHEAD, _>(&self.kids[p]);
+            let (p, _) = parent(c);
+            let g = &self.kids[p];
+            prefetch_to::<AHEAD, _>(&g.t);
+            if std::mem::size_of::<Group>() > 64 {
+                prefetch_to::<AHEAD, _>(&g.i);
+            }
             c = p;
         }
     }
@@ -466,9 +482,12 @@ mod tests {
     #[test]
     fn tree_and_sorted_vector_agree() {
         let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(3);
-        // From one leaf group (n ≤ 8) to several levels, with 0 to 23 padding leaves.
+        // From one leaf group (n ≤ 8) to several levels, with and without padding leaves: a
+        // tree of W-way nodes holds 8((W − 1)M + 1) leaves, filled exactly at n = 8, 32, 56,
+        // 104, 392 (W = 4) and 8, 64, 120, 456, 3592 (W = 8).
         for n in [
-            1usize, 2, 3, 7, 8, 9, 15, 17, 32, 33, 56, 57, 104, 105, 200, 392, 393, 1001, 5000,
+            1usize, 2, 3, 7, 8, 9, 15, 17, 32, 33, 56, 57, 64, 65, 104, 105, 120, 121, 200, 392, 393, 456, 457, 1001,
+            3592, 3593, 5000,
         ] {
             let mut a = TournamentTree::with_len(n);
             let mut b = SortedVec::with_len(n);
