@@ -116,11 +116,9 @@ impl Grid {
     /// Index of the cell with (unwrapped) coordinate c in this grid's units.
     #[inline]
     fn cell_index(&self, c: [i32; 3]) -> usize {
-        let nc = self.nc;
-        let x = c[0].rem_euclid(nc) as usize;
-        let y = c[1].rem_euclid(nc) as usize;
-        let z = c[2].rem_euclid(nc) as usize;
-        (z * nc as usize + y) * nc as usize + x
+        // `wrap`: a division only off the edges (a crossing computes two of these).
+        let nc = self.nc as usize;
+        (self.wrap(c[2]) * nc + self.wrap(c[1])) * nc + self.wrap(c[0])
     }
 
     /// A cell coordinate wrapped into the grid: a division only off the edges.
@@ -641,17 +639,23 @@ impl CellList {
 
     fn insert(&mut self, i: usize) {
         let (g, s) = self.slot(i);
+        self.insert_at(i, g, s);
+    }
+
+    /// Insert i into the list of cell s of grid g (its slot).
+    #[inline(always)]
+    fn insert_at(&mut self, i: usize, g: usize, s: usize) {
         self.link[i].next = self.grids[g].head[s];
         self.grids[g].head[s] = i as u32;
         self.grids[g].occupied[s >> 6] |= 1 << (s & 63);
     }
 
-    /// Unlink particle i from its cell's list by walking the list from its head. The lists are
-    /// short (below one member on average in a grid of one size up to φ ≈ 0.5), so the walk is
-    /// mostly the head alone; a backward link would cost 4 bytes per particle and a further
-    /// random write at every insert and remove.
-    fn remove(&mut self, i: usize) {
-        let (g, s) = self.slot(i);
+    /// Unlink particle i from the list of its cell s in grid g (its `slot`) by walking the list
+    /// from its head. The lists are short (below one member on average in a grid of one size
+    /// up to φ ≈ 0.5), so the walk is mostly the head alone; a backward link would cost 4 bytes
+    /// per particle and a further random write at every insert and remove.
+    #[inline(always)]
+    fn remove_at(&mut self, i: usize, g: usize, s: usize) {
         let n = self.link[i].next;
         let h = self.grids[g].head[s];
         if h == i as u32 {
@@ -677,13 +681,15 @@ impl CellList {
     /// its grid if needed.
     #[inline]
     pub fn set_coord(&mut self, i: usize, u: [i32; 3]) {
-        let grid = &self.grids[self.class_of(i)];
+        let (g, old) = self.slot(i);
+        let grid = &self.grids[g];
         // The class bits stay.
         let packed = pack(u) | self.link[i].coord & !COORD_BITS_MASK;
-        if grid.cell_index(grid.cell_of(u)) != grid.cell_index(grid.cell_of(self.coord(i))) {
-            self.remove(i);
+        let new = grid.cell_index(grid.cell_of(u));
+        if new != old {
+            self.remove_at(i, g, old);
             self.link[i].coord = packed;
-            self.insert(i);
+            self.insert_at(i, g, new);
         } else {
             self.link[i].coord = packed;
         }
