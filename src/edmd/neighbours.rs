@@ -114,7 +114,7 @@ pub const PREFETCH_ABOVE: usize = 256 * 1024;
 
 impl Grid {
     /// Index of the cell with (unwrapped) coordinate c in this grid's units.
-    #[inline]
+    #[inline(always)]
     fn cell_index(&self, c: [i32; 3]) -> usize {
         // `wrap`: a division only off the edges (a crossing computes two of these).
         let nc = self.nc as usize;
@@ -630,7 +630,7 @@ impl CellList {
     }
 
     /// Particle i's grid and the index of its cell there.
-    #[inline]
+    #[inline(always)]
     fn slot(&self, i: usize) -> (usize, usize) {
         let c = self.class_of(i);
         let grid = &self.grids[c];
