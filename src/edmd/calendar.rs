@@ -59,7 +59,7 @@ impl Lookahead {
     /// times (which level wins is unpredictable).
     #[inline(always)]
     fn meet(&mut self, p: usize, l: usize, g: &Group) {
-        let b = sooner_without(&g.t, &g.i, l);
+        let b = winner_without(&g.t, &g.i, l);
         let b_wins = b.0 < self.first.0;
         self.second = sooner(self.second, if b_wins { self.first } else { b });
         self.first = if b_wins { b } else { self.first };
@@ -211,12 +211,6 @@ fn winner<const K: usize>(t: &[f64; K], i: &[u32; K]) -> (f64, u32) {
     winner_without(t, i, K)
 }
 
-/// As `winner_without`, for hints (the same: the exact order of ties costs little here).
-#[inline(always)]
-fn sooner_without<const K: usize>(t: &[f64; K], i: &[u32; K], lane: usize) -> (f64, u32) {
-    winner_without(t, i, lane)
-}
-
 impl TournamentTree {
     /// The particles of leaf group q.
     #[inline(always)]
@@ -339,7 +333,7 @@ impl Calendar for TournamentTree {
             Lookahead {
                 r: i as u32,
                 node: self.p0 + q,
-                first: sooner_without(&self.leaf[q].0, &Self::leaf_particles(q), i % LEAF),
+                first: winner_without(&self.leaf[q].0, &Self::leaf_particles(q), i % LEAF),
                 ..Lookahead::default()
             }
         };
@@ -367,20 +361,20 @@ impl Calendar for TournamentTree {
             // own time, a rival of r, is about to change).
             let mut ts = self.leaf[q].0;
             ts[r % LEAF] = f64::INFINITY;
-            third = sooner(third, sooner_without(&ts, &Self::leaf_particles(q), i % LEAF));
+            third = sooner(third, winner_without(&ts, &Self::leaf_particles(q), i % LEAF));
         } else {
             let g = &self.kids[group];
             let wl = (0..WAYS).find(|&k| g.i[k] == first.1).unwrap_or(lane);
             let mut ts = g.t;
             ts[wl] = f64::INFINITY;
-            third = sooner(third, sooner_without(&ts, &g.i, lane));
+            third = sooner(third, winner_without(&ts, &g.i, lane));
             // r's own rivals below the node it won, kept as the best two for the next call.
             let node = WAYS * (group - 1) + 2 + wl;
             let q = r / LEAF;
             let mut m = Lookahead {
                 r: r as u32,
                 node,
-                first: sooner_without(&self.leaf[q].0, &Self::leaf_particles(q), r % LEAF),
+                first: winner_without(&self.leaf[q].0, &Self::leaf_particles(q), r % LEAF),
                 ..Lookahead::default()
             };
             let mut c = self.p0 + q;
