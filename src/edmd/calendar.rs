@@ -162,32 +162,18 @@ fn sooner(a: (f64, u32), b: (f64, u32)) -> (f64, u32) {
     )
 }
 
-/// The least of K times (K a power of two), halves against halves: log2 K levels of
-/// vector minima. `b < a ? b : a` is what one `vminpd` computes (no NaN handling: calendar
-/// times are never NaN).
+/// `v[0] ∘ v[1] ∘ … ∘ v[K−1]` for K a power of two, halves against halves: log2 K levels,
+/// each a vector operation.
 #[inline(always)]
-fn least<const K: usize>(mut t: [f64; K]) -> f64 {
+fn halves<T: Copy, const K: usize>(mut v: [T; K], f: impl Fn(T, T) -> T) -> T {
     let mut w = K;
     while w > 1 {
         w /= 2;
         for k in 0..w {
-            t[k] = if t[k + w] < t[k] { t[k + w] } else { t[k] };
+            v[k] = f(v[k], v[k + w]);
         }
     }
-    t[0]
-}
-
-/// The least of K indices, as `least`.
-#[inline(always)]
-fn lowest<const K: usize>(mut i: [u32; K]) -> u32 {
-    let mut w = K;
-    while w > 1 {
-        w /= 2;
-        for k in 0..w {
-            i[k] = i[k].min(i[k + w]);
-        }
-    }
-    i[0]
+    v[0]
 }
 
 /// The earliest of a group other than entry `lane` (which loses to any entry; `lane` ≥ K
@@ -198,11 +184,13 @@ fn lowest<const K: usize>(mut i: [u32; K]) -> u32 {
 #[inline(always)]
 fn winner_without<const K: usize>(t: &[f64; K], i: &[u32; K], lane: usize) -> (f64, u32) {
     let t: [f64; K] = std::array::from_fn(|k| select_f64(k == lane, f64::INFINITY, t[k]));
-    let m = least(t);
+    // `b < a ? b : a` is what one `vminpd` computes (no NaN handling: calendar times are
+    // never NaN).
+    let m = halves(t, |a, b| if b < a { b } else { a });
     // An index left out becomes u32::MAX by a mask, not a select: the compiler makes
     // branches of selects here.
     let i: [u32; K] = std::array::from_fn(|k| i[k] | (((t[k] == m) & (k != lane)) as u32).wrapping_sub(1));
-    (m, lowest(i))
+    (m, halves(i, u32::min))
 }
 
 /// The earliest of a group.
