@@ -55,7 +55,7 @@ pub struct Lookahead {
 
 impl Lookahead {
     /// One level of a walk up a path, from the child in lane `l` of node p's group `g`: its
-    /// three siblings' earliest is met, and the best two so far kept without branches on the
+    /// siblings' earliest is met, and the best two so far kept without branches on the
     /// times (which level wins is unpredictable).
     #[inline(always)]
     fn meet(&mut self, p: usize, l: usize, g: &Group) {

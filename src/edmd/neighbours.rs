@@ -845,9 +845,8 @@ impl CellList {
             *w = wrap(xr[0] + k as i32);
         }
         // A row's cells are adjacent in memory unless it wraps around the box: then their
-        // bits are taken with one shift, if they lie in one word of the bitmap.
+        // bits are taken together (`occupancy`).
         let contiguous = xw[nx - 1] == xw[0] + nx - 1;
-        let run = (1u64 << nx) - 1;
         let mut row = [usize::MAX; 9];
         let mut mask: u32 = 0;
         let mut bitpos = 0;
@@ -857,9 +856,8 @@ impl CellList {
                 let r = iz * ny + iy;
                 let base = (wrap(cz) * ncu + wrap(cy)) * ncu;
                 row[r] = base;
-                let first = base + xw[0];
-                if contiguous & ((first & 63) + nx <= 64) {
-                    let occ = ((grid.occupied[first >> 6] >> (first & 63)) & run) as u32;
+                if contiguous {
+                    let occ = occupancy(&grid.occupied, base + xw[0], nx) as u32;
                     mask |= if z_ok { occ } else { 0 } << bitpos;
                 } else {
                     for (k, &x) in xw[..nx].iter().enumerate() {
