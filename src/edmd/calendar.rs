@@ -51,6 +51,8 @@ pub struct Lookahead {
     second: (f64, u32),
     group: usize,
     lane: usize,
+    /// The best's lane in `group`.
+    won: usize,
 }
 
 impl Lookahead {
@@ -59,12 +61,13 @@ impl Lookahead {
     /// times (which level wins is unpredictable).
     #[inline(always)]
     fn meet(&mut self, p: usize, l: usize, g: &Group) {
-        let b = winner_without(&g.t, &g.i, l);
+        let (b, k) = soonest_without(&g.t, &g.i, l);
         let b_wins = b.0 < self.first.0;
         self.second = sooner(self.second, if b_wins { self.first } else { b });
         self.first = if b_wins { b } else { self.first };
         self.group = std::hint::select_unpredictable(b_wins, p, self.group);
         self.lane = std::hint::select_unpredictable(b_wins, l, self.lane);
+        self.won = std::hint::select_unpredictable(b_wins, k, self.won);
     }
 }
 
@@ -77,6 +80,7 @@ impl Default for Lookahead {
             second: (f64::INFINITY, u32::MAX),
             group: 0,
             lane: 0,
+            won: 0,
         }
     }
 }
@@ -191,6 +195,24 @@ fn winner_without<const K: usize>(t: &[f64; K], i: &[u32; K], lane: usize) -> (f
     // branches of selects here.
     let i: [u32; K] = std::array::from_fn(|k| i[k] | (((t[k] == m) & (k != lane)) as u32).wrapping_sub(1));
     (m, halves(i, u32::min))
+}
+
+/// An earliest entry of a group other than entry `lane`, for hints: on a tie between times,
+/// the one in the lowest lane, whatever its particle index. The least time by one vector
+/// reduction, then a vector compare against it and a single read of the lane that has it
+/// (returned too): at N = 10⁶ the index reduction of `winner_without` made `next_two` a
+/// quarter of the run.
+#[inline(always)]
+fn soonest_without<const K: usize>(t: &[f64; K], i: &[u32; K], lane: usize) -> ((f64, u32), usize) {
+    let t: [f64; K] = std::array::from_fn(|k| select_f64(k == lane, f64::INFINITY, t[k]));
+    let m = halves(t, |a, b| if b < a { b } else { a });
+    let at = t
+        .iter()
+        .enumerate()
+        .fold(0u32, |b, (k, &x)| b | (((x == m) as u32) << k));
+    // No lane matches only if m is NaN, which calendar times never are; stay in bounds anyway.
+    let k = (at.trailing_zeros() as usize).min(K - 1);
+    ((m, i[k]), k)
 }
 
 /// The earliest of a group.
@@ -321,7 +343,7 @@ impl Calendar for TournamentTree {
             Lookahead {
                 r: i as u32,
                 node: self.p0 + q,
-                first: winner_without(&self.leaf[q].0, &Self::leaf_particles(q), i % LEAF),
+                first: soonest_without(&self.leaf[q].0, &Self::leaf_particles(q), i % LEAF).0,
                 ..Lookahead::default()
             }
         };
@@ -336,6 +358,7 @@ impl Calendar for TournamentTree {
             second,
             group,
             lane,
+            won,
             ..
         } = w;
         memo.r = u32::MAX;
@@ -349,20 +372,19 @@ impl Calendar for TournamentTree {
             // own time, a rival of r, is about to change).
             let mut ts = self.leaf[q].0;
             ts[r % LEAF] = f64::INFINITY;
-            third = sooner(third, winner_without(&ts, &Self::leaf_particles(q), i % LEAF));
+            third = sooner(third, soonest_without(&ts, &Self::leaf_particles(q), i % LEAF).0);
         } else {
             let g = &self.kids[group];
-            let wl = (0..WAYS).find(|&k| g.i[k] == first.1).unwrap_or(lane);
             let mut ts = g.t;
-            ts[wl] = f64::INFINITY;
-            third = sooner(third, winner_without(&ts, &g.i, lane));
+            ts[won] = f64::INFINITY;
+            third = sooner(third, soonest_without(&ts, &g.i, lane).0);
             // r's own rivals below the node it won, kept as the best two for the next call.
-            let node = WAYS * (group - 1) + 2 + wl;
+            let node = WAYS * (group - 1) + 2 + won;
             let q = r / LEAF;
             let mut m = Lookahead {
                 r: r as u32,
                 node,
-                first: winner_without(&self.leaf[q].0, &Self::leaf_particles(q), r % LEAF),
+                first: soonest_without(&self.leaf[q].0, &Self::leaf_particles(q), r % LEAF).0,
                 ..Lookahead::default()
             };
             let mut c = self.p0 + q;
