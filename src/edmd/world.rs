@@ -1102,10 +1102,13 @@ impl<'a, R: Ranking> Earliest<'a, R> {
                 Some(t) => {
                     // Only a lane earlier than the ranking's bar changes anything (and a lane
                     // past the end never does): offer those, in order.
-                    let mut hits = 0u32;
-                    for (k, &tk) in t.iter().enumerate() {
-                        hits |= (((tk < self.c.bar()) & (k < valid)) as u32) << k;
-                    }
+                    let bar = self.c.bar();
+                    let live = if valid >= LANES { u32::MAX } else { (1u32 << valid) - 1 };
+                    let mut hits = t
+                        .iter()
+                        .enumerate()
+                        .fold(0u32, |m, (k, &tk)| m | ((tk < bar) as u32) << k)
+                        & live;
                     while hits != 0 {
                         let k = hits.trailing_zeros() as usize;
                         hits &= hits - 1;
