@@ -191,6 +191,8 @@ pub struct World<C: Calendar = TournamentTree> {
     prefetch_next: bool,
     /// Carried from one event's `Calendar::next_two` to the next.
     lookahead: Lookahead,
+    /// The particle the last event asked ahead for as the one after next (`usize::MAX`: none).
+    asked: usize,
 }
 
 /// Systems from this size on are renumbered in space order as they run (below it their data
@@ -273,6 +275,7 @@ impl<C: Calendar> World<C> {
             prefetch: n * std::mem::size_of::<super::particles::Record>() > PREFETCH_ABOVE,
             prefetch_next: false,
             lookahead: Lookahead::default(),
+            asked: usize::MAX,
         };
         w.prefetch_next = !matches!(w.space, Space::AllPairs)
             && n * std::mem::size_of::<super::particles::Record>() > PREFETCH_NEXT_ABOVE;
@@ -686,6 +689,7 @@ impl<C: Calendar> World<C> {
         }
         self.calendar = cal;
         self.lookahead = Lookahead::default();
+        self.asked = usize::MAX;
         match &mut self.space {
             Space::Lists(nl) => nl.renumber(order, &inv),
             Space::Cells(c) => c.renumber(order, &inv),
@@ -821,9 +825,11 @@ impl<C: Calendar> World<C> {
         if let Some(r) = after {
             self.prefetch_particle::<true>(r);
         }
-        if let Some(r) = next {
+        // The next particle was nearly always asked for by the last event, as its `after`.
+        if let Some(r) = next.filter(|&r| r != self.asked) {
             self.prefetch_particle::<true>(r);
         }
+        self.asked = after.unwrap_or(usize::MAX);
         self.prefetch_next_cells(next);
         let out = self.process(i, t);
         self.prefetch_next_members(next);
