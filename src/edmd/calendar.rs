@@ -197,22 +197,41 @@ fn winner_without<const K: usize>(t: &[f64; K], i: &[u32; K], lane: usize) -> (f
     (m, halves(i, u32::min))
 }
 
-/// An earliest entry of a group other than entry `lane`, for hints: on a tie between times,
-/// the one in the lowest lane, whatever its particle index. The least time by one vector
-/// reduction, then a vector compare against it and a single read of the lane that has it
-/// (returned too): at N = 10⁶ the index reduction of `winner_without` made `next_two` a
-/// quarter of the run.
+/// An earliest entry of a group other than entry `lane`, for hints, and its lane: times that
+/// differ in their last three bits only count as equal, and a tie goes to the lower lane,
+/// whatever the particle indices (`soonest_lane_without`). At N = 10⁶ the exact reduction of
+/// `winner_without` (ties to the lowest index) made `next_two` a quarter of the run.
 #[inline(always)]
 fn soonest_without<const K: usize>(t: &[f64; K], i: &[u32; K], lane: usize) -> ((f64, u32), usize) {
-    let t: [f64; K] = std::array::from_fn(|k| select_f64(k == lane, f64::INFINITY, t[k]));
-    let m = halves(t, |a, b| if b < a { b } else { a });
-    let at = t
-        .iter()
-        .enumerate()
-        .fold(0u32, |b, (k, &x)| b | (((x == m) as u32) << k));
-    // No lane matches only if m is NaN, which calendar times never are; stay in bounds anyway.
-    let k = (at.trailing_zeros() as usize).min(K - 1);
+    let (m, k) = soonest_lane_without(t, lane);
     ((m, i[k]), k)
+}
+
+/// `soonest_without` for leaf group q, whose particles are 8q … 8q + 7: no index array.
+#[inline(always)]
+fn soonest_in_leaf(t: &[f64; LEAF], q: usize, lane: usize) -> (f64, u32) {
+    let (m, k) = soonest_lane_without(t, lane);
+    (m, (LEAF * q + k) as u32)
+}
+
+/// A least time of a group other than entry `lane` (to within its last three bits), and its
+/// lane: one integer minimum over keys that carry the lane in the low bits of the time's
+/// bit pattern, which orders as the time does for times ≥ 0 (calendar times start at 0 and
+/// only grow or are scaled by a positive factor; a negative one would only spoil the hint).
+#[inline(always)]
+fn soonest_lane_without<const K: usize>(t: &[f64; K], lane: usize) -> (f64, usize) {
+    debug_assert!(K <= 8);
+    let keys: [i64; K] = std::array::from_fn(|k| {
+        let key = (t[k].to_bits() as i64 & !7) | k as i64;
+        if k == lane {
+            i64::MAX
+        } else {
+            key
+        }
+    });
+    let k = (halves(keys, |a, b| if b < a { b } else { a }) & 7) as usize;
+    let k = k.min(K - 1);
+    (if k == lane { f64::INFINITY } else { t[k] }, k)
 }
 
 /// The earliest of a group.
@@ -343,7 +362,7 @@ impl Calendar for TournamentTree {
             Lookahead {
                 r: i as u32,
                 node: self.p0 + q,
-                first: soonest_without(&self.leaf[q].0, &Self::leaf_particles(q), i % LEAF).0,
+                first: soonest_in_leaf(&self.leaf[q].0, q, i % LEAF),
                 ..Lookahead::default()
             }
         };
@@ -372,7 +391,7 @@ impl Calendar for TournamentTree {
             // own time, a rival of r, is about to change).
             let mut ts = self.leaf[q].0;
             ts[r % LEAF] = f64::INFINITY;
-            third = sooner(third, soonest_without(&ts, &Self::leaf_particles(q), i % LEAF).0);
+            third = sooner(third, soonest_in_leaf(&ts, q, i % LEAF));
         } else {
             let g = &self.kids[group];
             let mut ts = g.t;
@@ -384,7 +403,7 @@ impl Calendar for TournamentTree {
             let mut m = Lookahead {
                 r: r as u32,
                 node,
-                first: soonest_without(&self.leaf[q].0, &Self::leaf_particles(q), r % LEAF).0,
+                first: soonest_in_leaf(&self.leaf[q].0, q, r % LEAF),
                 ..Lookahead::default()
             };
             let mut c = self.p0 + q;
