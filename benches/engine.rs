@@ -9,6 +9,7 @@ use granmix::commands::bench;
 static ALLOC: granmix::huge_pages::HugePageAlloc = granmix::huge_pages::HugePageAlloc;
 
 fn main() {
+    granmix::huge_pages::unmap_large_blocks_on_free();
     let args = BenchArgs {
         collisions: 50.0,
         sizes: vec![1000, 32_000],

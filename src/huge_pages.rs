@@ -38,6 +38,21 @@ fn advise(p: *mut u8, len: usize) {
     let _ = (p, len);
 }
 
+/// Have glibc's malloc map every block of `HUGE_FROM` or more on its own and unmap it when it
+/// is freed. By default the threshold starts at 128 KiB and rises to the size of each mapped
+/// block freed (up to 32 MiB), so after the set-up frees its arrays, blocks of up to that size
+/// come from the heap instead, where freed ones stay resident: at N = 10⁶ the peak memory of
+/// `granmix bench` then stood 40–60 B per particle above the engine's arrays. Call it before
+/// any large allocation (first thing in `main`); elsewhere than glibc it does nothing.
+pub fn unmap_large_blocks_on_free() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets a tuning parameter of the allocator; called at start-up, before
+    // other threads exist, it races with no allocation. A failure (0) leaves the default.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, HUGE_FROM as libc::c_int);
+    }
+}
+
 // SAFETY: every call is passed on to `System` unchanged; `advise` does not touch the memory.
 unsafe impl GlobalAlloc for HugePageAlloc {
     #[inline]

@@ -12,6 +12,7 @@ use std::process::ExitCode;
 static ALLOC: granmix::huge_pages::HugePageAlloc = granmix::huge_pages::HugePageAlloc;
 
 fn main() -> ExitCode {
+    granmix::huge_pages::unmap_large_blocks_on_free();
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Simulate(a) => commands::simulate::execute(a),

@@ -138,6 +138,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
         // best one shows what the code does when left alone.
         for k in 0..args.repeat {
             if restart && k > 0 {
+                // The old state freed first: the peak memory is one state's.
+                drop(w);
                 w = fresh(7 + k as u64)?;
             }
             let (c0, e0, r0, s0) = (w.collisions, w.events_processed, w.rebuilds, w.stale_events);

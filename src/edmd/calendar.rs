@@ -24,6 +24,17 @@ pub trait Calendar {
     fn scale_times(&mut self, f: f64);
     /// Heap bytes held.
     fn memory_bytes(&self) -> usize;
+    /// Entry `order[k]` becomes entry k (a permutation of all entries), times unchanged.
+    fn renumber(&mut self, order: &[u32])
+    where
+        Self: Sized,
+    {
+        let mut cal = Self::with_len(order.len());
+        for (k, &o) in order.iter().enumerate() {
+            cal.set(k, self.time(o as usize));
+        }
+        *self = cal;
+    }
     /// Ask for what `set(i, _)` will read, ahead of the call (a hint; no effect by default), for
     /// this event or with `AHEAD` a later one (`particles::prefetch_to`).
     #[inline(always)]
@@ -259,6 +270,20 @@ impl TournamentTree {
         }
     }
 
+    /// Every node's winner from the leaf times, bottom-up: a node's children are numbered
+    /// above it.
+    fn rebuild(&mut self) {
+        let p0 = self.p0;
+        for q in 0..self.leaf.len() {
+            let w = winner(&self.leaf[q].0, &Self::leaf_particles(q));
+            self.put(p0 + q, w);
+        }
+        for c in (1..p0).rev() {
+            let w = winner(&self.kids[c].t, &self.kids[c].i);
+            self.put(c, w);
+        }
+    }
+
     /// Enter `w` as the winner of node c and carry it up while it changes something.
     #[inline(always)]
     fn carry(&mut self, mut c: usize, mut w: (f64, u32)) {
@@ -300,16 +325,23 @@ impl Calendar for TournamentTree {
             ],
             root: (f64::INFINITY, 0),
         };
-        // Winners bottom-up: a node's children are numbered above it.
-        for q in 0..t.leaf.len() {
-            let w = winner(&t.leaf[q].0, &Self::leaf_particles(q));
-            t.put(p0 + q, w);
-        }
-        for c in (1..p0).rev() {
-            let w = winner(&t.kids[c].t, &t.kids[c].i);
-            t.put(c, w);
-        }
+        t.rebuild();
         t
+    }
+
+    /// The leaf times permuted in place, then every winner found again (`rebuild`): the tree
+    /// is a function of its leaf times, so this is the tree that setting each time would give,
+    /// without a second tree.
+    fn renumber(&mut self, order: &[u32]) {
+        use super::ordering::{cycle_moves, Move};
+        let leaf = &mut self.leaf;
+        let mut aside = 0.0;
+        cycle_moves(order, |m| match m {
+            Move::Save(k) => aside = leaf[k / LEAF].0[k % LEAF],
+            Move::Copy { to, from } => leaf[to / LEAF].0[to % LEAF] = leaf[from / LEAF].0[from % LEAF],
+            Move::Restore(k) => leaf[k / LEAF].0[k % LEAF] = aside,
+        });
+        self.rebuild();
     }
 
     #[inline]

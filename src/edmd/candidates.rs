@@ -8,7 +8,7 @@
 //! dependent selects of a two-place ranking cost more than the re-scans it saves
 //! (docs/PERFORMANCE.md, sixth session). `CandidateTable` holds one or two per particle.
 
-use super::ordering::permuted;
+use super::ordering::permute_in_place;
 use super::particles::select_f64;
 
 /// Partner of an absent candidate.
@@ -158,19 +158,11 @@ impl CandidateTable {
     /// Particle `order[k]` becomes k (`inv` the inverse), partners renamed.
     pub fn renumber(&mut self, order: &[u32], inv: &[u32]) {
         let n = order.len();
-        let mut t = CandidateTable::new(n, self.per == 2);
-        let moved = permuted(&self.data[self.off..self.off + n * self.per], order, self.per);
-        for (new, c) in t.data[t.off..].iter_mut().zip(moved) {
-            *new = Candidate {
-                partner: if c.is_some() {
-                    inv[c.partner as usize]
-                } else {
-                    NO_PARTNER
-                },
-                ..c
-            };
+        let mine = &mut self.data[self.off..self.off + n * self.per];
+        permute_in_place(mine, order, self.per);
+        for c in mine.iter_mut().filter(|c| c.is_some()) {
+            c.partner = inv[c.partner as usize];
         }
-        *self = t;
     }
 
     /// Multiply every time by `f` (exact for a power of two).

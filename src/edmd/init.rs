@@ -41,16 +41,27 @@ const LATTICE_ABOVE_PHI: f64 = 0.3;
 
 /// Random non-overlapping positions for the particles of `species_labels(mix)`.
 pub fn positions<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, InputError> {
+    positions_for(mix, rng, NeighbourMethod::Auto)
+}
+
+/// `positions` for a run with neighbour structure `neighbours`: a dense start is melted with
+/// cell grids when the run uses them (chosen for their memory, 103 B per particle at φ = 0.45
+/// against the lists' 256 B), else with the engine's choice.
+pub fn positions_for<R: Rng>(mix: &Mixture, rng: &mut R, neighbours: NeighbourMethod) -> Result<Vec<Vec3>, InputError> {
+    let melt = match neighbours {
+        NeighbourMethod::Cells => NeighbourMethod::Cells,
+        _ => NeighbourMethod::Auto,
+    };
     let equal = mix.num_species() == 1 || mix.species.iter().all(|s| s.diameter == mix.species[0].diameter);
     // Random insertion of equal spheres jams near φ = 0.38 and slows long before: above
     // φ = 0.3 start from the melted lattice at once (N = 10⁶ at φ = 0.45 would otherwise spend
     // 2·10⁹ failed attempts first).
     if equal && mix.phi() > LATTICE_ABOVE_PHI {
-        return lattice_melted(mix, rng);
+        return lattice_melted(mix, rng, melt);
     }
     match random_insertion(mix, rng, false) {
         Some(p) => Ok(spatially_ordered(mix, p)),
-        None if equal => lattice_melted(mix, rng),
+        None if equal => lattice_melted(mix, rng, melt),
         None => Err(InputError::InitialState(format!(
             "random insertion of {} spheres at phi = {:.3} failed; mixtures of unequal sizes are supported up to phi = 0.3 \
              (equal diameters up to phi < 0.5)",
@@ -196,7 +207,7 @@ fn random_insertion<R: Rng>(mix: &Mixture, rng: &mut R, walls: bool) -> Option<V
 
 /// Equal spheres on an fcc lattice (sites picked at random when there are more sites than
 /// spheres), then melted by an elastic run of 20 collisions per particle.
-fn lattice_melted<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, InputError> {
+fn lattice_melted<R: Rng>(mix: &Mixture, rng: &mut R, neighbours: NeighbourMethod) -> Result<Vec<Vec3>, InputError> {
     let n = mix.total_particles();
     let l = mix.box_length;
     let m = ((n as f64 / 4.0).cbrt().ceil() as usize).max(1);
@@ -239,7 +250,7 @@ fn lattice_melted<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, Input
     }
     let vel = velocities(mix, &labels, VelocityInit::Maxwell, rng);
     let opts = EngineOptions {
-        neighbours: NeighbourMethod::Auto,
+        neighbours,
         shell: None,
         rescale: false,
         drive: super::drivers::Drive::None,
@@ -251,7 +262,7 @@ fn lattice_melted<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, Input
             break;
         }
     }
-    Ok(spatially_ordered(mix, (0..n).map(|i| w.position(i)).collect()))
+    Ok(spatially_ordered(mix, w.into_positions()))
 }
 
 /// The positions of each species reordered along a space-filling curve (`ordering.rs`): which

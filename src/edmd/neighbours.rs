@@ -286,8 +286,8 @@ pub struct CellList {
 impl CellList {
     /// Grids for a box of edge `l` holding particles of the given diameters (additive contact
     /// distances); None if the fine grid cannot hold 3 cells per edge.
-    pub fn new(l: f64, diameters: &[f64], positions: &[Vec3], periodic_z: bool) -> Option<Self> {
-        let n = positions.len();
+    pub fn new(l: f64, diameters: &[f64], position: impl Fn(usize) -> Vec3, periodic_z: bool) -> Option<Self> {
+        let n = diameters.len();
         let mut sizes: Vec<f64> = diameters.to_vec();
         sizes.sort_by(f64::total_cmp);
         sizes.dedup();
@@ -394,8 +394,8 @@ impl CellList {
             ],
             periodic_z,
         };
-        for (i, p) in positions.iter().enumerate() {
-            c.link[i].coord = pack(c.coord_of(*p)) | spare[i];
+        for (i, &spare) in spare.iter().enumerate() {
+            c.link[i].coord = pack(c.coord_of(position(i))) | spare;
             c.insert(i);
         }
         Some(c)
@@ -435,15 +435,15 @@ impl CellList {
     /// Give the particles new numbers: particle `order[k]` becomes k (`inv` the inverse).
     /// Every list keeps its members in the same order.
     pub fn renumber(&mut self, order: &[u32], inv: &[u32]) {
-        use super::ordering::permuted;
+        use super::ordering::permute_in_place;
         let map = |v: u32| if v == NIL { NIL } else { inv[v as usize] };
         if self.k > LINK_CLASSES {
-            self.class = permuted(&self.class, order, 1);
+            permute_in_place(&mut self.class, order, 1);
         }
-        self.link = permuted(&self.link, order, 1)
-            .into_iter()
-            .map(|l| Link { next: map(l.next), ..l })
-            .collect();
+        permute_in_place(&mut self.link, order, 1);
+        for l in &mut self.link {
+            l.next = map(l.next);
+        }
         for g in &mut self.grids {
             for h in &mut g.head {
                 *h = map(*h);
@@ -1150,7 +1150,7 @@ mod tests {
         ];
         for (kinds, seed) in cases {
             let (d, x) = spheres(l, &kinds, seed);
-            let mut c = CellList::new(l, &d, &x, true).expect("grids");
+            let mut c = CellList::new(l, &d, |i| x[i], true).expect("grids");
             assert_eq!(c.class.is_empty(), kinds.len() <= LINK_CLASSES);
             if kinds[1].0 == 4.0 {
                 // The big spheres' cells are 4 fine cells wide and their small partners lie

@@ -69,6 +69,75 @@ pub fn permuted<T: Copy>(v: &[T], order: &[u32], per: usize) -> Vec<T> {
     out
 }
 
+/// The order in which to store particles at `pos(0)`, …, `pos(n − 1)`: the Morton curve over
+/// cells of width ≥ `width`, ties in the original order, as `spatial_order` with one label.
+/// Sorts one u64 per particle (the key above the index), in place: renumbering a running
+/// system at N = 10⁷ should not hold much more than the system itself. Where key and index
+/// would not fit 64 bits (beyond N ≈ 10⁸ at low density) the cells are made coarser.
+pub fn morton_order(n: usize, pos: impl Fn(usize) -> Vec3, l: f64, width: f64) -> Vec<u32> {
+    let index_bits = usize::BITS - n.saturating_sub(1).leading_zeros();
+    let bits = key_bits(l, width).min((64 - index_bits) / 3);
+    let mut keyed: Vec<u64> = (0..n)
+        .map(|k| morton_key(pos(k), l, bits) << index_bits | k as u64)
+        .collect();
+    keyed.sort_unstable();
+    let mask = (1u64 << index_bits) - 1;
+    keyed.into_iter().map(|x| (x & mask) as u32).collect()
+}
+
+/// One step of a permutation carried out in place, cycle by cycle (`cycle_moves`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Move {
+    /// Put entry `k` aside: it is the first of its cycle to be overwritten.
+    Save(usize),
+    /// Entry `to` takes entry `from`.
+    Copy { to: usize, from: usize },
+    /// Entry `k` takes the one put aside.
+    Restore(usize),
+}
+
+/// The moves that turn an array into `permuted(array, order, 1)` in place: for each cycle of
+/// `order`, its first entry put aside, each entry filled from the one `order` names, and the
+/// last from the one put aside. One bit of scratch per entry: renumbering at large N then
+/// needs no second copy of any array.
+pub fn cycle_moves(order: &[u32], mut op: impl FnMut(Move)) {
+    let n = order.len();
+    let mut done = vec![0u64; n.div_ceil(64)];
+    for k in 0..n {
+        if (done[k >> 6] >> (k & 63)) & 1 != 0 {
+            continue;
+        }
+        let mut j = k;
+        let mut from = order[j] as usize;
+        done[k >> 6] |= 1 << (k & 63);
+        if from == k {
+            continue;
+        }
+        op(Move::Save(k));
+        while from != k {
+            op(Move::Copy { to: j, from });
+            j = from;
+            done[j >> 6] |= 1 << (j & 63);
+            from = order[j] as usize;
+        }
+        op(Move::Restore(j));
+    }
+}
+
+/// `v` replaced by `permuted(v, order, per)`, in place (`cycle_moves`).
+pub fn permute_in_place<T: Copy>(v: &mut [T], order: &[u32], per: usize) {
+    assert_eq!(v.len(), order.len() * per, "one block of {per} per particle");
+    let mut aside: Vec<T> = Vec::with_capacity(per);
+    cycle_moves(order, |m| match m {
+        Move::Save(k) => {
+            aside.clear();
+            aside.extend_from_slice(&v[k * per..(k + 1) * per]);
+        }
+        Move::Copy { to, from } => v.copy_within(from * per..(from + 1) * per, to * per),
+        Move::Restore(k) => v[k * per..(k + 1) * per].copy_from_slice(&aside),
+    });
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -96,5 +165,34 @@ mod tests {
         ];
         let order = spatial_order(&labels, &pos, 4.0, 1.0);
         assert_eq!(order, vec![1, 2, 0, 4, 3]);
+    }
+
+    #[test]
+    fn morton_order_is_the_one_label_spatial_order() {
+        let pos: Vec<Vec3> = (0..500)
+            .map(|k| {
+                let f = |a: u64| ((k as u64 * a) % 997) as f64 / 997.0 * 9.0;
+                [f(37), f(101), f(613)]
+            })
+            .collect();
+        let labels = vec![0; pos.len()];
+        assert_eq!(
+            morton_order(pos.len(), |k| pos[k], 9.0, 1.0),
+            spatial_order(&labels, &pos, 9.0, 1.0)
+        );
+    }
+
+    #[test]
+    fn permutation_in_place_is_the_copy() {
+        // Cycles of length 1, 2 and 5, in blocks of one and of three entries.
+        let order = [0u32, 2, 1, 4, 5, 6, 7, 3];
+        let v: Vec<u32> = (0..8).map(|k| 10 * k).collect();
+        let mut w = v.clone();
+        permute_in_place(&mut w, &order, 1);
+        assert_eq!(w, permuted(&v, &order, 1));
+        let v: Vec<u32> = (0..24).collect();
+        let mut w = v.clone();
+        permute_in_place(&mut w, &order, 3);
+        assert_eq!(w, permuted(&v, &order, 3));
     }
 }

@@ -134,7 +134,7 @@ impl ShellLists {
         let index = if equal && n > 0 {
             AnchorIndex::Slots(SlotGrid::new(l, reach2[0].sqrt(), pos, periodic_z)?)
         } else {
-            AnchorIndex::Cells(CellList::new(l, &widened, pos, periodic_z)?)
+            AnchorIndex::Cells(CellList::new(l, &widened, |i| pos[i], periodic_z)?)
         };
         let mut nl = ShellLists {
             anchor: pos
@@ -243,24 +243,23 @@ impl ShellLists {
     /// Give the particles new numbers: particle `order[k]` becomes k (`inv` the inverse).
     /// Every list keeps its members in the same order.
     pub fn renumber(&mut self, order: &[u32], inv: &[u32]) {
-        use super::ordering::permuted;
-        self.anchor = permuted(&self.anchor, order, 1);
-        self.len = permuted(&self.len, order, 1);
-        let mut list = Rows::new(order.len(), self.list.stride);
-        for (k, &o) in order.iter().enumerate() {
+        use super::ordering::permute_in_place;
+        permute_in_place(&mut self.anchor, order, 1);
+        permute_in_place(&mut self.len, order, 1);
+        let (off, stride) = (self.list.off, self.list.stride);
+        permute_in_place(&mut self.list.data[off..off + order.len() * stride], order, stride);
+        for k in 0..order.len() {
             let n = self.len[k] as usize;
-            let (new, old) = (&mut list.row_mut(k)[..n], &self.list.row(o as usize)[..n]);
-            for (j, &o) in new.iter_mut().zip(old) {
-                *j = inv[o as usize];
+            for j in &mut self.list.row_mut(k)[..n] {
+                *j = inv[*j as usize];
             }
         }
-        self.list = list;
         match &mut self.index {
             AnchorIndex::Slots(g) => {
                 for s in &mut g.slot {
                     s.idx = inv[s.idx as usize];
                 }
-                g.cell_of = permuted(&g.cell_of, order, 1);
+                permute_in_place(&mut g.cell_of, order, 1);
             }
             AnchorIndex::Cells(c) => c.renumber(order, inv),
         }

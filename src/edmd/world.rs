@@ -214,16 +214,29 @@ impl<C: Calendar> World<C> {
         assert_eq!(species.len(), n);
         let l = mix.box_length;
         let pairs = PairTable::new(mix);
-        let diam: Vec<f64> = species.iter().map(|&sp| mix.species[sp as usize].diameter).collect();
         let periodic_z = !opts.drive.has_walls();
-        let cells = || match CellList::new(l, &diam, &pos, periodic_z) {
-            Some(c) => Space::Cells(c),
-            None => Space::AllPairs,
+        let mut counts = vec![0; mix.num_species()];
+        for &s in &species {
+            counts[s as usize] += 1;
+        }
+        // The records first, which frees the input arrays: built beside them, the neighbour
+        // structures would have the set-up's positions and velocities (48 B per particle)
+        // alive with nearly the whole engine, and the peak memory 30 % above the engine's.
+        let p = Particles::new(pos, vel, species);
+        let rec = &p.rec;
+        let cells = || {
+            let diam: Vec<f64> = rec.iter().map(|r| mix.species[r.species as usize].diameter).collect();
+            match CellList::new(l, &diam, |i| rec[i].pos, periodic_z) {
+                Some(c) => Space::Cells(c),
+                None => Space::AllPairs,
+            }
         };
         let space = match opts.neighbours.resolve(mix.phi()) {
             NeighbourMethod::Lists => {
                 let d: Vec<f64> = mix.species.iter().map(|sp| sp.diameter).collect();
                 let shell = opts.shell.unwrap_or_else(|| default_shell(mix.phi()));
+                let species: Vec<u32> = rec.iter().map(|r| u32::from(r.species)).collect();
+                let pos: Vec<Vec3> = rec.iter().map(|r| r.pos).collect();
                 // A box too small for lists of this shell may still hold cell grids.
                 match ShellLists::new(l, &species, &d, &pairs.sigma, shell, &pos, periodic_z) {
                     Some(c) => Space::Lists(c),
@@ -233,11 +246,6 @@ impl<C: Calendar> World<C> {
             NeighbourMethod::Cells | NeighbourMethod::Auto => cells(),
             NeighbourMethod::AllPairs => Space::AllPairs,
         };
-        let mut counts = vec![0; mix.num_species()];
-        for &s in &species {
-            counts[s as usize] += 1;
-        }
-        let p = Particles::new(pos, vel, species);
         let mut w = World {
             pairs,
             p,
@@ -414,6 +422,17 @@ impl<C: Calendar> World<C> {
             *xk = wrap(*xk, self.box_length);
         }
         x
+    }
+
+    /// Every particle's wrapped position now, the rest of the world freed first (a set-up
+    /// that ends with a run, as the melting of a lattice, then holds only the records and the
+    /// positions at its peak).
+    pub fn into_positions(mut self) -> Vec<Vec3> {
+        self.space = Space::AllPairs;
+        self.calendar = C::with_len(0);
+        self.cands = CandidateTable::new(0, false);
+        self.next_kick = Vec::new();
+        (0..self.len()).map(|i| self.position(i)).collect()
     }
 
     /// Number of periodic axes, counted from x: 3, or 2 with walls in z.
@@ -662,9 +681,8 @@ impl<C: Calendar> World<C> {
     /// keeps every time (only exact ties between events, which break by particle number, could
     /// come out in another order).
     pub fn sort_spatially(&mut self) {
-        let pos: Vec<Vec3> = self.p.rec.iter().map(|r| r.pos).collect();
-        let labels = vec![0; pos.len()];
-        let order = super::ordering::spatial_order(&labels, &pos, self.box_length, self.max_diameter());
+        let rec = &self.p.rec;
+        let order = super::ordering::morton_order(rec.len(), |i| rec[i].pos, self.box_length, self.max_diameter());
         self.renumber(&order);
     }
 
@@ -672,22 +690,20 @@ impl<C: Calendar> World<C> {
         self.radius.iter().fold(0.0, |a: f64, &r| a.max(2.0 * r))
     }
 
-    /// Particle `order[k]` becomes particle k, in every array and structure.
+    /// Particle `order[k]` becomes particle k, in every array and structure, each permuted in
+    /// place (`ordering::cycle_moves`): besides `order`, the renumbering holds only its
+    /// inverse (4 B per particle), not a second copy of the records.
     pub fn renumber(&mut self, order: &[u32]) {
-        use super::ordering::{inverse, permuted};
+        use super::ordering::{inverse, permute_in_place};
         let n = self.len();
         assert_eq!(order.len(), n, "a permutation of all particles");
         let inv = inverse(order);
-        self.p.rec = permuted(&self.p.rec, order, 1);
+        permute_in_place(&mut self.p.rec, order, 1);
         self.cands.renumber(order, &inv);
         if !self.next_kick.is_empty() {
-            self.next_kick = permuted(&self.next_kick, order, 1);
+            permute_in_place(&mut self.next_kick, order, 1);
         }
-        let mut cal = C::with_len(n);
-        for (k, &o) in order.iter().enumerate() {
-            cal.set(k, self.calendar.time(o as usize));
-        }
-        self.calendar = cal;
+        self.calendar.renumber(order);
         self.lookahead = Lookahead::default();
         self.asked = usize::MAX;
         match &mut self.space {

@@ -150,7 +150,7 @@ pub fn initial_world(
     let pos = if engine.drive.has_walls() {
         init::positions_between_walls(mix, &mut rng)?
     } else {
-        init::positions(mix, &mut rng)?
+        init::positions_for(mix, &mut rng, engine.neighbours)?
     };
     let vel = init::velocities(mix, &labels, velocities, &mut rng);
     Ok(World::new(mix, labels, pos, vel, engine))
