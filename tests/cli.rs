@@ -357,3 +357,46 @@ fn bench_prints_the_json_keys_of_issue_6() {
         }
     }
 }
+
+/// The peak memory of a run is the engine's arrays and the program, no more: the set-up's
+/// positions and velocities are freed before the neighbour structures are built, and freed
+/// arrays leave the resident set (`huge_pages::unmap_large_blocks_on_free`). N = 5 × 10⁵ at
+/// φ = 0.1, where the engine's arrays take 119 B per particle (59 MB). The allowance: the
+/// program's own resident memory (the same command at N = 1000, ~5 MB) and 10 % of the
+/// engine's arrays for the allocator's slack. Measured: 0.5 MB above the program's memory;
+/// before these changes, 23 MB (set-up arrays alive beside the engine, freed arrays kept).
+#[test]
+fn bench_peak_memory_is_the_engines_arrays() {
+    let peak = |n: &str| -> Option<(f64, f64)> {
+        let out = granmix(&[
+            "bench",
+            "--sizes",
+            n,
+            "--case",
+            "mono-elastic phi=0.1",
+            "--warmup",
+            "0",
+            "--collisions",
+            "0.05",
+            "--repeat",
+            "1",
+            "--json",
+        ]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+        let r = &v["results"][0];
+        let n = r["n"].as_f64().unwrap();
+        Some((
+            r["peak_rss_bytes_per_particle"].as_f64()? * n,
+            r["bytes_per_particle"].as_f64().unwrap() * n,
+        ))
+    };
+    // Where the system reports no peak (not Linux), there is nothing to check.
+    let Some((program, _)) = peak("1000") else { return };
+    let (total, engine) = peak("500000").expect("a peak at N = 5e5 where there is one at 1000");
+    let allowance = program + 0.1 * engine;
+    assert!(
+        total <= engine + allowance,
+        "peak {total:.3e} B against the engine's {engine:.3e} B and an allowance of {allowance:.3e} B"
+    );
+}
