@@ -72,7 +72,7 @@ impl Lookahead {
     /// times (which level wins is unpredictable).
     #[inline(always)]
     fn meet(&mut self, p: usize, l: usize, g: &Group) {
-        let (b, k) = soonest_without(&g.t, &g.i, l);
+        let (b, k) = soonest_without(&g.t, &g.i, l, l);
         let b_wins = b.0 < self.first.0;
         self.second = sooner(self.second, if b_wins { self.first } else { b });
         self.first = if b_wins { b } else { self.first };
@@ -208,33 +208,36 @@ fn winner_without<const K: usize>(t: &[f64; K], i: &[u32; K], lane: usize) -> (f
     (m, halves(i, u32::min))
 }
 
-/// An earliest entry of a group other than entry `lane`, for hints, and its lane: times that
-/// differ in their last three bits only count as equal, and a tie goes to the lower lane,
-/// whatever the particle indices (`soonest_lane_without`). At N = 10⁶ the exact reduction of
-/// `winner_without` (ties to the lowest index) made `next_two` a quarter of the run.
+/// An earliest entry of a group other than lanes `a` and `b` (the same lane to leave out one),
+/// for hints, and its lane: times that differ in their last three bits only count as equal,
+/// and a tie goes to the lower lane, whatever the particle indices (`soonest_lane_without`).
+/// At N = 10⁶ the exact reduction of `winner_without` (ties to the lowest index) made
+/// `next_two` a quarter of the run.
 #[inline(always)]
-fn soonest_without<const K: usize>(t: &[f64; K], i: &[u32; K], lane: usize) -> ((f64, u32), usize) {
-    let (m, k) = soonest_lane_without(t, lane);
+fn soonest_without<const K: usize>(t: &[f64; K], i: &[u32; K], a: usize, b: usize) -> ((f64, u32), usize) {
+    let (m, k) = soonest_lane_without(t, a, b);
     ((m, i[k]), k)
 }
 
 /// `soonest_without` for leaf group q, whose particles are 8q … 8q + 7: no index array.
 #[inline(always)]
-fn soonest_in_leaf(t: &[f64; LEAF], q: usize, lane: usize) -> (f64, u32) {
-    let (m, k) = soonest_lane_without(t, lane);
+fn soonest_in_leaf(t: &[f64; LEAF], q: usize, a: usize, b: usize) -> (f64, u32) {
+    let (m, k) = soonest_lane_without(t, a, b);
     (m, (LEAF * q + k) as u32)
 }
 
-/// A least time of a group other than entry `lane` (to within its last three bits), and its
-/// lane: one integer minimum over keys that carry the lane in the low bits of the time's
+/// A least time of a group other than lanes `a` and `b` (to within its last three bits), and
+/// its lane: one integer minimum over keys that carry the lane in the low bits of the time's
 /// bit pattern, which orders as the time does for times ≥ 0 (calendar times start at 0 and
 /// only grow or are scaled by a positive factor; a negative one would only spoil the hint).
+/// Both lanes are left out in registers: a copy of the group with one time overwritten, read
+/// back as a vector, stalled on the store (7 % of `next_two`'s samples at N = 10⁶).
 #[inline(always)]
-fn soonest_lane_without<const K: usize>(t: &[f64; K], lane: usize) -> (f64, usize) {
+fn soonest_lane_without<const K: usize>(t: &[f64; K], a: usize, b: usize) -> (f64, usize) {
     debug_assert!(K <= 8);
     let keys: [i64; K] = std::array::from_fn(|k| {
         let key = (t[k].to_bits() as i64 & !7) | k as i64;
-        if k == lane {
+        if (k == a) | (k == b) {
             i64::MAX
         } else {
             key
@@ -242,7 +245,7 @@ fn soonest_lane_without<const K: usize>(t: &[f64; K], lane: usize) -> (f64, usiz
     });
     let k = (halves(keys, |a, b| if b < a { b } else { a }) & 7) as usize;
     let k = k.min(K - 1);
-    (if k == lane { f64::INFINITY } else { t[k] }, k)
+    (if (k == a) | (k == b) { f64::INFINITY } else { t[k] }, k)
 }
 
 /// The earliest of a group.
@@ -394,7 +397,7 @@ impl Calendar for TournamentTree {
             Lookahead {
                 r: i as u32,
                 node: self.p0 + q,
-                first: soonest_in_leaf(&self.leaf[q].0, q, i % LEAF),
+                first: soonest_in_leaf(&self.leaf[q].0, q, i % LEAF, i % LEAF),
                 ..Lookahead::default()
             }
         };
@@ -421,21 +424,17 @@ impl Calendar for TournamentTree {
         if group == 0 {
             // r is i's leaf mate: its rivals are all on i's path (and nothing is kept: i's
             // own time, a rival of r, is about to change).
-            let mut ts = self.leaf[q].0;
-            ts[r % LEAF] = f64::INFINITY;
-            third = sooner(third, soonest_in_leaf(&ts, q, i % LEAF));
+            third = sooner(third, soonest_in_leaf(&self.leaf[q].0, q, r % LEAF, i % LEAF));
         } else {
             let g = &self.kids[group];
-            let mut ts = g.t;
-            ts[won] = f64::INFINITY;
-            third = sooner(third, soonest_without(&ts, &g.i, lane).0);
+            third = sooner(third, soonest_without(&g.t, &g.i, won, lane).0);
             // r's own rivals below the node it won, kept as the best two for the next call.
             let node = WAYS * (group - 1) + 2 + won;
             let q = r / LEAF;
             let mut m = Lookahead {
                 r: r as u32,
                 node,
-                first: soonest_in_leaf(&self.leaf[q].0, q, r % LEAF),
+                first: soonest_in_leaf(&self.leaf[q].0, q, r % LEAF, r % LEAF),
                 ..Lookahead::default()
             };
             let mut c = self.p0 + q;
