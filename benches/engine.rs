@@ -19,6 +19,7 @@ fn main() {
         neighbours: None,
         shell: None,
         json: false,
+        alternate: false,
     };
     print!("{}", bench::execute(&args).expect("benchmark runs"));
 }

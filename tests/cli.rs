@@ -400,3 +400,35 @@ fn bench_peak_memory_is_the_engines_arrays() {
         "peak {total:.3e} B against the engine's {engine:.3e} B and an allowance of {allowance:.3e} B"
     );
 }
+
+/// `bench --alternate` times each size of a state in turn and reports every (state, size)
+/// once, with equal collisions per segment for every size, and no per-state peak memory (all
+/// sizes are alive at once).
+#[test]
+fn bench_alternate_reports_every_size_once() {
+    let out = granmix(&[
+        "bench",
+        "--sizes",
+        "1000,2000",
+        "--case",
+        "fig1",
+        "--warmup",
+        "0.5",
+        "--collisions",
+        "1",
+        "--repeat",
+        "2",
+        "--alternate",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let results = v["results"].as_array().expect("results");
+    let sizes: Vec<u64> = results.iter().map(|r| r["n"].as_u64().unwrap()).collect();
+    assert_eq!(sizes, vec![1000, 2000]);
+    for r in results {
+        // 2 segments of 1 collision per particle of the largest N, 2000.
+        assert_eq!(r["collisions"].as_u64(), Some(4000), "{r}");
+        assert!(r["peak_rss_bytes_per_particle"].is_null(), "{r}");
+    }
+}

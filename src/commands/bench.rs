@@ -1,7 +1,9 @@
 //! `granmix bench`: single-thread throughput of the engine in a few reference states.
 //! Set-up (insertion or lattice and melting, then `--warmup` collisions per particle of
 //! equilibration) is excluded; the Fig. 1 case cools, so its velocities are rescaled by the
-//! engine as in a real run, and each of its segments starts from a fresh state.
+//! engine as in a real run, and each of its segments starts from a fresh state (and again
+//! every 100 collisions per particle within a segment). With `--alternate` the sizes of a
+//! state are timed in turn, segment by segment.
 
 use crate::cli::BenchArgs;
 use crate::edmd::init::VelocityInit;
@@ -96,88 +98,192 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
         .into());
     }
     crate::config::check_shell(args.shell)?;
-    let mut out = Vec::new();
     let sizes: Vec<usize> = if args.sizes.is_empty() {
         vec![1000]
     } else {
         args.sizes.clone()
     };
+    let mut opts = EngineOptions::default();
+    if let Some(m) = args.neighbours {
+        opts.neighbours = m;
+    }
+    opts.shell = args.shell;
+    let mut states: Vec<(String, Mixture)> = Vec::new();
     for (name, spec) in cases(&sizes) {
-        let mix = Mixture::new(&spec)?;
-        if let Some(c) = &args.case {
-            if !name.contains(c.as_str()) {
-                continue;
+        if args.case.as_ref().is_some_and(|c| !name.contains(c.as_str())) {
+            continue;
+        }
+        states.push((name, Mixture::new(&spec)?));
+    }
+    let mut out = Vec::new();
+    if args.alternate {
+        // Grouped by name, one entry per size.
+        let mut groups: Vec<(String, Vec<Mixture>)> = Vec::new();
+        for (name, mix) in states {
+            match groups.iter_mut().find(|(g, _)| *g == name) {
+                Some((_, v)) => v.push(mix),
+                None => groups.push((name, vec![mix])),
             }
         }
-        let mut opts = EngineOptions::default();
-        if let Some(m) = args.neighbours {
-            opts.neighbours = m;
-        }
-        opts.shell = args.shell;
-        // A cooling state is only homogeneous for a few hundred collisions per particle (then
-        // clusters and shear modes form and the collision rate collapses): each of its timed
-        // segments starts again from a fresh state. Elastic states just go on.
-        let fresh = |seed: u64| -> anyhow::Result<crate::edmd::World> {
-            let mut w = initial_world(&mix, VelocityInit::Maxwell, opts, seed)?;
-            let warm = (args.warmup * w.len() as f64) as u64;
-            while w.collisions < warm {
-                if let Outcome::Idle = w.step() {
-                    break;
+        for (name, mixes) in groups {
+            reset_peak_memory();
+            let mut states = mixes
+                .iter()
+                .map(|mix| State::new(&name, mix, opts, args))
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            let n_max = states.iter().map(|st| st.n).max().unwrap_or(1);
+            let per_segment = ((args.collisions * n_max as f64) as u64).max(1);
+            for k in 0..args.repeat {
+                for st in &mut states {
+                    st.segment(k, per_segment, opts, args)?;
                 }
             }
-            Ok(w)
-        };
-        let restart = !mix.is_elastic();
-        reset_peak_memory();
-        let mut w = fresh(7)?;
-        let n = w.len() as u64;
-        let per_segment = ((args.collisions * n as f64) as u64).max(1);
-        let mut rates = Vec::with_capacity(args.repeat);
-        let (mut secs, mut dc, mut de, mut dr, mut ds) = (0.0, 0, 0, 0, 0);
-        // `repeat` segments; the machine is shared, so the median segment is the figure and the
-        // best one shows what the code does when left alone.
-        for k in 0..args.repeat {
-            if restart && k > 0 {
-                // The old state freed first: the peak memory is one state's.
-                drop(w);
-                w = fresh(7 + k as u64)?;
+            out.extend(states.into_iter().map(|st| st.result(false)));
+        }
+    } else {
+        for (name, mix) in &states {
+            reset_peak_memory();
+            let mut st = State::new(name, mix, opts, args)?;
+            let per_segment = ((args.collisions * st.n as f64) as u64).max(1);
+            for k in 0..args.repeat {
+                st.segment(k, per_segment, opts, args)?;
             }
+            out.push(st.result(true));
+        }
+    }
+    Ok(out)
+}
+
+/// A cooling state is only homogeneous for a few hundred collisions per particle (then
+/// clusters and shear modes form and the collision rate collapses): it starts again from a
+/// fresh state (untimed) at each segment, and within one after this many collisions per
+/// particle.
+const COOLING_RESTART_AFTER: f64 = 100.0;
+
+/// One state of the benchmark being timed: its world and the sums over its segments.
+struct State<'a> {
+    name: String,
+    mix: &'a Mixture,
+    /// None only while a fresh one is built.
+    w: Option<crate::edmd::World>,
+    n: u64,
+    /// The seed of the next fresh world.
+    seed: u64,
+    rates: Vec<f64>,
+    secs: f64,
+    dc: u64,
+    de: u64,
+    dr: u64,
+    ds: u64,
+}
+
+impl<'a> State<'a> {
+    /// The initial world after `--warmup` collisions per particle.
+    fn fresh(mix: &Mixture, opts: EngineOptions, args: &BenchArgs, seed: u64) -> anyhow::Result<crate::edmd::World> {
+        let mut w = initial_world(mix, VelocityInit::Maxwell, opts, seed)?;
+        let warm = (args.warmup * w.len() as f64) as u64;
+        while w.collisions < warm {
+            if let Outcome::Idle = w.step() {
+                break;
+            }
+        }
+        Ok(w)
+    }
+
+    fn new(name: &str, mix: &'a Mixture, opts: EngineOptions, args: &BenchArgs) -> anyhow::Result<Self> {
+        let w = Self::fresh(mix, opts, args, 7)?;
+        Ok(State {
+            name: name.to_string(),
+            mix,
+            n: w.len() as u64,
+            w: Some(w),
+            seed: 8,
+            rates: Vec::with_capacity(args.repeat),
+            secs: 0.0,
+            dc: 0,
+            de: 0,
+            dr: 0,
+            ds: 0,
+        })
+    }
+
+    /// Free the world, then build a fresh one (so that the peak memory is one world's).
+    fn restart(&mut self, opts: EngineOptions, args: &BenchArgs) -> anyhow::Result<()> {
+        self.w = None;
+        self.w = Some(Self::fresh(self.mix, opts, args, self.seed)?);
+        self.seed += 1;
+        Ok(())
+    }
+
+    /// Segment k: `collisions` collisions timed (a cooling state restarted first, and after
+    /// every `COOLING_RESTART_AFTER` collisions per particle, untimed).
+    fn segment(&mut self, k: usize, collisions: u64, opts: EngineOptions, args: &BenchArgs) -> anyhow::Result<()> {
+        let cooling = !self.mix.is_elastic();
+        if cooling && k > 0 {
+            self.restart(opts, args)?;
+        }
+        let chunk = if cooling {
+            ((COOLING_RESTART_AFTER * self.n as f64) as u64).max(1)
+        } else {
+            u64::MAX
+        };
+        let (mut done, mut dt, mut events, mut rebuilds, mut stale) = (0, 0.0, 0, 0, 0);
+        while done < collisions {
+            if done > 0 {
+                self.restart(opts, args)?;
+            }
+            let w = self.w.as_mut().expect("a world between restarts");
             let (c0, e0, r0, s0) = (w.collisions, w.events_processed, w.rebuilds, w.stale_events);
+            let target = c0 + chunk.min(collisions - done);
             let t = Instant::now();
-            let target = c0 + per_segment;
             while w.collisions < target {
                 if let Outcome::Idle = w.step() {
                     break;
                 }
             }
-            let dt = t.elapsed().as_secs_f64();
-            secs += dt;
-            rates.push((w.collisions - c0) as f64 / dt);
-            dc += w.collisions - c0;
-            de += w.events_processed - e0;
-            dr += w.rebuilds - r0;
-            ds += w.stale_events - s0;
+            dt += t.elapsed().as_secs_f64();
+            let c = w.collisions - c0;
+            done += c;
+            events += w.events_processed - e0;
+            rebuilds += w.rebuilds - r0;
+            stale += w.stale_events - s0;
+            if c == 0 {
+                break;
+            }
         }
-        rates.sort_by(f64::total_cmp);
-        let rss = resident_memory();
-        out.push(BenchResult {
-            case: name,
+        self.secs += dt;
+        self.rates.push(done as f64 / dt);
+        self.dc += done;
+        self.de += events;
+        self.dr += rebuilds;
+        self.ds += stale;
+        Ok(())
+    }
+
+    /// The figures over the segments; the process's memory only if `memory` (this state alone
+    /// alive since the peak was reset).
+    fn result(mut self, memory: bool) -> BenchResult {
+        self.rates.sort_by(f64::total_cmp);
+        let rss = if memory { resident_memory() } else { None };
+        let n = self.n;
+        let w = self.w.expect("a world between restarts");
+        BenchResult {
+            case: self.name,
             n: n as usize,
-            phi: mix.phi(),
+            phi: self.mix.phi(),
             neighbours: w.neighbour_method(),
-            collisions: dc,
-            seconds: secs,
-            collisions_per_second: rates[rates.len() / 2],
-            collisions_per_second_best: rates[rates.len() - 1],
-            events_per_collision: de as f64 / dc as f64,
-            rebuilds_per_collision: dr as f64 / dc as f64,
-            stale_per_collision: ds as f64 / dc as f64,
+            collisions: self.dc,
+            seconds: self.secs,
+            collisions_per_second: self.rates[self.rates.len() / 2],
+            collisions_per_second_best: self.rates[self.rates.len() - 1],
+            events_per_collision: self.de as f64 / self.dc as f64,
+            rebuilds_per_collision: self.dr as f64 / self.dc as f64,
+            stale_per_collision: self.ds as f64 / self.dc as f64,
             bytes_per_particle: w.memory_bytes() as f64 / n as f64,
             peak_rss_bytes_per_particle: rss.map(|(_, peak)| peak as f64 / n as f64),
             rss_bytes_per_particle: rss.map(|(now, _)| now as f64 / n as f64),
-        });
+        }
     }
-    Ok(out)
 }
 
 pub fn execute(args: &BenchArgs) -> anyhow::Result<String> {
