@@ -242,12 +242,12 @@ impl<'a> State<'a> {
                 }
             }
             dt += t.elapsed().as_secs_f64();
-            let c = w.collisions - c0;
-            done += c;
+            done += w.collisions - c0;
             events += w.events_processed - e0;
             rebuilds += w.rebuilds - r0;
             stale += w.stale_events - s0;
-            if c == 0 {
+            if w.collisions < target {
+                // Out of events: nothing more to time.
                 break;
             }
         }

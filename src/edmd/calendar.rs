@@ -230,8 +230,9 @@ fn soonest_in_leaf(t: &[f64; LEAF], q: usize, a: usize, b: usize) -> (f64, u32) 
 /// its lane: one integer minimum over keys that carry the lane in the low bits of the time's
 /// bit pattern, which orders as the time does for times ≥ 0 (calendar times start at 0 and
 /// only grow or are scaled by a positive factor; a negative one would only spoil the hint).
-/// Both lanes are left out in registers: a copy of the group with one time overwritten, read
-/// back as a vector, stalled on the store (7 % of `next_two`'s samples at N = 10⁶).
+/// Both lanes are left out in registers, not by overwriting a time in a copy of the group:
+/// that copy, read back as a vector, stalled on the store (7 % of `next_two`'s samples at
+/// N = 10⁶).
 #[inline(always)]
 fn soonest_lane_without<const K: usize>(t: &[f64; K], a: usize, b: usize) -> (f64, usize) {
     debug_assert!(K <= 8);

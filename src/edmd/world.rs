@@ -221,7 +221,7 @@ impl<C: Calendar> World<C> {
         }
         // The records first, which frees the input arrays: built beside them, the neighbour
         // structures would have the set-up's positions and velocities (48 B per particle)
-        // alive with nearly the whole engine, and the peak memory 30 % above the engine's.
+        // alive with nearly the whole engine: a peak 29 % above the engine's at N = 10⁷.
         let p = Particles::new(pos, vel, species);
         let rec = &p.rec;
         let cells = || {
