@@ -310,14 +310,20 @@ fn driven_simulate_keeps_the_summary_keys_and_writes_profiles() {
     assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
+/// `granmix bench ARGS --json`, which must succeed, parsed.
+fn bench_json(args: &[&str]) -> serde_json::Value {
+    let out = granmix(&[&["bench"], args, &["--json"]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).expect("JSON")
+}
+
 /// `bench --json` keeps the keys issue 6 names, and its figures are consistent with what the
 /// engine is: every collision is an event, stale events are a fraction of the events, a
 /// particle takes at least its 64-byte record and a 16-byte collision candidate, and the
 /// process's resident peak (where the system reports one) is positive.
 #[test]
 fn bench_prints_the_json_keys_of_issue_6() {
-    let out = granmix(&[
-        "bench",
+    let v = bench_json(&[
         "--sizes",
         "1000",
         "--case",
@@ -328,10 +334,7 @@ fn bench_prints_the_json_keys_of_issue_6() {
         "2",
         "--repeat",
         "1",
-        "--json",
     ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
     let results = v["results"].as_array().expect("results");
     // "phi=0.2" picks the monodisperse state and the σ1/σ2 = 4 mixture.
     assert_eq!(results.len(), 2);
@@ -368,8 +371,7 @@ fn bench_prints_the_json_keys_of_issue_6() {
 #[test]
 fn bench_peak_memory_is_the_engines_arrays() {
     let peak = |n: &str| -> Option<(f64, f64)> {
-        let out = granmix(&[
-            "bench",
+        let v = bench_json(&[
             "--sizes",
             n,
             "--case",
@@ -380,10 +382,7 @@ fn bench_peak_memory_is_the_engines_arrays() {
             "0.05",
             "--repeat",
             "1",
-            "--json",
         ]);
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
         let r = &v["results"][0];
         let n = r["n"].as_f64().unwrap();
         Some((
@@ -406,8 +405,7 @@ fn bench_peak_memory_is_the_engines_arrays() {
 /// sizes are alive at once).
 #[test]
 fn bench_alternate_reports_every_size_once() {
-    let out = granmix(&[
-        "bench",
+    let v = bench_json(&[
         "--sizes",
         "1000,2000",
         "--case",
@@ -419,10 +417,7 @@ fn bench_alternate_reports_every_size_once() {
         "--repeat",
         "2",
         "--alternate",
-        "--json",
     ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
     let results = v["results"].as_array().expect("results");
     let sizes: Vec<u64> = results.iter().map(|r| r["n"].as_u64().unwrap()).collect();
     assert_eq!(sizes, vec![1000, 2000]);
