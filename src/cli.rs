@@ -169,10 +169,10 @@ pub struct BenchArgs {
     /// Print {"results": [...]} as JSON.
     #[arg(long)]
     pub json: bool,
-    /// Time the sizes of each state in turn, one segment of each per round, in one process,
-    /// every segment of `--collisions` per particle of the largest N: ratios between sizes
-    /// then hold while the shared machine's speed drifts. Peak memory is not reported per
-    /// state (all sizes are alive at once).
+    /// Time every state and size in turn, one segment of each per round, in one process,
+    /// every segment of `--collisions` per particle of the largest N: ratios between states
+    /// and between sizes then hold while the shared machine's speed drifts. Peak memory is
+    /// not reported per state (all are alive at once).
     #[arg(long)]
     pub alternate: bool,
 }

@@ -400,16 +400,16 @@ fn bench_peak_memory_is_the_engines_arrays() {
     );
 }
 
-/// `bench --alternate` times each size of a state in turn and reports every (state, size)
-/// once, with equal collisions per segment for every size, and no per-state peak memory (all
-/// sizes are alive at once).
+/// `bench --alternate` times every state and size in turn and reports each (state, size) once,
+/// with equal collisions per segment for all of them, and no per-state peak memory (all are
+/// alive at once).
 #[test]
-fn bench_alternate_reports_every_size_once() {
+fn bench_alternate_reports_every_state_once() {
     let v = bench_json(&[
         "--sizes",
         "1000,2000",
         "--case",
-        "fig1",
+        "phi=0.1",
         "--warmup",
         "0.5",
         "--collisions",
@@ -419,8 +419,16 @@ fn bench_alternate_reports_every_size_once() {
         "--alternate",
     ]);
     let results = v["results"].as_array().expect("results");
-    let sizes: Vec<u64> = results.iter().map(|r| r["n"].as_u64().unwrap()).collect();
-    assert_eq!(sizes, vec![1000, 2000]);
+    let seen: Vec<(String, u64)> = results
+        .iter()
+        .map(|r| (r["case"].as_str().unwrap().to_string(), r["n"].as_u64().unwrap()))
+        .collect();
+    let (mono, fig1) = ("mono-elastic phi=0.1", "fig1 m1/m2=8 alpha=0.8 phi=0.1");
+    let want: Vec<(String, u64)> = [(mono, 1000), (fig1, 1000), (mono, 2000), (fig1, 2000)]
+        .iter()
+        .map(|&(c, n)| (c.to_string(), n))
+        .collect();
+    assert_eq!(seen, want);
     for r in results {
         // 2 segments of 1 collision per particle of the largest N, 2000.
         assert_eq!(r["collisions"].as_u64(), Some(4000), "{r}");

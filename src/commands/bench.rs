@@ -2,8 +2,8 @@
 //! Set-up (insertion or lattice and melting, then `--warmup` collisions per particle of
 //! equilibration) is excluded; the Fig. 1 case cools, so its velocities are rescaled by the
 //! engine as in a real run, and each of its segments starts from a fresh state (and again
-//! every 100 collisions per particle within a segment). With `--alternate` the sizes of a
-//! state are timed in turn, segment by segment.
+//! every 100 collisions per particle within a segment). With `--alternate` all the states and
+//! sizes are timed in turn, segment by segment.
 
 use crate::cli::BenchArgs;
 use crate::edmd::init::VelocityInit;
@@ -117,29 +117,19 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
     }
     let mut out = Vec::new();
     if args.alternate {
-        // Grouped by name, one entry per size.
-        let mut groups: Vec<(String, Vec<Mixture>)> = Vec::new();
-        for (name, mix) in states {
-            match groups.iter_mut().find(|(g, _)| *g == name) {
-                Some((_, v)) => v.push(mix),
-                None => groups.push((name, vec![mix])),
+        // Every state and size alive at once, one segment of each per round.
+        let mut all = states
+            .iter()
+            .map(|(name, mix)| State::new(name, mix, opts, args))
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        let n_max = all.iter().map(|st| st.n).max().unwrap_or(1);
+        let per_segment = ((args.collisions * n_max as f64) as u64).max(1);
+        for k in 0..args.repeat {
+            for st in &mut all {
+                st.segment(k, per_segment, opts, args)?;
             }
         }
-        for (name, mixes) in groups {
-            reset_peak_memory();
-            let mut states = mixes
-                .iter()
-                .map(|mix| State::new(&name, mix, opts, args))
-                .collect::<anyhow::Result<Vec<_>>>()?;
-            let n_max = states.iter().map(|st| st.n).max().unwrap_or(1);
-            let per_segment = ((args.collisions * n_max as f64) as u64).max(1);
-            for k in 0..args.repeat {
-                for st in &mut states {
-                    st.segment(k, per_segment, opts, args)?;
-                }
-            }
-            out.extend(states.into_iter().map(|st| st.result(false)));
-        }
+        out.extend(all.into_iter().map(|st| st.result(false)));
     } else {
         for (name, mix) in &states {
             reset_peak_memory();
