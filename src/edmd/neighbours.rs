@@ -243,6 +243,47 @@ fn pack_offsets(x: usize, y: usize, z: usize) -> u32 {
     (x | y << OFFSET_BITS | z << (2 * OFFSET_BITS)) as u32
 }
 
+/// Up to three consecutive cell coordinates of a scan along one axis, from an unwrapped `lo`
+/// on: wrapped into a grid of `nc` ≥ 3 cells, packed as in `pack`, and the image shift of a
+/// cell (unwrapped − wrapped, times L / nc).
+struct Run {
+    wrapped: [usize; 3],
+    packed: [u32; 3],
+    shift: [f64; 3],
+}
+
+impl Run {
+    #[inline(always)]
+    fn new(lo: i32, nc: i32, l: f64) -> Self {
+        // Images of lo: a coordinate in the box or one cell out, with selects; farther out
+        // (a particle in flight far beyond the box) with a division.
+        let mut m = if (-nc..2 * nc).contains(&lo) {
+            (lo >= nc) as i32 - (lo < 0) as i32
+        } else {
+            lo.div_euclid(nc)
+        };
+        let mut w = lo - m * nc;
+        let mut run = Run {
+            wrapped: [0; 3],
+            packed: [0; 3],
+            shift: [0.0; 3],
+        };
+        for k in 0..3 {
+            // From the second cell on, one step past the last cell wraps to the first.
+            if k > 0 {
+                w += 1;
+                let past = (w == nc) as i32;
+                w -= past * nc;
+                m += past;
+            }
+            run.wrapped[k] = w as usize;
+            run.packed[k] = (w + COORD_OFFSET) as u32 & COORD_MASK;
+            run.shift[k] = m as f64 * l;
+        }
+        run
+    }
+}
+
 /// The periodic image displacement of a cell coordinate difference q that is a multiple of
 /// nc; the common cases without a division.
 #[inline(always)]
@@ -821,13 +862,6 @@ impl CellList {
         f: &mut impl Visit,
     ) {
         let nc = grid.nc;
-        let wrap = |x: i32| -> usize {
-            if (0..nc).contains(&x) {
-                x as usize
-            } else {
-                x.rem_euclid(nc) as usize
-            }
-        };
         let ncu = nc as usize;
         let bit = |slot: usize| -> u32 { ((grid.occupied[slot >> 6] >> (slot & 63)) & 1) as u32 };
         // Pass 1, without branches on the data: one bit per visited cell (up to 27) telling
@@ -840,10 +874,10 @@ impl CellList {
         let recip = |d: usize| [0, 256, 128, 86][d];
         let (rx, ry) = (recip(nx), recip(ny));
         let div = |k: usize, r: usize| (k * r) >> 8;
-        let mut xw = [0usize; 3];
-        for (k, w) in xw.iter_mut().enumerate().take(nx) {
-            *w = wrap(xr[0] + k as i32);
-        }
+        // Per axis, the covered cells wrapped into the grid and their image shifts, worked
+        // out once without a branch on whether the scan meets the box's edge.
+        let [xa, ya, za] = [xr, yr, zr].map(|r| Run::new(r[0], nc, l));
+        let xw = xa.wrapped;
         // A row's cells are adjacent in memory unless it wraps around the box: then their
         // bits are taken together (`occupancy`).
         let contiguous = xw[nx - 1] == xw[0] + nx - 1;
@@ -852,9 +886,9 @@ impl CellList {
         let mut bitpos = 0;
         for (iz, cz) in (zr[0]..=zr[1]).enumerate() {
             let z_ok = self.periodic_z || (0..nc).contains(&cz);
-            for (iy, cy) in (yr[0]..=yr[1]).enumerate() {
+            for iy in 0..ny {
                 let r = iz * ny + iy;
-                let base = (wrap(cz) * ncu + wrap(cy)) * ncu;
+                let base = (za.wrapped[iz] * ncu + ya.wrapped[iy]) * ncu;
                 row[r] = base;
                 if contiguous {
                     let occ = occupancy(&grid.occupied, base + xw[0], nx) as u32;
@@ -902,7 +936,33 @@ impl CellList {
             let iz = div(r, ry);
             let iy = r - iz * ny;
             let cu = [xr[0] + ix as i32, yr[0] + iy as i32, zr[0] + iz as i32];
-            self.walk(grid, grid.head[row[r] + xw[ix]], cu, ui, range, l, f);
+            let head = grid.head[row[r] + xw[ix]];
+            if grid.shift == 0 {
+                let home = xa.packed[ix] | ya.packed[iy] << COORD_BITS | za.packed[iz] << (2 * COORD_BITS);
+                let shift = [xa.shift[ix], ya.shift[iy], za.shift[iz]];
+                self.walk_fine(head, cu, (home, shift), nc, l, f);
+            } else {
+                self.walk(grid, head, cu, ui, range, l, f);
+            }
+        }
+    }
+
+    /// Offer the members of fine-grid list `j` (visited as the cell of unwrapped coordinate
+    /// `cu`) to f with their periodic images. `home` is the cell's wrapped coordinate, packed,
+    /// and the image shift of a member there: every member in the box has it, and only those
+    /// in flight beyond an edge since their last collision (unwrapped elsewhere) need their own.
+    #[inline(always)]
+    fn walk_fine(&self, mut j: u32, cu: [i32; 3], home: (u32, Vec3), nc: i32, l: f64, f: &mut impl Visit) {
+        while j != NIL {
+            let Link { coord, next } = self.link[j as usize];
+            let shift = if coord & COORD_BITS_MASK == home.0 {
+                home.1
+            } else {
+                let uf = unpack(coord);
+                [0, 1, 2].map(|k| image(cu[k] - uf[k], nc, l))
+            };
+            f.visit(j as usize, shift);
+            j = next;
         }
     }
 
