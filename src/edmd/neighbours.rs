@@ -284,21 +284,6 @@ impl Run {
     }
 }
 
-/// The periodic image displacement of a cell coordinate difference q that is a multiple of
-/// nc; the common cases without a division.
-#[inline(always)]
-fn image(q: i32, nc: i32, l: f64) -> f64 {
-    if q == 0 {
-        0.0
-    } else if q == nc {
-        l
-    } else if q == -nc {
-        -l
-    } else {
-        (q / nc) as f64 * l
-    }
-}
-
 /// Nested size-class grids (see the module's documentation) with intrusive singly linked
 /// lists (O(1) insert; remove walks the short list from its head).
 #[derive(Clone, Debug)]
@@ -940,7 +925,7 @@ impl CellList {
             if grid.shift == 0 {
                 let home = xa.packed[ix] | ya.packed[iy] << COORD_BITS | za.packed[iz] << (2 * COORD_BITS);
                 let shift = [xa.shift[ix], ya.shift[iy], za.shift[iz]];
-                self.walk_fine(head, cu, (home, shift), nc, l, f);
+                self.walk_fine(head, cu, (home, shift), grid, l, f);
             } else {
                 self.walk(grid, head, cu, ui, range, l, f);
             }
@@ -952,14 +937,16 @@ impl CellList {
     /// and the image shift of a member there: every member in the box has it, and only those
     /// in flight beyond an edge since their last collision (unwrapped elsewhere) need their own.
     #[inline(always)]
-    fn walk_fine(&self, mut j: u32, cu: [i32; 3], home: (u32, Vec3), nc: i32, l: f64, f: &mut impl Visit) {
+    fn walk_fine(&self, mut j: u32, cu: [i32; 3], home: (u32, Vec3), grid: &Grid, l: f64, f: &mut impl Visit) {
         while j != NIL {
             let Link { coord, next } = self.link[j as usize];
             let shift = if coord & COORD_BITS_MASK == home.0 {
                 home.1
             } else {
+                // Without a branch per axis: a tenth of the members of a mixture's wide scans
+                // at N = 10³ are out of the box, each a coin toss on which axis.
                 let uf = unpack(coord);
-                [0, 1, 2].map(|k| image(cu[k] - uf[k], nc, l))
+                [0, 1, 2].map(|k| grid.image_exact(cu[k] - uf[k], l))
             };
             f.visit(j as usize, shift);
             j = next;
@@ -1010,11 +997,12 @@ impl CellList {
         // Cell indices and their coordinates, packed as offsets from `lo` (`pack_offsets`).
         let mut cells = [0u32; BATCH];
         let mut offs = [0u32; BATCH];
+        let mut homes = [0u32; BATCH];
         // Where a wide scan resumes: the next cell of `cover`, as (z, y, x).
         let mut at = [cover[2][0], cover[1][0], cover[0][0]];
         loop {
-            let (n, more) = self.occupied_wide(grid, cover, &mut at, &mut cells, &mut offs);
-            let (cells, offs) = (&cells[..n], &offs[..n]);
+            let (n, more) = self.occupied_wide(grid, cover, &mut at, (&mut cells, &mut offs, &mut homes));
+            let (cells, offs, homes) = (&cells[..n], &offs[..n], &homes[..n]);
             if grid.prefetch_heads {
                 // The occupied cells' list heads, asked for together (each a cache miss at
                 // large N).
@@ -1034,13 +1022,20 @@ impl CellList {
                 }
                 self.prefetch_ranks(grid, &mut firsts[..n], ahead);
             }
-            for (&c, &o) in cells.iter().zip(offs) {
+            for ((&c, &o), &home) in cells.iter().zip(offs).zip(homes) {
                 let cu = [
                     lo[0] + (o & OFFSET_MASK) as i32,
                     lo[1] + (o >> OFFSET_BITS & OFFSET_MASK) as i32,
                     lo[2] + (o >> (2 * OFFSET_BITS)) as i32,
                 ];
-                self.walk(grid, grid.head[c as usize], cu, ui, range, l, f);
+                let head = grid.head[c as usize];
+                if grid.shift == 0 {
+                    let w = unpack(home);
+                    let shift = [0, 1, 2].map(|k| grid.image_exact(cu[k] - w[k], l));
+                    self.walk_fine(head, cu, (home, shift), grid, l, f);
+                } else {
+                    self.walk(grid, head, cu, ui, range, l, f);
+                }
             }
             if !more {
                 break;
@@ -1049,8 +1044,8 @@ impl CellList {
     }
 
     /// Offer the members of list `j` (visited as the cell of unwrapped coordinate `cu` in
-    /// `grid`) to f with their periodic images; in a grid coarser than the fine one, only those
-    /// within the fine offsets `range` of ui.
+    /// `grid`, coarser than the fine one; `walk_fine` walks those) that lie within the fine
+    /// offsets `range` of ui to f, with their periodic images.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn walk(
@@ -1063,42 +1058,39 @@ impl CellList {
         l: f64,
         f: &mut impl Visit,
     ) {
-        let (s, nc) = (grid.shift, grid.nc);
+        let s = grid.shift;
+        debug_assert!(s > 0, "fine grids are walked by walk_fine");
         while j != NIL {
             let Link { coord, next } = self.link[j as usize];
             let uf = unpack(coord);
             // (cu − j's cell) is a multiple of nc: the image index per axis.
             let q = [cu[0] - (uf[0] >> s), cu[1] - (uf[1] >> s), cu[2] - (uf[2] >> s)];
-            if s == 0 {
-                // Fine cells: every member is within range, and q is nearly always 0 (the
-                // branches predict well).
-                f.visit(j as usize, q.map(|q| image(q, nc, l)));
-            } else {
-                // Coarse cells, few to the box at small N: images are common, and whether a
-                // member is within range is a coin toss; one branch for both.
-                let mut within = true;
-                for k in 0..3 {
-                    let d = uf[k] + (q[k] << s) - ui[k];
-                    within &= (range[k][0] <= d) & (d <= range[k][1]);
-                }
-                if within {
-                    f.visit(j as usize, q.map(|q| grid.image_exact(q, l)));
-                }
+            // Coarse cells, few to the box at small N: images are common, and whether a
+            // member is within range is a coin toss; one branch for both.
+            let mut within = true;
+            for k in 0..3 {
+                let d = uf[k] + (q[k] << s) - ui[k];
+                within &= (range[k][0] <= d) & (d <= range[k][1]);
+            }
+            if within {
+                f.visit(j as usize, q.map(|q| grid.image_exact(q, l)));
             }
             j = next;
         }
     }
 
     /// The next occupied cells of `cover` from `at` on (z, y, x), up to `BATCH`, into `cells`
-    /// and `offs`; returns how many, and whether cells are left (then `at` is where to resume).
+    /// (their indices), `offs` (their coordinates as offsets in `cover`) and `homes` (their
+    /// wrapped coordinates, packed); returns how many, and whether cells are left (then `at` is
+    /// where to resume).
     #[inline(never)]
+    #[allow(clippy::type_complexity)]
     fn occupied_wide(
         &self,
         grid: &Grid,
         cover: [[i32; 2]; 3],
         at: &mut [i32; 3],
-        cells: &mut [u32; BATCH],
-        offs: &mut [u32; BATCH],
+        (cells, offs, homes): (&mut [u32; BATCH], &mut [u32; BATCH], &mut [u32; BATCH]),
     ) -> (usize, bool) {
         let nc = grid.nc;
         let ncu = nc as usize;
@@ -1121,6 +1113,7 @@ impl CellList {
             if self.periodic_z || (0..nc).contains(&cz) {
                 while cy <= yr[1] {
                     let base = (wrap(cz) * ncu + wrap(cy)) * ncu;
+                    let home_yz = pack([0, wrap(cy) as i32, wrap(cz) as i32]) & !COORD_MASK;
                     // The row in runs of cells contiguous in memory (a run ends where the row
                     // wraps around the box), their occupancy bits taken 64 at a time.
                     while cx <= xr[1] {
@@ -1135,6 +1128,7 @@ impl CellList {
                             }
                             bits &= bits - 1;
                             cells[n] = (base + w + k) as u32;
+                            homes[n] = home_yz | ((w + k) as i32 + COORD_OFFSET) as u32;
                             offs[n] = pack_offsets(
                                 (cx + k as i32 - xr[0]) as usize,
                                 (cy - yr[0]) as usize,

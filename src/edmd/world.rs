@@ -1157,8 +1157,24 @@ fn pair_time(p: &Particles, i: usize, j: usize, shift: Vec3, sigma2: f64, t_now:
     contact_time(a.pos, a.vel, a.time, b.pos, b.vel, b.time, shift, sigma2, t_now)
 }
 
+/// x wrapped into [0, l). A particle one box out or less (nearly always) is moved back with
+/// selects: whether it crossed an edge since its last collision is unpredictable at small N,
+/// where a branch on it was a tenth of the mispredicted branches (callgrind, N = 10³).
+/// The result is `wrap_far`'s, bit for bit.
 #[inline]
 fn wrap(x: f64, l: f64) -> f64 {
+    let y = std::hint::select_unpredictable(x >= l, x - l, x);
+    let y = std::hint::select_unpredictable(x < 0.0, x + l, y);
+    if (0.0..l).contains(&y) {
+        y
+    } else {
+        wrap_far(x, l)
+    }
+}
+
+/// x wrapped into [0, l), any x.
+#[inline(never)]
+fn wrap_far(x: f64, l: f64) -> f64 {
     if x >= l {
         let y = x - l;
         if y < l {
