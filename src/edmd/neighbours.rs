@@ -861,7 +861,7 @@ impl CellList {
         let div = |k: usize, r: usize| (k * r) >> 8;
         // Per axis, the covered cells wrapped into the grid and their image shifts, worked
         // out once without a branch on whether the scan meets the box's edge.
-        let [xa, ya, za] = [xr, yr, zr].map(|r| Run::new(r[0], nc, l));
+        let (xa, ya, za) = (Run::new(xr[0], nc, l), Run::new(yr[0], nc, l), Run::new(zr[0], nc, l));
         let xw = xa.wrapped;
         // A row's cells are adjacent in memory unless it wraps around the box: then their
         // bits are taken together (`occupancy`).
@@ -946,7 +946,11 @@ impl CellList {
                 // Without a branch per axis: a tenth of the members of a mixture's wide scans
                 // at N = 10³ are out of the box, each a coin toss on which axis.
                 let uf = unpack(coord);
-                [0, 1, 2].map(|k| grid.image_exact(cu[k] - uf[k], l))
+                [
+                    grid.image_exact(cu[0] - uf[0], l),
+                    grid.image_exact(cu[1] - uf[1], l),
+                    grid.image_exact(cu[2] - uf[2], l),
+                ]
             };
             f.visit(j as usize, shift);
             j = next;
@@ -1031,7 +1035,11 @@ impl CellList {
                 let head = grid.head[c as usize];
                 if grid.shift == 0 {
                     let w = unpack(home);
-                    let shift = [0, 1, 2].map(|k| grid.image_exact(cu[k] - w[k], l));
+                    let shift = [
+                        grid.image_exact(cu[0] - w[0], l),
+                        grid.image_exact(cu[1] - w[1], l),
+                        grid.image_exact(cu[2] - w[2], l),
+                    ];
                     self.walk_fine(head, cu, (home, shift), grid, l, f);
                 } else {
                     self.walk(grid, head, cu, ui, range, l, f);
@@ -1073,7 +1081,12 @@ impl CellList {
                 within &= (range[k][0] <= d) & (d <= range[k][1]);
             }
             if within {
-                f.visit(j as usize, q.map(|q| grid.image_exact(q, l)));
+                let shift = [
+                    grid.image_exact(q[0], l),
+                    grid.image_exact(q[1], l),
+                    grid.image_exact(q[2], l),
+                ];
+                f.visit(j as usize, shift);
             }
             j = next;
         }
