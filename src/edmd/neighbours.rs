@@ -229,8 +229,10 @@ impl<F: FnMut(usize, Vec3)> Visit for F {
 }
 
 /// Occupied cells a wide scan collects before walking them (their heads and first members
-/// asked for together).
+/// asked for together): at least this many, unless the scan ends first, and at most `WIDE`
+/// (the cells of one more word of rows, `CellList::occupied_wide`).
 const BATCH: usize = 32;
+const WIDE: usize = BATCH + 64;
 
 /// A visited cell's coordinate as offsets from its scan's low corner, 10 bits per axis
 /// (`CellList::new` declines partner ranges that would not fit).
@@ -999,9 +1001,9 @@ impl CellList {
     ) {
         let lo = [cover[0][0], cover[1][0], cover[2][0]];
         // Cell indices and their coordinates, packed as offsets from `lo` (`pack_offsets`).
-        let mut cells = [0u32; BATCH];
-        let mut offs = [0u32; BATCH];
-        let mut homes = [0u32; BATCH];
+        let mut cells = [0u32; WIDE];
+        let mut offs = [0u32; WIDE];
+        let mut homes = [0u32; WIDE];
         // Where a wide scan resumes: the next cell of `cover`, as (z, y, x).
         let mut at = [cover[2][0], cover[1][0], cover[0][0]];
         loop {
@@ -1015,7 +1017,7 @@ impl CellList {
                 }
                 // Then the first members' links and data, together (each behind its head's
                 // miss).
-                let mut firsts = [0u32; BATCH];
+                let mut firsts = [0u32; WIDE];
                 for (q, &c) in cells.iter().enumerate() {
                     let j = grid.head[c as usize];
                     // An occupied bit means a non-empty list.
@@ -1092,10 +1094,13 @@ impl CellList {
         }
     }
 
-    /// The next occupied cells of `cover` from `at` on (z, y, x), up to `BATCH`, into `cells`
-    /// (their indices), `offs` (their coordinates as offsets in `cover`) and `homes` (their
-    /// wrapped coordinates, packed); returns how many, and whether cells are left (then `at` is
-    /// where to resume).
+    /// The next occupied cells of `cover` from row `at` on (z, y; x at the row's start), at
+    /// least `BATCH` of them unless the cover ends first, into `cells` (their indices), `offs`
+    /// (their coordinates as offsets in `cover`) and `homes` (their wrapped coordinates,
+    /// packed); returns how many, and whether cells are left (then `at` is where to resume).
+    /// The bits of as many rows as fit are gathered into one word before its occupied cells
+    /// are listed: a loop over each row's few occupied cells was a mispredicted exit per row,
+    /// a sixth of a σ1/σ2 = 4 mixture's mispredicted branches (callgrind, N = 10³).
     #[inline(never)]
     #[allow(clippy::type_complexity)]
     fn occupied_wide(
@@ -1103,7 +1108,100 @@ impl CellList {
         grid: &Grid,
         cover: [[i32; 2]; 3],
         at: &mut [i32; 3],
-        (cells, offs, homes): (&mut [u32; BATCH], &mut [u32; BATCH], &mut [u32; BATCH]),
+        (cells, offs, homes): (&mut [u32; WIDE], &mut [u32; WIDE], &mut [u32; WIDE]),
+    ) -> (usize, bool) {
+        let [xr, yr, zr] = cover;
+        let nx = (xr[1] - xr[0] + 1) as usize;
+        if nx > 64 {
+            return self.occupied_long_rows(grid, cover, at, (cells, offs, homes));
+        }
+        let nc = grid.nc;
+        let ncu = nc as usize;
+        let wrap = |x: i32| -> usize {
+            if (0..nc).contains(&x) {
+                x as usize
+            } else {
+                x.rem_euclid(nc) as usize
+            }
+        };
+        // The cover's columns, the same in every row: each one's wrapped x, and the runs of
+        // columns adjacent in memory (one, or two where the rows wrap around the box).
+        let mut wx = [0u32; 64];
+        let mut runs = [(0usize, 0usize, 0usize); 64];
+        let (mut nr, mut c, mut w) = (0, 0, wrap(xr[0]));
+        while c < nx {
+            let len = (nx - c).min(ncu - w);
+            runs[nr] = (w, len, c);
+            nr += 1;
+            for k in 0..len {
+                wx[c + k] = (w + k) as u32;
+            }
+            c += len;
+            w = 0;
+        }
+        let per_word = 64 / nx;
+        // k / nx as (k · ⌈2¹⁶/nx⌉) >> 16, exact for k < 64.
+        let magic = 65536usize.div_ceil(nx);
+        // Per row of the word: its cells' base index, wrapped (y, z) packed, and (y, z) offsets.
+        let mut base = [0usize; 64];
+        let mut home = [0u32; 64];
+        let mut oyz = [0u32; 64];
+        let mut n = 0;
+        let [mut cz, mut cy, _] = *at;
+        loop {
+            let mut word = 0u64;
+            let mut rows = 0;
+            while rows < per_word && cz <= zr[1] {
+                if !self.periodic_z && !(0..nc).contains(&cz) {
+                    (cy, cz) = (yr[0], cz + 1);
+                    continue;
+                }
+                let (wy, wz) = (wrap(cy), wrap(cz));
+                let b = (wz * ncu + wy) * ncu;
+                let mut bits = 0u64;
+                for &(w, len, c) in &runs[..nr] {
+                    bits |= occupancy(&grid.occupied, b + w, len) << c;
+                }
+                word |= bits << (rows * nx);
+                base[rows] = b;
+                home[rows] = pack([0, wy as i32, wz as i32]) & !COORD_MASK;
+                oyz[rows] = pack_offsets(0, (cy - yr[0]) as usize, (cz - zr[0]) as usize);
+                rows += 1;
+                cy += 1;
+                if cy > yr[1] {
+                    (cy, cz) = (yr[0], cz + 1);
+                }
+            }
+            while word != 0 {
+                let k = word.trailing_zeros() as usize;
+                word &= word - 1;
+                let q = (k * magic) >> 16;
+                debug_assert_eq!(q, k / nx);
+                let col = k - q * nx;
+                let x = wx[col];
+                cells[n] = (base[q] + x as usize) as u32;
+                homes[n] = home[q] | (x + COORD_OFFSET as u32);
+                offs[n] = oyz[q] | col as u32;
+                n += 1;
+            }
+            let done = cz > zr[1];
+            if done || n >= BATCH {
+                *at = [cz, cy, xr[0]];
+                return (n, !done);
+            }
+        }
+    }
+
+    /// `occupied_wide` for rows of more than 64 cells (partners more than 31 fine cells
+    /// away: spheres some 60 times the smallest), up to `BATCH` cells, resuming within a row.
+    #[inline(never)]
+    #[allow(clippy::type_complexity)]
+    fn occupied_long_rows(
+        &self,
+        grid: &Grid,
+        cover: [[i32; 2]; 3],
+        at: &mut [i32; 3],
+        (cells, offs, homes): (&mut [u32; WIDE], &mut [u32; WIDE], &mut [u32; WIDE]),
     ) -> (usize, bool) {
         let nc = grid.nc;
         let ncu = nc as usize;
