@@ -733,7 +733,7 @@ impl<C: Calendar> World<C> {
     }
 
     /// Move particle i's stored state to time t (wrapped into the box) and reset its cell.
-    #[inline]
+    #[inline(always)]
     fn advance(&mut self, i: usize, t: f64) {
         let l = self.box_length;
         let mut x = self.p.position_at(i, t);
