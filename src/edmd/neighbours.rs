@@ -1277,6 +1277,25 @@ mod tests {
     use std::collections::HashSet;
 
     /// Partners offered to i by a full scan, as (j, image index per axis).
+    /// A scan's runs of cells wrap and shift exactly as a division would, in the box, one
+    /// cell out and far beyond it.
+    #[test]
+    fn runs_wrap_like_a_division() {
+        let l = 7.5;
+        for nc in 3..9 {
+            for lo in -COORD_OFFSET - 2..3 * nc {
+                let run = Run::new(lo, nc, l);
+                for k in 0..3 {
+                    let x = lo + k as i32;
+                    let w = x.rem_euclid(nc);
+                    assert_eq!(run.wrapped[k], w as usize, "nc {nc}, x {x}");
+                    assert_eq!(run.packed[k], pack([w, 0, 0]) & COORD_MASK, "nc {nc}, x {x}");
+                    assert_eq!(run.shift[k], x.div_euclid(nc) as f64 * l, "nc {nc}, x {x}");
+                }
+            }
+        }
+    }
+
     fn offered(c: &CellList, i: usize, l: f64) -> HashSet<(usize, [i64; 3])> {
         let mut out = HashSet::new();
         c.for_each_neighbour(i, l, |j, s| {
