@@ -945,8 +945,8 @@ impl CellList {
             let shift = if coord & COORD_BITS_MASK == home.0 {
                 home.1
             } else {
-                // Without a branch per axis: a tenth of the members of a mixture's wide scans
-                // at N = 10³ are out of the box, each a coin toss on which axis.
+                // Without a branch per axis: at N = 10³ members in flight beyond an edge are
+                // common, and which axis they crossed is a coin toss.
                 let uf = unpack(coord);
                 [
                     grid.image_exact(cu[0] - uf[0], l),
@@ -1100,7 +1100,7 @@ impl CellList {
     /// packed); returns how many, and whether cells are left (then `at` is where to resume).
     /// The bits of as many rows as fit are gathered into one word before its occupied cells
     /// are listed: a loop over each row's few occupied cells was a mispredicted exit per row,
-    /// a sixth of a σ1/σ2 = 4 mixture's mispredicted branches (callgrind, N = 10³).
+    /// 8 % of a σ1/σ2 = 4 mixture's mispredicted branches (callgrind, N = 10³).
     #[inline(never)]
     #[allow(clippy::type_complexity)]
     fn occupied_wide(
@@ -1117,13 +1117,7 @@ impl CellList {
         }
         let nc = grid.nc;
         let ncu = nc as usize;
-        let wrap = |x: i32| -> usize {
-            if (0..nc).contains(&x) {
-                x as usize
-            } else {
-                x.rem_euclid(nc) as usize
-            }
-        };
+        let wrap = |x: i32| grid.wrap(x);
         // The cover's columns, the same in every row: each one's wrapped x, and the runs of
         // columns adjacent in memory (one, or two where the rows wrap around the box).
         let mut wx = [0u32; 64];
@@ -1276,7 +1270,6 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use std::collections::HashSet;
 
-    /// Partners offered to i by a full scan, as (j, image index per axis).
     /// A scan's runs of cells wrap and shift exactly as a division would, in the box, one
     /// cell out and far beyond it.
     #[test]
@@ -1296,6 +1289,7 @@ mod tests {
         }
     }
 
+    /// Partners offered to i by a full scan, as (j, image index per axis).
     fn offered(c: &CellList, i: usize, l: f64) -> HashSet<(usize, [i64; 3])> {
         let mut out = HashSet::new();
         c.for_each_neighbour(i, l, |j, s| {

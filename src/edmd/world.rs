@@ -1159,7 +1159,7 @@ fn pair_time(p: &Particles, i: usize, j: usize, shift: Vec3, sigma2: f64, t_now:
 
 /// x wrapped into [0, l). A particle one box out or less (nearly always) is moved back with
 /// selects: whether it crossed an edge since its last collision is unpredictable at small N,
-/// where a branch on it was a tenth of the mispredicted branches (callgrind, N = 10³).
+/// where a branch on it was 9 % of the mispredicted branches (callgrind, N = 10³, φ = 0.2).
 /// The result is `wrap_far`'s, bit for bit.
 #[inline]
 fn wrap(x: f64, l: f64) -> f64 {
