@@ -188,8 +188,13 @@ pub fn representable(u: [i32; 3]) -> bool {
 #[inline]
 fn pack(u: [i32; 3]) -> u32 {
     debug_assert!(representable(u), "cell coordinate {u:?} out of range");
-    let p = |c: i32| (c + COORD_OFFSET) as u32 & COORD_MASK;
-    p(u[0]) | p(u[1]) << COORD_BITS | p(u[2]) << (2 * COORD_BITS)
+    pack_axis(u[0]) | pack_axis(u[1]) << COORD_BITS | pack_axis(u[2]) << (2 * COORD_BITS)
+}
+
+/// One axis of `pack`, in the low `COORD_BITS` bits.
+#[inline(always)]
+fn pack_axis(c: i32) -> u32 {
+    (c + COORD_OFFSET) as u32 & COORD_MASK
 }
 
 #[inline]
@@ -279,7 +284,7 @@ impl Run {
                 m += past;
             }
             run.wrapped[k] = w as usize;
-            run.packed[k] = (w + COORD_OFFSET) as u32 & COORD_MASK;
+            run.packed[k] = pack_axis(w);
             run.shift[k] = m as f64 * l;
         }
         run
@@ -1158,7 +1163,7 @@ impl CellList {
                 }
                 word |= bits << (rows * nx);
                 base[rows] = b;
-                home[rows] = pack([0, wy as i32, wz as i32]) & !COORD_MASK;
+                home[rows] = pack_axis(wy as i32) << COORD_BITS | pack_axis(wz as i32) << (2 * COORD_BITS);
                 oyz[rows] = pack_offsets(0, (cy - yr[0]) as usize, (cz - zr[0]) as usize);
                 rows += 1;
                 cy += 1;
@@ -1174,7 +1179,7 @@ impl CellList {
                 let col = k - q * nx;
                 let x = wx[col];
                 cells[n] = (base[q] + x as usize) as u32;
-                homes[n] = home[q] | (x + COORD_OFFSET as u32);
+                homes[n] = home[q] | pack_axis(x as i32);
                 offs[n] = oyz[q] | col as u32;
                 n += 1;
             }
@@ -1218,7 +1223,8 @@ impl CellList {
             if self.periodic_z || (0..nc).contains(&cz) {
                 while cy <= yr[1] {
                     let base = (wrap(cz) * ncu + wrap(cy)) * ncu;
-                    let home_yz = pack([0, wrap(cy) as i32, wrap(cz) as i32]) & !COORD_MASK;
+                    let home_yz =
+                        pack_axis(wrap(cy) as i32) << COORD_BITS | pack_axis(wrap(cz) as i32) << (2 * COORD_BITS);
                     // The row in runs of cells contiguous in memory (a run ends where the row
                     // wraps around the box), their occupancy bits taken 64 at a time.
                     while cx <= xr[1] {
@@ -1233,7 +1239,7 @@ impl CellList {
                             }
                             bits &= bits - 1;
                             cells[n] = (base + w + k) as u32;
-                            homes[n] = home_yz | ((w + k) as i32 + COORD_OFFSET) as u32;
+                            homes[n] = home_yz | pack_axis((w + k) as i32);
                             offs[n] = pack_offsets(
                                 (cx + k as i32 - xr[0]) as usize,
                                 (cy - yr[0]) as usize,
