@@ -256,8 +256,10 @@ impl ShellLists {
         }
         match &mut self.index {
             AnchorIndex::Slots(g) => {
-                for s in &mut g.slot {
-                    s.idx = inv[s.idx as usize];
+                for b in &mut g.block {
+                    for j in &mut b.idx {
+                        *j = inv[*j as usize];
+                    }
                 }
                 permute_in_place(&mut g.cell_of, order, 1);
             }
@@ -496,15 +498,133 @@ impl AnchorIndex {
     }
 }
 
-/// A copy of one anchor in a cell: single precision, with the particle number.
-#[derive(Clone, Copy, Debug, Default)]
-#[repr(C)]
-struct Slot {
-    x: [f32; 3],
-    idx: u32,
+/// Slots per block of a cell.
+const BLOCK: usize = 8;
+
+/// Eight anchor copies of one cell in single precision, coordinate by coordinate, with their
+/// particle numbers: a search tests a block at once (`Block::hits`). An empty slot's
+/// coordinates are +∞, which no distance test passes.
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(64))]
+struct Block {
+    x: [[f32; BLOCK]; 3],
+    idx: [u32; BLOCK],
 }
 
-/// Anchors of equal spheres in cells at least one reach wide, each cell an array of `cap`
+impl Block {
+    const EMPTY: Block = Block {
+        x: [[f32::INFINITY; BLOCK]; 3],
+        idx: [0; BLOCK],
+    };
+
+    /// Append to `out` from position m the particle numbers of the block's anchors (its first
+    /// `n` slots) within √r2 of `xf` once shifted by the image `shift`, and return the new m.
+    /// `out` must hold m + 8 entries. The test is that of one anchor at a time, in the same
+    /// order of operations, so the same anchors pass in every build.
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f", target_feature = "avx512vl"))]
+    #[inline(always)]
+    fn hits(&self, _n: usize, shift: [f32; 3], xf: [f32; 3], r2: f32, out: &mut [u32], m: usize) -> usize {
+        use std::arch::x86_64::*;
+        // Eight lanes at once: a search reads 27 cells of about two anchors each, and a loop
+        // over each cell's occupants mispredicted its exit about once a cell (40 % of the
+        // mispredicted branches with lists at N = 10³, φ = 0.45; docs/PERFORMANCE.md). Empty
+        // slots (+∞) fail the test, so the occupants need not be counted.
+        let dst = &mut out[m..m + BLOCK];
+        // SAFETY: the loads read 8 f32 or 8 u32 (32 bytes) from arrays of exactly that size
+        // behind valid references (unaligned loads, so alignment does not matter); the store
+        // writes 8 u32 into `dst`, a slice of exactly 8 entries. The target features the
+        // intrinsics need are enabled for the whole build (this function's cfg).
+        unsafe {
+            let axis = |k: usize| {
+                let v = _mm256_add_ps(_mm256_loadu_ps(self.x[k].as_ptr()), _mm256_set1_ps(shift[k]));
+                _mm256_sub_ps(v, _mm256_set1_ps(xf[k]))
+            };
+            let (dx, dy, dz) = (axis(0), axis(1), axis(2));
+            let d2 = _mm256_add_ps(
+                _mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)),
+                _mm256_mul_ps(dz, dz),
+            );
+            let within = _mm256_cmp_ps_mask::<_CMP_LT_OQ>(d2, _mm256_set1_ps(r2));
+            let idx = _mm256_loadu_si256(self.idx.as_ptr().cast());
+            _mm256_storeu_si256(dst.as_mut_ptr().cast(), _mm256_maskz_compress_epi32(within, idx));
+            m + within.count_ones() as usize
+        }
+    }
+
+    /// As above with AVX2, which has no compress instruction: the hits are moved to the front
+    /// by a permutation looked up by the mask (`COMPRESS`).
+    #[cfg(all(
+        target_arch = "x86_64",
+        target_feature = "avx2",
+        not(all(target_feature = "avx512f", target_feature = "avx512vl"))
+    ))]
+    #[inline(always)]
+    fn hits(&self, _n: usize, shift: [f32; 3], xf: [f32; 3], r2: f32, out: &mut [u32], m: usize) -> usize {
+        use std::arch::x86_64::*;
+        let dst = &mut out[m..m + BLOCK];
+        // SAFETY: as for the AVX-512 version; the permutation is read from a valid reference
+        // to an array of 8 u32.
+        unsafe {
+            let axis = |k: usize| {
+                let v = _mm256_add_ps(_mm256_loadu_ps(self.x[k].as_ptr()), _mm256_set1_ps(shift[k]));
+                _mm256_sub_ps(v, _mm256_set1_ps(xf[k]))
+            };
+            let (dx, dy, dz) = (axis(0), axis(1), axis(2));
+            let d2 = _mm256_add_ps(
+                _mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)),
+                _mm256_mul_ps(dz, dz),
+            );
+            let within = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(d2, _mm256_set1_ps(r2))) as usize;
+            let idx = _mm256_loadu_si256(self.idx.as_ptr().cast());
+            let perm = _mm256_loadu_si256(COMPRESS[within].as_ptr().cast());
+            _mm256_storeu_si256(dst.as_mut_ptr().cast(), _mm256_permutevar8x32_epi32(idx, perm));
+            m + within.count_ones() as usize
+        }
+    }
+
+    /// As above, one occupant at a time (builds without AVX2): every occupant is written and
+    /// the write position advances only for the hits (no branch on the test).
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+    #[inline(always)]
+    fn hits(&self, n: usize, shift: [f32; 3], xf: [f32; 3], r2: f32, out: &mut [u32], mut m: usize) -> usize {
+        for k in 0..n.min(BLOCK) {
+            let d = [
+                self.x[0][k] + shift[0] - xf[0],
+                self.x[1][k] + shift[1] - xf[1],
+                self.x[2][k] + shift[2] - xf[2],
+            ];
+            out[m] = self.idx[k];
+            m += (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < r2) as usize;
+        }
+        m
+    }
+}
+
+/// For each 8-bit mask, the lanes of its set bits in order (then zeros): the permutation that
+/// moves a block's hits to the front.
+#[cfg(all(
+    target_arch = "x86_64",
+    target_feature = "avx2",
+    not(all(target_feature = "avx512f", target_feature = "avx512vl"))
+))]
+static COMPRESS: [[u32; BLOCK]; 256] = {
+    let mut t = [[0u32; BLOCK]; 256];
+    let mut mask = 0;
+    while mask < 256 {
+        let (mut k, mut m) = (0, 0);
+        while k < BLOCK {
+            if mask >> k & 1 == 1 {
+                t[mask][m] = k as u32;
+                m += 1;
+            }
+            k += 1;
+        }
+        mask += 1;
+    }
+    t
+};
+
+/// Anchors of equal spheres in cells at least one reach wide, each cell `blocks` blocks of 8
 /// slots: a rebuild reads 27 cells, three runs of adjacent memory, instead of chasing a linked
 /// list and two more arrays per candidate (the rebuild was the engine's main source of cache
 /// misses at N = 10⁶). The distance test is in single precision with a margin well above its
@@ -518,9 +638,10 @@ struct SlotGrid {
     periodic_z: bool,
     /// (reach + margin)² in single precision.
     reach2: f32,
-    cap: usize,
+    /// Blocks per cell.
+    blocks: usize,
     count: Vec<u32>,
-    slot: Vec<Slot>,
+    block: Vec<Block>,
     cell_of: Vec<u32>,
 }
 
@@ -539,9 +660,9 @@ impl SlotGrid {
             l,
             periodic_z,
             reach2: (r * r) as f32,
-            cap: 8,
+            blocks: 1,
             count: vec![0; cells],
-            slot: vec![Slot::default(); cells * 8],
+            block: vec![Block::EMPTY; cells],
             cell_of: vec![0; n],
         };
         for (i, &x) in pos.iter().enumerate() {
@@ -561,50 +682,66 @@ impl SlotGrid {
         (u[2] as usize * nc + u[1] as usize) * nc + u[0] as usize
     }
 
+    /// Block and lane of slot k of cell c.
+    #[inline]
+    fn at(&self, c: usize, k: usize) -> (usize, usize) {
+        (c * self.blocks + k / BLOCK, k % BLOCK)
+    }
+
     fn insert(&mut self, i: usize, x: Vec3) {
         let c = self.cell([self.coord(x[0]), self.coord(x[1]), self.coord(x[2])]);
-        if self.count[c] as usize == self.cap {
+        if self.count[c] as usize == self.blocks * BLOCK {
             self.grow();
         }
-        let k = c * self.cap + self.count[c] as usize;
-        self.slot[k] = Slot {
-            x: [x[0] as f32, x[1] as f32, x[2] as f32],
-            idx: i as u32,
-        };
+        let (b, k) = self.at(c, self.count[c] as usize);
+        for (a, &xa) in x.iter().enumerate() {
+            self.block[b].x[a][k] = xa as f32;
+        }
+        self.block[b].idx[k] = i as u32;
         self.count[c] += 1;
         self.cell_of[i] = c as u32;
     }
 
     fn remove(&mut self, i: usize) {
         let c = self.cell_of[i] as usize;
-        let (b, n) = (c * self.cap, self.count[c] as usize);
-        if let Some(k) = self.slot[b..b + n].iter().position(|s| s.idx == i as u32) {
-            self.slot[b + k] = self.slot[b + n - 1];
-            self.count[c] -= 1;
+        let n = self.count[c] as usize;
+        let Some(k) = (0..n).find(|&k| {
+            let (b, k) = self.at(c, k);
+            self.block[b].idx[k] == i as u32
+        }) else {
+            return;
+        };
+        // The last occupant fills the hole, and its slot becomes empty.
+        let ((bk, k), (bl, last)) = (self.at(c, k), self.at(c, n - 1));
+        for a in 0..3 {
+            self.block[bk].x[a][k] = self.block[bl].x[a][last];
+            self.block[bl].x[a][last] = f32::INFINITY;
         }
+        self.block[bk].idx[k] = self.block[bl].idx[last];
+        self.count[c] -= 1;
     }
 
-    /// Double the capacity of every cell.
+    /// Double the blocks of every cell.
     fn grow(&mut self) {
-        let (old, new) = (self.cap, 2 * self.cap);
-        let mut slot = vec![Slot::default(); self.count.len() * new];
-        for (c, &n) in self.count.iter().enumerate() {
-            slot[c * new..c * new + n as usize].copy_from_slice(&self.slot[c * old..c * old + n as usize]);
+        let (old, new) = (self.blocks, 2 * self.blocks);
+        let mut block = vec![Block::EMPTY; self.count.len() * new];
+        for c in 0..self.count.len() {
+            block[c * new..c * new + old].copy_from_slice(&self.block[c * old..(c + 1) * old]);
         }
-        self.slot = slot;
-        self.cap = new;
+        self.block = block;
+        self.blocks = new;
     }
 
-    /// Ask for the counts and first slots of the 27 cells around x.
+    /// Ask for the first blocks (both cache lines) of the 27 cells around x.
     #[inline]
     fn prefetch_near<const AHEAD: bool>(&self, x: Vec3) {
         let (_, [xs, ys, zs]) = self.around(x);
         for &(wz, _) in &zs {
             for &(wy, _) in &ys {
                 for &(wx, _) in &xs {
-                    let c = self.cell([wx, wy, wz]);
-                    prefetch_to::<AHEAD, _>(&self.count[c]);
-                    prefetch_to::<AHEAD, _>(&self.slot[c * self.cap]);
+                    let b = &self.block[self.cell([wx, wy, wz]) * self.blocks];
+                    prefetch_to::<AHEAD, _>(&b.x[0]);
+                    prefetch_to::<AHEAD, _>(&b.x[2]);
                 }
             }
         }
@@ -630,14 +767,14 @@ impl SlotGrid {
     }
 
     /// Every anchor within reach of `x` (and perhaps a few just outside), collected in `out`.
-    /// The distance test does not branch (whether a candidate is within reach is a coin toss):
-    /// every candidate is written, and the write position advances only for the hits.
     #[inline]
     fn near<'a>(&self, x: Vec3, out: &'a mut Vec<u32>) -> &'a [u32] {
         let nc = self.nc;
         let xf = [x[0] as f32, x[1] as f32, x[2] as f32];
-        if out.len() < 27 * self.cap {
-            out.resize(27 * self.cap, 0);
+        let bpc = self.blocks;
+        // Room for every slot of the 27 cells, and for the last block's full-width store.
+        if out.len() < 27 * bpc * BLOCK + BLOCK {
+            out.resize(27 * bpc * BLOCK + BLOCK, 0);
         }
         // The three wrapped coordinates and shifts per axis, worked out once.
         let (u, [xs, ys, zs]) = self.around(x);
@@ -651,11 +788,10 @@ impl SlotGrid {
                 let row = (wz as usize * ncu + wy as usize) * ncu;
                 for &(wx, sx) in &xs {
                     let c = row + wx as usize;
-                    let b = c * self.cap;
-                    for s in &self.slot[b..b + self.count[c] as usize] {
-                        let d = [s.x[0] + sx - xf[0], s.x[1] + sy - xf[1], s.x[2] + sz - xf[2]];
-                        out[m] = s.idx;
-                        m += (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < self.reach2) as usize;
+                    let n = self.count[c] as usize;
+                    for (b, block) in self.block[c * bpc..(c + 1) * bpc].iter().enumerate() {
+                        let left = n.saturating_sub(b * BLOCK);
+                        m = block.hits(left, [sx, sy, sz], xf, self.reach2, out, m);
                     }
                 }
             }
@@ -664,7 +800,7 @@ impl SlotGrid {
     }
 
     fn memory_bytes(&self) -> usize {
-        4 * self.count.len() + std::mem::size_of::<Slot>() * self.slot.len() + 4 * self.cell_of.len()
+        4 * self.count.len() + std::mem::size_of::<Block>() * self.block.len() + 4 * self.cell_of.len()
     }
 }
 
@@ -721,7 +857,7 @@ mod tests {
         check(&nl, reach, l);
         assert!(nl.list.stride > 16, "the lists must have grown");
         if let AnchorIndex::Slots(g) = &nl.index {
-            assert!(g.cap > 8, "the cells must have grown");
+            assert!(g.blocks > 1, "the cells must have grown");
         }
         // Move anchors about (across the periodic boundary too) and rebuild.
         for _ in 0..2000 {
