@@ -234,9 +234,11 @@ impl ShellLists {
             return t_now;
         }
         let disc = (b * b + v2 * c).sqrt();
-        // Stable form of (−b + √(b² + v²c)) / v² for either sign of b.
-        // (Both computed and one selected: the sign of b is a coin toss.)
-        let t = select_f64(b > 0.0, c / (b + disc), (disc - b) / v2);
+        // Stable form of (−b + √(b² + v²c)) / v² for either sign of b: c / (b + √…) for
+        // b > 0, else (√… − b) / v². The fraction is selected without a branch (the sign of
+        // b is a coin toss) and then divided once: a division is on this event's critical path.
+        let up = b > 0.0;
+        let t = select_f64(up, c, disc - b) / select_f64(up, b + disc, v2);
         t_now + t
     }
 
