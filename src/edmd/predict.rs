@@ -5,7 +5,7 @@
 //! state and does not depend on when (or by which neighbour structure) it is asked for: the
 //! fast engine and the brute-force reference predict bit-identical times.
 
-use super::particles::{axpy, dot, sub, Vec3};
+use super::particles::{axpy, dot, sub, Record, Vec3};
 use std::hint::select_unpredictable;
 
 /// Contact time of particles i and j (j displaced by the periodic image `shift`), or +∞.
@@ -64,6 +64,83 @@ pub struct Partners {
     pub sigma2: [f64; LANES],
 }
 
+impl Partners {
+    /// Fill the batch with the stored states of the particles `js` (`LANES` of them, all
+    /// particle numbers) and their contact distances² from `sigma2` (indexed by species), and
+    /// return their event counters.
+    #[inline(always)]
+    pub fn load(&mut self, rec: &[Record], js: &[u32], sigma2: &[f64]) -> [u32; LANES] {
+        let rows: [&Record; LANES] = std::array::from_fn(|k| &rec[js[k] as usize]);
+        let mut count = [0u32; LANES];
+        self.load_states(&rows, &mut count);
+        for k in 0..LANES {
+            self.sigma2[k] = sigma2[rows[k].species as usize];
+        }
+        count
+    }
+
+    /// The eight records' states (one 64-byte line each, eight 8-byte fields), field by
+    /// field: 4 × 4 transposes in registers (32 shuffles) instead of 56 scalar loads and
+    /// inserts. (Not 8 × 8 in AVX-512 registers: their stores, read back in halves, made
+    /// predictions 11 % slower.)
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx"))]
+    #[inline(always)]
+    fn load_states(&mut self, rows: &[&Record; LANES], count: &mut [u32; LANES]) {
+        use std::arch::x86_64::*;
+        const _: () = assert!(std::mem::size_of::<Record>() == 64 && LANES == 8);
+        let mut meta = [0u64; LANES];
+        for (quad, k0) in [0usize, 4].into_iter().enumerate() {
+            for f0 in [0usize, 4] {
+                // SAFETY: each load reads 32 bytes, four of the eight 8-byte fields of a
+                // `repr(C)` record without padding, behind a valid reference; each store
+                // writes four f64 or u64 into an array of eight from index 0 or 4. The build
+                // enables AVX (this function's cfg).
+                unsafe {
+                    let load = |k: usize| _mm256_loadu_pd((rows[k0 + k] as *const Record).cast::<f64>().add(f0));
+                    let (a, b, c, d) = (load(0), load(1), load(2), load(3));
+                    let (t0, t1) = (_mm256_unpacklo_pd(a, b), _mm256_unpackhi_pd(a, b));
+                    let (t2, t3) = (_mm256_unpacklo_pd(c, d), _mm256_unpackhi_pd(c, d));
+                    let f = [
+                        _mm256_permute2f128_pd::<0x20>(t0, t2),
+                        _mm256_permute2f128_pd::<0x20>(t1, t3),
+                        _mm256_permute2f128_pd::<0x31>(t0, t2),
+                        _mm256_permute2f128_pd::<0x31>(t1, t3),
+                    ];
+                    let at = 4 * quad;
+                    if f0 == 0 {
+                        _mm256_storeu_pd(self.pos[0][at..].as_mut_ptr(), f[0]);
+                        _mm256_storeu_pd(self.pos[1][at..].as_mut_ptr(), f[1]);
+                        _mm256_storeu_pd(self.pos[2][at..].as_mut_ptr(), f[2]);
+                        _mm256_storeu_pd(self.vel[0][at..].as_mut_ptr(), f[3]);
+                    } else {
+                        _mm256_storeu_pd(self.vel[1][at..].as_mut_ptr(), f[0]);
+                        _mm256_storeu_pd(self.vel[2][at..].as_mut_ptr(), f[1]);
+                        _mm256_storeu_pd(self.time[at..].as_mut_ptr(), f[2]);
+                        _mm256_storeu_pd(meta[at..].as_mut_ptr().cast(), f[3]);
+                    }
+                }
+            }
+        }
+        // The last field: the counter in its low 32 bits.
+        for k in 0..LANES {
+            count[k] = meta[k] as u32;
+        }
+    }
+
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx")))]
+    #[inline(always)]
+    fn load_states(&mut self, rows: &[&Record; LANES], count: &mut [u32; LANES]) {
+        for (k, r) in rows.iter().enumerate() {
+            for d in 0..3 {
+                self.pos[d][k] = r.pos[d];
+                self.vel[d][k] = r.vel[d];
+            }
+            self.time[k] = r.time;
+            count[k] = r.count;
+        }
+    }
+}
+
 /// `contact_time` of particle i (stored state `pi`, `vi`, `ti`; at `xi` at `t_now`) with each
 /// of the partners in `b`, each displaced to its periodic image nearest to `xi` at `t_now`
 /// (`image_shift` along the first `periodic` axes, 2 or 3): the numbers of the scalar path,
@@ -120,6 +197,39 @@ pub fn crossing_time(x: f64, v: f64, t0: f64, lo: f64, w: f64, t_now: f64) -> (f
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_batch_holds_each_listed_record_in_its_lane() {
+        // Records with distinct fields, listed out of order and one twice: lane k must hold
+        // record js[k], whichever path (transposes or scalar) the build takes.
+        let rec: Vec<Record> = (0..12u32)
+            .map(|i| {
+                let x = i as f64;
+                Record {
+                    pos: [x, x + 0.1, x + 0.2],
+                    vel: [-x, -x - 0.1, -x - 0.2],
+                    time: 10.0 + x,
+                    count: 100 + i,
+                    species: (i % 3) as u16,
+                    event: 7,
+                }
+            })
+            .collect();
+        let js = [11u32, 0, 5, 5, 3, 9, 1, 7];
+        let sigma2 = [1.0, 2.0, 3.0];
+        let mut b = Partners::default();
+        let count = b.load(&rec, &js, &sigma2);
+        for (k, &j) in js.iter().enumerate() {
+            let r = &rec[j as usize];
+            for d in 0..3 {
+                assert_eq!(b.pos[d][k], r.pos[d]);
+                assert_eq!(b.vel[d][k], r.vel[d]);
+            }
+            assert_eq!(b.time[k], r.time);
+            assert_eq!(b.sigma2[k], sigma2[r.species as usize]);
+            assert_eq!(count[k], r.count);
+        }
+    }
 
     #[test]
     fn head_on_contact() {

@@ -1107,18 +1107,9 @@ impl<'a, R: Ranking> Earliest<'a, R> {
         let a = &self.p.rec[self.i];
         let (l, periodic) = (nl.box_length(), nl.periodic_axes());
         let mut b = Partners::default();
-        let mut count = [0u32; LANES];
+        let sigma2 = &self.pairs.sigma2[self.row..self.row + self.pairs.s];
         for (c, chunk) in js.chunks_exact(LANES).enumerate() {
-            for (k, &j) in chunk.iter().enumerate() {
-                let r = &self.p.rec[j as usize];
-                for d in 0..3 {
-                    b.pos[d][k] = r.pos[d];
-                    b.vel[d][k] = r.vel[d];
-                }
-                b.time[k] = r.time;
-                b.sigma2[k] = self.pairs.sigma2[self.row + r.species as usize];
-                count[k] = r.count;
-            }
+            let count = b.load(&self.p.rec, chunk, sigma2);
             let valid = n - c * LANES;
             match contact_times_nearest(a.pos, a.vel, a.time, xi, &b, valid, l, periodic, self.t_now) {
                 Some(t) => {
