@@ -82,6 +82,9 @@ pub struct ShellLists {
     added: Vec<u32>,
     added_len: usize,
     near: Vec<u32>,
+    /// Scratch of a rebuild: the new list (padded like `old`) and the neighbours it lost.
+    found: Vec<u32>,
+    removed: Vec<u32>,
 }
 
 /// Lists and the scratch copy of a list come in whole chunks of this many entries, so that
@@ -155,6 +158,8 @@ impl ShellLists {
             added: Vec::new(),
             added_len: 0,
             near: Vec::new(),
+            found: Vec::new(),
+            removed: Vec::new(),
         };
         let mut found = Vec::new();
         let mut near = Vec::new();
@@ -305,74 +310,76 @@ impl ShellLists {
         self.added.resize(self.added_len.div_ceil(CHUNK) * CHUNK, i as u32);
     }
 
-    /// Ask for what a rebuild of i's list around `x` reads first: its neighbours' rows and
-    /// the anchor cells around x.
+    /// Ask for what a rebuild of i's list around `x` reads first: the anchor cells around x.
     #[inline]
-    pub fn prefetch_rebuild<const AHEAD: bool>(&self, i: usize, x: Vec3) {
-        for &j in self.of(i) {
-            prefetch_to::<AHEAD, _>(&self.len[j as usize]);
-            prefetch_to::<AHEAD, _>(&self.list.row(j as usize)[0]);
-        }
+    pub fn prefetch_rebuild<const AHEAD: bool>(&self, x: Vec3) {
         self.index.prefetch_near::<AHEAD>(x);
     }
 
-    /// Rebuild particle i's list around its new anchor `x` (wrapped into the box).
+    /// Rebuild particle i's list around its new anchor `x` (wrapped into the box). Only the
+    /// rows of the neighbours i gains or loses change: most neighbours stay (a particle moves
+    /// δ between rebuilds), and their rows are neither read nor written, which at large N
+    /// saves a cache miss for each.
     pub fn rebuild(&mut self, i: usize, x: Vec3) {
-        // Everything below reads the old neighbours' rows and the cells around x, and at
-        // large N each is a cache miss: ask for them all at once (N = 10⁶, φ = 0.45: +20–25 %).
-        let n_old = self.len[i] as usize;
         if self.prefetch_rows {
-            self.prefetch_rebuild::<false>(i, x);
+            self.prefetch_rebuild::<false>(x);
         }
-        // Leave the old neighbours' lists.
+        let n_old = self.len[i] as usize;
         self.old.clear();
         self.old.extend_from_slice(&self.list.row(i)[..n_old]);
         self.old.resize(n_old.div_ceil(CHUNK).max(1) * CHUNK, PAD);
-        for k in 0..n_old {
-            let j = self.old[k] as usize;
-            self.remove(j, i as u32);
-        }
-        self.len[i] = 0;
         self.anchor[i].x = x;
         self.index.relocate(i, x);
         let (anchor, reach2, index, l, s) = (&self.anchor, &self.reach2, &self.index, self.l, self.s);
-        let (list, len, near) = (&mut self.list, &mut self.len, &mut self.near);
-        let stride = list.stride;
-        let mut overflow = false;
-        index.for_each_within(i, x, anchor, reach2, s, l, near, |j| {
-            if (len[i] as usize) < stride && (len[j] as usize) < stride {
-                list.row_mut(i)[len[i] as usize] = j as u32;
-                len[i] += 1;
-                list.row_mut(j)[len[j] as usize] = i as u32;
-                len[j] += 1;
-            } else {
-                overflow = true;
+        let (found, near) = (&mut self.found, &mut self.near);
+        found.clear();
+        index.for_each_within(i, x, anchor, reach2, s, l, near, |j| found.push(j as u32));
+        let n_new = found.len();
+        found.resize(n_new.div_ceil(CHUNK).max(1) * CHUNK, PAD);
+        // The neighbours gained and lost: each list against the other, without a branch per
+        // comparison.
+        let not_in = |list: &[u32], of: &[u32], out: &mut Vec<u32>| {
+            out.resize(list.len(), 0);
+            let mut m = 0;
+            for &j in list {
+                let mut seen = false;
+                for chunk in of.chunks_exact(CHUNK) {
+                    seen |= chunk.iter().fold(false, |a, &o| a | (o == j));
+                }
+                out[m] = j;
+                m += !seen as usize;
             }
-        });
-        if overflow {
-            // Rare: grow every list and build i's again (i's list is then complete, and
-            // everything in it counts as added).
+            out.truncate(m);
+        };
+        not_in(&self.found[..n_new], &self.old, &mut self.added);
+        not_in(&self.old[..n_old], &self.found, &mut self.removed);
+        // Room for the new list and in the rows of those gained (rarely short: then grow).
+        while n_new > self.list.stride
+            || self
+                .added
+                .iter()
+                .any(|&j| self.len[j as usize] as usize == self.list.stride)
+        {
             self.grow();
-            self.rebuild(i, x);
-            self.added.clear();
-            self.added.extend_from_slice(&self.list.row(i)[..self.len[i] as usize]);
-            self.pad_added(i);
-            return;
         }
-        // The new neighbours not in the old list, found without a branch per comparison.
-        let n_new = self.len[i] as usize;
-        self.added.resize(n_new, 0);
-        let mut m = 0;
-        for k in 0..n_new {
-            let j = self.list.row(i)[k];
-            let mut seen = false;
-            for chunk in self.old.chunks_exact(CHUNK) {
-                seen |= chunk.iter().fold(false, |a, &o| a | (o == j));
+        if self.prefetch_rows {
+            for &j in self.removed.iter().chain(&self.added) {
+                prefetch_to::<false, _>(&self.len[j as usize]);
+                prefetch_to::<false, _>(&self.list.row(j as usize)[0]);
             }
-            self.added[m] = j;
-            m += !seen as usize;
         }
-        self.added.truncate(m);
+        for k in 0..self.removed.len() {
+            let j = self.removed[k] as usize;
+            self.remove(j, i as u32);
+        }
+        self.list.row_mut(i)[..n_new].copy_from_slice(&self.found[..n_new]);
+        self.len[i] = n_new as u32;
+        for k in 0..self.added.len() {
+            let j = self.added[k] as usize;
+            let n = self.len[j] as usize;
+            self.list.row_mut(j)[n] = i as u32;
+            self.len[j] += 1;
+        }
         self.pad_added(i);
     }
 

@@ -783,7 +783,7 @@ impl<C: Calendar> World<C> {
                 for xk in &mut x[..self.periodic_axes()] {
                     *xk = wrap(*xk, self.box_length);
                 }
-                nl.prefetch_rebuild::<true>(r, x);
+                nl.prefetch_rebuild::<true>(x);
             }
             _ => {}
         }
