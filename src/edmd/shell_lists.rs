@@ -329,12 +329,24 @@ impl ShellLists {
         self.old.extend_from_slice(&self.list.row(i)[..n_old]);
         self.old.resize(n_old.div_ceil(CHUNK).max(1) * CHUNK, PAD);
         self.anchor[i].x = x;
-        self.index.relocate(i, x);
-        let (anchor, reach2, index, l, s) = (&self.anchor, &self.reach2, &self.index, self.l, self.s);
-        let (found, near) = (&mut self.found, &mut self.near);
-        found.clear();
-        index.for_each_within(i, x, anchor, reach2, s, l, near, |j| found.push(j as u32));
-        let n_new = found.len();
+        self.found.clear();
+        match &mut self.index {
+            AnchorIndex::Slots(g) => {
+                // The search's hits are the new list as they stand, once i is out of the grid
+                // (no test of each hit against i).
+                g.remove(i);
+                self.found.extend_from_slice(g.near(x, &mut self.near));
+                g.insert(i, x);
+            }
+            AnchorIndex::Cells(c) => {
+                c.relocate(i, x);
+                let (anchor, reach2, index, l, s) = (&self.anchor, &self.reach2, &self.index, self.l, self.s);
+                let found = &mut self.found;
+                index.for_each_within(i, x, anchor, reach2, s, l, &mut self.near, |j| found.push(j as u32));
+            }
+        }
+        let n_new = self.found.len();
+        let found = &mut self.found;
         found.resize(n_new.div_ceil(CHUNK).max(1) * CHUNK, PAD);
         // The neighbours gained and lost: each list against the other, without a branch per
         // comparison.
@@ -440,16 +452,6 @@ enum AnchorIndex {
 }
 
 impl AnchorIndex {
-    fn relocate(&mut self, i: usize, x: Vec3) {
-        match self {
-            AnchorIndex::Slots(g) => {
-                g.remove(i);
-                g.insert(i, x);
-            }
-            AnchorIndex::Cells(c) => c.relocate(i, x),
-        }
-    }
-
     /// Call `f(j)` for every j ≠ i whose anchor may be within reach of i's anchor `x`: every one
     /// that is, perhaps a few more (the slot grid's single-precision test has a margin).
     #[allow(clippy::too_many_arguments)]
