@@ -346,8 +346,7 @@ impl ShellLists {
             }
         }
         let n_new = self.found.len();
-        let found = &mut self.found;
-        found.resize(n_new.div_ceil(CHUNK).max(1) * CHUNK, PAD);
+        self.found.resize(n_new.div_ceil(CHUNK).max(1) * CHUNK, PAD);
         // The neighbours gained and lost: each list against the other, without a branch per
         // comparison.
         let not_in = |list: &[u32], of: &[u32], out: &mut Vec<u32>| {
@@ -530,6 +529,29 @@ impl Block {
         idx: [0; BLOCK],
     };
 
+    /// The eight squared distances from `xf` of the slots' anchors shifted by `shift`, each
+    /// as the scalar test computes it: ((x + shift − xf)² + (y …)²) + (z …)², no fused
+    /// multiply-add (the same anchors pass in every build).
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx"))]
+    #[inline(always)]
+    fn dist2(&self, shift: [f32; 3], xf: [f32; 3]) -> std::arch::x86_64::__m256 {
+        use std::arch::x86_64::*;
+        // SAFETY: the loads read 8 f32 from arrays of exactly 8 behind a valid reference
+        // (unaligned loads, so alignment does not matter); the build enables AVX (this
+        // function's cfg), which the intrinsics need.
+        unsafe {
+            let axis = |k: usize| {
+                let x = _mm256_loadu_ps(self.x[k].as_ptr());
+                _mm256_sub_ps(_mm256_add_ps(x, _mm256_set1_ps(shift[k])), _mm256_set1_ps(xf[k]))
+            };
+            let (dx, dy, dz) = (axis(0), axis(1), axis(2));
+            _mm256_add_ps(
+                _mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)),
+                _mm256_mul_ps(dz, dz),
+            )
+        }
+    }
+
     /// Append to `out` from position m the particle numbers of the block's anchors (its first
     /// `n` slots) within √r2 of `xf` once shifted by the image `shift`, and return the new m.
     /// `out` must hold m + 8 entries. The test is that of one anchor at a time, in the same
@@ -543,20 +565,12 @@ impl Block {
         // mispredicted branches with lists at N = 10³, φ = 0.45; docs/PERFORMANCE.md). Empty
         // slots (+∞) fail the test, so the occupants need not be counted.
         let dst = &mut out[m..m + BLOCK];
-        // SAFETY: the loads read 8 f32 or 8 u32 (32 bytes) from arrays of exactly that size
-        // behind valid references (unaligned loads, so alignment does not matter); the store
-        // writes 8 u32 into `dst`, a slice of exactly 8 entries. The target features the
-        // intrinsics need are enabled for the whole build (this function's cfg).
+        let d2 = self.dist2(shift, xf);
+        // SAFETY: the load reads 8 u32 (32 bytes) from an array of exactly that size behind a
+        // valid reference (unaligned, so alignment does not matter); the store writes 8 u32
+        // into `dst`, a slice of exactly 8 entries. The target features the intrinsics need
+        // are enabled for the whole build (this function's cfg).
         unsafe {
-            let axis = |k: usize| {
-                let v = _mm256_add_ps(_mm256_loadu_ps(self.x[k].as_ptr()), _mm256_set1_ps(shift[k]));
-                _mm256_sub_ps(v, _mm256_set1_ps(xf[k]))
-            };
-            let (dx, dy, dz) = (axis(0), axis(1), axis(2));
-            let d2 = _mm256_add_ps(
-                _mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)),
-                _mm256_mul_ps(dz, dz),
-            );
             let within = _mm256_cmp_ps_mask::<_CMP_LT_OQ>(d2, _mm256_set1_ps(r2));
             let idx = _mm256_loadu_si256(self.idx.as_ptr().cast());
             _mm256_storeu_si256(dst.as_mut_ptr().cast(), _mm256_maskz_compress_epi32(within, idx));
@@ -575,18 +589,10 @@ impl Block {
     fn hits(&self, _n: usize, shift: [f32; 3], xf: [f32; 3], r2: f32, out: &mut [u32], m: usize) -> usize {
         use std::arch::x86_64::*;
         let dst = &mut out[m..m + BLOCK];
+        let d2 = self.dist2(shift, xf);
         // SAFETY: as for the AVX-512 version; the permutation is read from a valid reference
         // to an array of 8 u32.
         unsafe {
-            let axis = |k: usize| {
-                let v = _mm256_add_ps(_mm256_loadu_ps(self.x[k].as_ptr()), _mm256_set1_ps(shift[k]));
-                _mm256_sub_ps(v, _mm256_set1_ps(xf[k]))
-            };
-            let (dx, dy, dz) = (axis(0), axis(1), axis(2));
-            let d2 = _mm256_add_ps(
-                _mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)),
-                _mm256_mul_ps(dz, dz),
-            );
             let within = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(d2, _mm256_set1_ps(r2))) as usize;
             let idx = _mm256_loadu_si256(self.idx.as_ptr().cast());
             let perm = _mm256_loadu_si256(COMPRESS[within].as_ptr().cast());
