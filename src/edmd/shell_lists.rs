@@ -891,6 +891,48 @@ mod tests {
     }
 
     #[test]
+    fn a_block_keeps_the_anchors_within_reach_in_slot_order() {
+        // Whichever path the build compiles (AVX-512, AVX2 or scalar), a block's test must
+        // keep exactly the occupied slots a one-by-one test in the same arithmetic keeps, in
+        // slot order, and append them after what `out` already holds.
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(3);
+        let (mut kept, mut dropped) = (0, 0);
+        for trial in 0..2000 {
+            let n = trial % 9;
+            let mut b = Block::EMPTY;
+            for k in 0..n {
+                for a in 0..3 {
+                    b.x[a][k] = rng.gen_range(0.0f32..3.0);
+                }
+                b.idx[k] = 100 + k as u32;
+            }
+            let shift = [[0.0f32, 10.0, -10.0][trial % 3], 0.0, [0.0f32, -10.0][trial % 2]];
+            let xf = [
+                rng.gen_range(0.0f32..3.0) + shift[0],
+                rng.gen_range(0.0f32..3.0),
+                rng.gen_range(0.0f32..3.0) + shift[2],
+            ];
+            let r2 = rng.gen_range(0.5f32..4.0);
+            let mut want = vec![7u32, 7];
+            for k in 0..n {
+                let d: Vec<f32> = (0..3).map(|a| b.x[a][k] + shift[a] - xf[a]).collect();
+                if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < r2 {
+                    want.push(b.idx[k]);
+                }
+            }
+            let mut out = vec![7u32; 2 + BLOCK];
+            let m = b.hits(n, shift, xf, r2, &mut out, 2);
+            assert_eq!(&out[..m], &want[..], "trial {trial}");
+            kept += want.len() - 2;
+            dropped += n + 2 - want.len();
+        }
+        assert!(
+            kept > 1000 && dropped > 1000,
+            "both outcomes tested: {kept} kept, {dropped} dropped"
+        );
+    }
+
+    #[test]
     fn exit_time_is_where_the_particle_reaches_the_shell() {
         let l = 10.0;
         let nl = ShellLists::new(
