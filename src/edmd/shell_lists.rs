@@ -270,7 +270,6 @@ impl ShellLists {
                         *j = inv[*j as usize];
                     }
                 }
-                permute_in_place(&mut g.cell_of, order, 1);
             }
             AnchorIndex::Cells(c) => c.renumber(order, inv),
         }
@@ -328,13 +327,14 @@ impl ShellLists {
         self.old.clear();
         self.old.extend_from_slice(&self.list.row(i)[..n_old]);
         self.old.resize(n_old.div_ceil(CHUNK).max(1) * CHUNK, PAD);
+        let old_x = self.anchor[i].x;
         self.anchor[i].x = x;
         self.found.clear();
         match &mut self.index {
             AnchorIndex::Slots(g) => {
                 // The search's hits are the new list as they stand, once i is out of the grid
                 // (no test of each hit against i).
-                g.remove(i);
+                g.remove(i, old_x);
                 self.found.extend_from_slice(g.near(x, &mut self.near));
                 g.insert(i, x);
             }
@@ -364,6 +364,14 @@ impl ShellLists {
         };
         not_in(&self.found[..n_new], &self.old, &mut self.added);
         not_in(&self.old[..n_old], &self.found, &mut self.removed);
+        // The rows of those gained and lost, asked for together before the first is read (by
+        // the test for room below).
+        if self.prefetch_rows {
+            for &j in self.removed.iter().chain(&self.added) {
+                prefetch_to::<false, _>(&self.len[j as usize]);
+                prefetch_to::<false, _>(&self.list.row(j as usize)[0]);
+            }
+        }
         // Room for the new list and in the rows of those gained (rarely short: then grow).
         while n_new > self.list.stride
             || self
@@ -372,12 +380,6 @@ impl ShellLists {
                 .any(|&j| self.len[j as usize] as usize == self.list.stride)
         {
             self.grow();
-        }
-        if self.prefetch_rows {
-            for &j in self.removed.iter().chain(&self.added) {
-                prefetch_to::<false, _>(&self.len[j as usize]);
-                prefetch_to::<false, _>(&self.list.row(j as usize)[0]);
-            }
         }
         for k in 0..self.removed.len() {
             let j = self.removed[k] as usize;
@@ -529,6 +531,12 @@ impl Block {
         idx: [0; BLOCK],
     };
 
+    /// One bit per slot k for which `test(k)` holds (a vector compare, no branch per slot).
+    #[inline(always)]
+    fn lanes(&self, test: impl Fn(usize) -> bool) -> u32 {
+        (0..BLOCK).fold(0, |m, k| m | (test(k) as u32) << k)
+    }
+
     /// The eight squared distances from `xf` of the slots' anchors shifted by `shift`, each
     /// as the scalar test computes it: ((x + shift − xf)² + (y …)²) + (z …)², no fused
     /// multiply-add (the same anchors pass in every build).
@@ -552,13 +560,13 @@ impl Block {
         }
     }
 
-    /// Append to `out` from position m the particle numbers of the block's anchors (its first
-    /// `n` slots) within √r2 of `xf` once shifted by the image `shift`, and return the new m.
+    /// Append to `out` from position m the particle numbers of the block's anchors (its
+    /// occupied slots: an empty one's +∞ fails the test) within √r2 of `xf` once shifted by the image `shift`, and return the new m.
     /// `out` must hold m + 8 entries. The test is that of one anchor at a time, in the same
     /// order of operations, so the same anchors pass in every build.
     #[cfg(all(target_arch = "x86_64", target_feature = "avx512f", target_feature = "avx512vl"))]
     #[inline(always)]
-    fn hits(&self, _n: usize, shift: [f32; 3], xf: [f32; 3], r2: f32, out: &mut [u32], m: usize) -> usize {
+    fn hits(&self, shift: [f32; 3], xf: [f32; 3], r2: f32, out: &mut [u32], m: usize) -> usize {
         use std::arch::x86_64::*;
         // Eight lanes at once: a search reads 27 cells of about two anchors each, and a loop
         // over each cell's occupants mispredicted its exit about once a cell (40 % of the
@@ -586,7 +594,7 @@ impl Block {
         not(all(target_feature = "avx512f", target_feature = "avx512vl"))
     ))]
     #[inline(always)]
-    fn hits(&self, _n: usize, shift: [f32; 3], xf: [f32; 3], r2: f32, out: &mut [u32], m: usize) -> usize {
+    fn hits(&self, shift: [f32; 3], xf: [f32; 3], r2: f32, out: &mut [u32], m: usize) -> usize {
         use std::arch::x86_64::*;
         let dst = &mut out[m..m + BLOCK];
         let d2 = self.dist2(shift, xf);
@@ -601,12 +609,12 @@ impl Block {
         }
     }
 
-    /// As above, one occupant at a time (builds without AVX2): every occupant is written and
+    /// As above, one slot at a time (builds without AVX2): every slot is written and
     /// the write position advances only for the hits (no branch on the test).
     #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
     #[inline(always)]
-    fn hits(&self, n: usize, shift: [f32; 3], xf: [f32; 3], r2: f32, out: &mut [u32], mut m: usize) -> usize {
-        for k in 0..n.min(BLOCK) {
+    fn hits(&self, shift: [f32; 3], xf: [f32; 3], r2: f32, out: &mut [u32], mut m: usize) -> usize {
+        for k in 0..BLOCK {
             let d = [
                 self.x[0][k] + shift[0] - xf[0],
                 self.x[1][k] + shift[1] - xf[1],
@@ -657,11 +665,12 @@ struct SlotGrid {
     periodic_z: bool,
     /// (reach + margin)² in single precision.
     reach2: f32,
-    /// Blocks per cell.
+    /// Blocks per cell. A cell's occupants fill its slots in order, the empty ones after
+    /// them (+∞): how many there are and which cell an anchor is in are read from the blocks
+    /// and the anchor, not kept in arrays of their own (at N = 10⁶ each was a cache miss per
+    /// rebuild, ahead of the blocks).
     blocks: usize,
-    count: Vec<u32>,
     block: Vec<Block>,
-    cell_of: Vec<u32>,
 }
 
 impl SlotGrid {
@@ -680,9 +689,7 @@ impl SlotGrid {
             periodic_z,
             reach2: (r * r) as f32,
             blocks: 1,
-            count: vec![0; cells],
             block: vec![Block::EMPTY; cells],
-            cell_of: vec![0; n],
         };
         for (i, &x) in pos.iter().enumerate() {
             g.insert(i, x);
@@ -707,44 +714,66 @@ impl SlotGrid {
         (c * self.blocks + k / BLOCK, k % BLOCK)
     }
 
+    /// The cell of an anchor at x.
+    #[inline]
+    fn cell_at(&self, x: Vec3) -> usize {
+        self.cell([self.coord(x[0]), self.coord(x[1]), self.coord(x[2])])
+    }
+
+    /// Occupants of cell c: its slots before the first empty one.
+    #[inline]
+    fn count(&self, c: usize) -> usize {
+        let bpc = self.blocks;
+        self.block[c * bpc..(c + 1) * bpc]
+            .iter()
+            .map(|b| b.lanes(|k| b.x[0][k] != f32::INFINITY).count_ones() as usize)
+            .sum()
+    }
+
+    /// Put particle i's anchor x in its cell.
     fn insert(&mut self, i: usize, x: Vec3) {
-        let c = self.cell([self.coord(x[0]), self.coord(x[1]), self.coord(x[2])]);
-        if self.count[c] as usize == self.blocks * BLOCK {
+        let c = self.cell_at(x);
+        let n = self.count(c);
+        if n == self.blocks * BLOCK {
             self.grow();
         }
-        let (b, k) = self.at(c, self.count[c] as usize);
+        let (b, k) = self.at(c, n);
         for (a, &xa) in x.iter().enumerate() {
             self.block[b].x[a][k] = xa as f32;
         }
         self.block[b].idx[k] = i as u32;
-        self.count[c] += 1;
-        self.cell_of[i] = c as u32;
     }
 
-    fn remove(&mut self, i: usize) {
-        let c = self.cell_of[i] as usize;
-        let n = self.count[c] as usize;
-        let Some(k) = (0..n).find(|&k| {
-            let (b, k) = self.at(c, k);
-            self.block[b].idx[k] == i as u32
-        }) else {
+    /// Take particle i, whose anchor is x, out of its cell (nothing if it is not there).
+    fn remove(&mut self, i: usize, x: Vec3) {
+        let c = self.cell_at(x);
+        let n = self.count(c);
+        // Where i is: a block's slots compared at once (a loop over the cell's two or so
+        // occupants would mispredict its exit).
+        let bpc = self.blocks;
+        let mut at = usize::MAX;
+        for (q, b) in self.block[c * bpc..(c + 1) * bpc].iter().enumerate() {
+            let hit = b.lanes(|k| (b.idx[k] == i as u32) & (b.x[0][k] != f32::INFINITY));
+            at = std::hint::select_unpredictable(hit != 0, q * BLOCK + hit.trailing_zeros() as usize, at);
+        }
+        if at == usize::MAX {
             return;
-        };
+        }
         // The last occupant fills the hole, and its slot becomes empty.
-        let ((bk, k), (bl, last)) = (self.at(c, k), self.at(c, n - 1));
+        let ((bk, k), (bl, last)) = (self.at(c, at), self.at(c, n - 1));
         for a in 0..3 {
             self.block[bk].x[a][k] = self.block[bl].x[a][last];
             self.block[bl].x[a][last] = f32::INFINITY;
         }
         self.block[bk].idx[k] = self.block[bl].idx[last];
-        self.count[c] -= 1;
     }
 
     /// Double the blocks of every cell.
     fn grow(&mut self) {
         let (old, new) = (self.blocks, 2 * self.blocks);
-        let mut block = vec![Block::EMPTY; self.count.len() * new];
-        for c in 0..self.count.len() {
+        let cells = self.block.len() / old;
+        let mut block = vec![Block::EMPTY; cells * new];
+        for c in 0..cells {
             block[c * new..c * new + old].copy_from_slice(&self.block[c * old..(c + 1) * old]);
         }
         self.block = block;
@@ -807,10 +836,8 @@ impl SlotGrid {
                 let row = (wz as usize * ncu + wy as usize) * ncu;
                 for &(wx, sx) in &xs {
                     let c = row + wx as usize;
-                    let n = self.count[c] as usize;
-                    for (b, block) in self.block[c * bpc..(c + 1) * bpc].iter().enumerate() {
-                        let left = n.saturating_sub(b * BLOCK);
-                        m = block.hits(left, [sx, sy, sz], xf, self.reach2, out, m);
+                    for block in &self.block[c * bpc..(c + 1) * bpc] {
+                        m = block.hits([sx, sy, sz], xf, self.reach2, out, m);
                     }
                 }
             }
@@ -819,7 +846,7 @@ impl SlotGrid {
     }
 
     fn memory_bytes(&self) -> usize {
-        4 * self.count.len() + std::mem::size_of::<Block>() * self.block.len() + 4 * self.cell_of.len()
+        std::mem::size_of::<Block>() * self.block.len()
     }
 }
 
@@ -921,7 +948,7 @@ mod tests {
                 }
             }
             let mut out = vec![7u32; 2 + BLOCK];
-            let m = b.hits(n, shift, xf, r2, &mut out, 2);
+            let m = b.hits(shift, xf, r2, &mut out, 2);
             assert_eq!(&out[..m], &want[..], "trial {trial}");
             kept += want.len() - 2;
             dropped += n + 2 - want.len();
