@@ -51,9 +51,12 @@ impl Rows {
     }
 }
 
-/// Anchor of one particle with its species (what a rebuild reads about a candidate).
+/// Anchor of one particle with its species (what a rebuild reads about a candidate). Aligned
+/// to its 32 bytes, so that it lies in one cache line: the allocator's large blocks start 16
+/// bytes past a page boundary, which put every other anchor across two lines, the second of
+/// which no prefetch asked for (the lists 1.07 times as fast at N = 10⁶, docs/PERFORMANCE.md).
 #[derive(Clone, Copy, Debug, Default)]
-#[repr(C)]
+#[repr(C, align(32))]
 struct Anchor {
     x: Vec3,
     species: u32,
