@@ -62,6 +62,9 @@ struct Anchor {
     species: u32,
 }
 
+// An anchor fills its alignment exactly, so that none lies across two lines.
+const _: () = assert!(std::mem::size_of::<Anchor>() == std::mem::align_of::<Anchor>());
+
 #[derive(Clone, Debug)]
 pub struct ShellLists {
     anchor: Vec<Anchor>,
