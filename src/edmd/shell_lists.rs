@@ -567,9 +567,10 @@ impl Block {
     }
 
     /// Append to `out` from position m the particle numbers of the block's anchors (its
-    /// occupied slots: an empty one's +∞ fails the test) within √r2 of `xf` once shifted by the image `shift`, and return the new m.
-    /// `out` must hold m + 8 entries. The test is that of one anchor at a time, in the same
-    /// order of operations, so the same anchors pass in every build.
+    /// occupied slots: an empty one's +∞ fails the test) within √r2 of `xf` once shifted by
+    /// the image `shift`, and return the new m. `out` must hold m + 8 entries. The test is
+    /// that of one anchor at a time, in the same order of operations, so the same anchors
+    /// pass in every build.
     #[cfg(all(target_arch = "x86_64", target_feature = "avx512f", target_feature = "avx512vl"))]
     #[inline(always)]
     fn hits(&self, shift: [f32; 3], xf: [f32; 3], r2: f32, out: &mut [u32], m: usize) -> usize {
