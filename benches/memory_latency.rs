@@ -1,0 +1,82 @@
+//! `cargo bench --bench memory_latency [MiB …]`: the latency of one dependent load from a
+//! block of the given sizes (default 1, 2, 4, 8, 16, 32, 64, 256 MiB), on the engine's
+//! allocator (huge pages for large blocks, as in the binary).
+//!
+//! What it is for: at N = 10⁶ the engine's arrays (records 64 MB, list heads ~20 MB,
+//! candidates 16 MB, calendar ~10 MB, cell links 8 MB) are reached in random order, so its
+//! throughput there against N = 10³ (where all of it sits in L2) is set by how far out in the
+//! memory hierarchy those arrays live on the machine at hand (docs/PERFORMANCE.md, "Eighteenth
+//! session"). The block is a chain of 64-byte slots in one random cycle (Sattolo's shuffle),
+//! each holding the index of the next, so every load waits for the one before and neither the
+//! hardware prefetchers nor overlapping misses hide its latency.
+
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+use std::hint::black_box;
+use std::time::Instant;
+
+/// As in the binary: large arrays on huge pages.
+#[global_allocator]
+static ALLOC: granmix::huge_pages::HugePageAlloc = granmix::huge_pages::HugePageAlloc;
+
+/// One cache line.
+#[derive(Clone, Copy)]
+#[repr(C, align(64))]
+struct Slot {
+    next: u64,
+    _pad: [u64; 7],
+}
+
+/// Dependent loads timed per block.
+const STEPS: usize = 20_000_000;
+
+fn latency_ns(mib: usize, rng: &mut Xoshiro256PlusPlus) -> f64 {
+    let n = (mib << 20) / std::mem::size_of::<Slot>();
+    // Sattolo: a uniformly random permutation with a single cycle through all n slots.
+    let mut perm: Vec<u64> = (0..n as u64).collect();
+    for i in (1..n).rev() {
+        let j = rng.gen_range(0..i);
+        perm.swap(i, j);
+    }
+    let mut slots = vec![Slot { next: 0, _pad: [0; 7] }; n];
+    for (k, s) in slots.iter_mut().enumerate() {
+        s.next = perm[k];
+    }
+    drop(perm);
+    // Once round the cycle (up to STEPS) to warm the caches and TLB as far as they reach.
+    let mut p = 0usize;
+    for _ in 0..n.min(STEPS) {
+        p = slots[p].next as usize;
+    }
+    let t = Instant::now();
+    for _ in 0..STEPS {
+        p = slots[p].next as usize;
+    }
+    let dt = t.elapsed().as_secs_f64();
+    black_box(p);
+    dt / STEPS as f64 * 1e9
+}
+
+fn main() {
+    granmix::huge_pages::unmap_large_blocks_on_free();
+    // `cargo bench` passes `--bench`; every other argument is a size in MiB.
+    let mut sizes: Vec<usize> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .map(|a| match a.parse::<usize>() {
+            Ok(m) if (1..=16_384).contains(&m) => m,
+            _ => {
+                eprintln!("error: block size {a:?} must be a whole number of MiB from 1 to 16384");
+                std::process::exit(2);
+            }
+        })
+        .collect();
+    if sizes.is_empty() {
+        sizes = vec![1, 2, 4, 8, 16, 32, 64, 256];
+    }
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
+    println!("{:>8}  {:>12}", "MiB", "ns per load");
+    for mib in sizes {
+        println!("{mib:>8}  {:>12.1}", latency_ns(mib, &mut rng));
+    }
+}
