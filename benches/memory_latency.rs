@@ -57,26 +57,28 @@ fn latency_ns(mib: usize, rng: &mut Xoshiro256PlusPlus) -> f64 {
     dt / STEPS as f64 * 1e9
 }
 
+/// Latency of a dependent load from blocks of the given sizes.
+#[derive(clap::Parser)]
+struct Args {
+    /// Block sizes in MiB (1 to 16384).
+    #[arg(value_parser = clap::value_parser!(u64).range(1..=16_384))]
+    mib: Vec<u64>,
+    /// Passed by `cargo bench`; ignored.
+    #[arg(long, hide = true)]
+    bench: bool,
+}
+
 fn main() {
     granmix::huge_pages::unmap_large_blocks_on_free();
-    // `cargo bench` passes `--bench`; every other argument is a size in MiB.
-    let mut sizes: Vec<usize> = std::env::args()
-        .skip(1)
-        .filter(|a| !a.starts_with("--"))
-        .map(|a| match a.parse::<usize>() {
-            Ok(m) if (1..=16_384).contains(&m) => m,
-            _ => {
-                eprintln!("error: block size {a:?} must be a whole number of MiB from 1 to 16384");
-                std::process::exit(2);
-            }
-        })
-        .collect();
-    if sizes.is_empty() {
-        sizes = vec![1, 2, 4, 8, 16, 32, 64, 256];
-    }
+    let args = <Args as clap::Parser>::parse();
+    let sizes = if args.mib.is_empty() {
+        vec![1, 2, 4, 8, 16, 32, 64, 256]
+    } else {
+        args.mib
+    };
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
     println!("{:>8}  {:>12}", "MiB", "ns per load");
     for mib in sizes {
-        println!("{mib:>8}  {:>12.1}", latency_ns(mib, &mut rng));
+        println!("{mib:>8}  {:>12.1}", latency_ns(mib as usize, &mut rng));
     }
 }
