@@ -99,8 +99,8 @@ struct Grid {
     /// together before walking them (at N = 10³ that costs more than it saves).
     prefetch_heads: bool,
     /// How many ranks of members after the first a scan asks for ahead (3 for lists holding a
-    /// member per cell or more on average, else 1; none while the records fit in a typical L3
-    /// cache, `DEEP_PREFETCH_ABOVE`).
+    /// member per cell or more on average, else none; none either while the records fit in a
+    /// typical L3 cache, `DEEP_PREFETCH_ABOVE`).
     ranks: u8,
 }
 
@@ -398,7 +398,11 @@ impl CellList {
                     ranks: match per_class[c] {
                         _ if n < DEEP_PREFETCH_ABOVE => 0,
                         m if m >= cells => 3,
-                        _ => 1,
+                        // Below a member per cell a rank waits on every first member's link
+                        // to find a second member in fewer than one list in ten at φ = 0.1
+                        // (a Poisson estimate): 1.02 without it at N = 10⁶
+                        // (docs/PERFORMANCE.md, "Eighteenth session").
+                        _ => 0,
                     },
                 }
             })
