@@ -105,7 +105,8 @@ struct Grid {
 }
 
 /// Systems of more particles than this (their 64-byte records beyond 16 MiB) prefetch the
-/// later members of their cells' lists too (`Grid::ranks`).
+/// later members of their cells' lists too, in grids whose lists hold a member per cell or
+/// more (`Grid::ranks`).
 const DEEP_PREFETCH_ABOVE: usize = 1 << 18;
 
 /// Arrays above this size are prefetched in scans and rebuilds (a typical L2 cache is
@@ -400,8 +401,9 @@ impl CellList {
                         m if m >= cells => 3,
                         // Below a member per cell a rank waits on every first member's link
                         // to find a second member in fewer than one list in ten at φ = 0.1
-                        // (a Poisson estimate): 1.02 without it at N = 10⁶
-                        // (docs/PERFORMANCE.md, "Eighteenth session").
+                        // (a Poisson estimate): 1.02 without it at N = 10⁶ by a same-binary
+                        // A/B, within build noise across binaries (docs/PERFORMANCE.md,
+                        // "Eighteenth session").
                         _ => 0,
                     },
                 }
