@@ -25,7 +25,7 @@
 //! flight to 256 cells beyond the box; a particle about to fly further is re-referenced into
 //! the box (its stored state moved to the present, which leaves its trajectory unchanged).
 
-use super::particles::{prefetch_ahead, prefetch_to, Vec3};
+use super::particles::{prefetch_ahead, prefetch_ahead_at, prefetch_to, Vec3};
 
 /// Which neighbour structure a run uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
@@ -125,7 +125,8 @@ impl Grid {
     /// A cell coordinate wrapped into the grid: a division only off the edges.
     #[inline(always)]
     fn wrap(&self, x: i32) -> usize {
-        if (0..self.nc).contains(&x) {
+        // One unsigned comparison for 0 ≤ x < nc (nc > 0).
+        if (x as u32) < self.nc as u32 {
             x as usize
         } else {
             x.rem_euclid(self.nc) as usize
@@ -289,6 +290,38 @@ impl Run {
             run.shift[k] = m as f64 * l;
         }
         run
+    }
+}
+
+/// With spheres of one size: the cells a later event's scan will read, worked out once by the
+/// second stage of asking ahead (`World::step`), which asks for their heads, and read back by
+/// the third, which asks for their occupied cells' first members. Only a hint: a plan that no
+/// longer matches its particle's event is ignored.
+#[derive(Clone, Copy, Debug)]
+pub struct ScanPlan {
+    /// The particle and its event kind (packed) when planned (`NIL`: no plan).
+    particle: u32,
+    event: u16,
+    len: u8,
+    cells: [u32; 27],
+}
+
+impl Default for ScanPlan {
+    fn default() -> Self {
+        ScanPlan {
+            particle: NIL,
+            event: 0,
+            len: 0,
+            cells: [0; 27],
+        }
+    }
+}
+
+impl ScanPlan {
+    /// Whether this plan was made for particle i's present event `event` (packed).
+    #[inline(always)]
+    pub fn is_for(&self, i: usize, event: u16) -> bool {
+        self.particle == i as u32 && self.event == event
     }
 }
 
@@ -551,6 +584,127 @@ impl CellList {
             let mut layer = [[-reach, reach]; 3];
             layer[axis] = [d * reach, d * reach];
             self.prefetch_cells(b, v, layer);
+        }
+    }
+
+    /// One grid (spheres of one size): `prefetch_crossing` and `prefetch_around` then have
+    /// the cheaper forms `plan_crossing` and `plan_around`.
+    #[inline(always)]
+    pub fn single_grid(&self) -> bool {
+        self.k == 1
+    }
+
+    /// With one grid, `prefetch_crossing` that also keeps in `plan` the new layer's cells for
+    /// `prefetch_planned_members`: one pass of the cell arithmetic for both stages, and
+    /// prefetches without bounds checks (the asking ahead cost ~1 000 instructions an event at
+    /// N = 3 × 10⁵, φ = 0.1, half of them in these two stages' arithmetic; docs/PERFORMANCE.md).
+    /// `event` is i's event kind, packed.
+    #[inline]
+    pub fn plan_crossing(&self, i: usize, axis: usize, up: bool, event: u16, plan: &mut ScanPlan) {
+        // The axis a constant in each copy: its two others and their strides then are too.
+        match axis {
+            0 => self.plan_crossing_along::<0>(i, up, event, plan),
+            1 => self.plan_crossing_along::<1>(i, up, event, plan),
+            _ => self.plan_crossing_along::<2>(i, up, event, plan),
+        }
+    }
+
+    #[inline(always)]
+    fn plan_crossing_along<const AXIS: usize>(&self, i: usize, up: bool, event: u16, plan: &mut ScanPlan) {
+        debug_assert!(self.k == 1);
+        let grid = &self.grids[0];
+        let u = self.coord(i);
+        let d = if up { 1 } else { -1 };
+        let ncu = grid.nc as usize;
+        let stride = [1, ncu, ncu * ncu];
+        let (axis, p, q) = (AXIS, (AXIS + 1) % 3, (AXIS + 2) % 3);
+        // (Written out: as a closure, LLVM left the wrapping out of line.)
+        let (sa, sp, sq) = (stride[axis], stride[p], stride[q]);
+        let (at_old, at_new, at_layer) = (
+            grid.wrap(u[axis]) * sa,
+            grid.wrap(u[axis] + d) * sa,
+            grid.wrap(u[axis] + 2 * d) * sa,
+        );
+        let wp = [grid.wrap(u[p] - 1) * sp, grid.wrap(u[p]) * sp, grid.wrap(u[p] + 1) * sp];
+        let wq = [grid.wrap(u[q] - 1) * sq, grid.wrap(u[q]) * sq, grid.wrap(u[q] + 1) * sq];
+        // The layer in `fine_layer`'s order.
+        for k in 0..9 {
+            plan.cells[k] = (at_layer + wp[k % 3] + wq[k / 3]) as u32;
+        }
+        *plan = ScanPlan {
+            particle: i as u32,
+            event,
+            len: 9,
+            ..*plan
+        };
+        let centre = wp[1] + wq[1];
+        for c in [at_old + centre, at_new + centre] {
+            prefetch_ahead_at(&grid.head, c);
+            prefetch_ahead_at(&grid.occupied, c >> 6);
+        }
+        for &c in &plan.cells[..9] {
+            prefetch_ahead_at(&grid.head, c as usize);
+            prefetch_ahead_at(&grid.occupied, c as usize >> 6);
+        }
+    }
+
+    /// With one grid, `prefetch_around` that also keeps the 27 cells in `plan` (as
+    /// `plan_crossing`).
+    #[inline]
+    pub fn plan_around(&self, i: usize, event: u16, plan: &mut ScanPlan) {
+        debug_assert!(self.k == 1);
+        let grid = &self.grids[0];
+        let u = self.coord(i);
+        let ncu = grid.nc as usize;
+        let around = |x: i32, stride: usize| [grid.wrap(x - 1) * stride, grid.wrap(x) * stride, grid.wrap(x + 1) * stride];
+        let (xs, ys, zs) = (around(u[0], 1), around(u[1], ncu), around(u[2], ncu * ncu));
+        *plan = ScanPlan {
+            particle: i as u32,
+            event,
+            len: 27,
+            ..*plan
+        };
+        for (r, row) in plan.cells.chunks_exact_mut(3).enumerate() {
+            let base = zs[r / 3] + ys[r % 3];
+            for (c, x) in row.iter_mut().zip(xs) {
+                *c = (base + x) as u32;
+            }
+            // A row's two ends cover it (as in `prefetch_cells`).
+            for x in [xs[0], xs[2]] {
+                prefetch_ahead_at(&grid.head, base + x);
+                prefetch_ahead_at(&grid.occupied, (base + x) >> 6);
+            }
+        }
+    }
+
+    /// The third stage from a plan (`plan_crossing`, `plan_around`): the first members of the
+    /// planned cells that are occupied, their links and (through `ahead`) their data.
+    #[inline]
+    pub fn prefetch_planned_members(&self, plan: &ScanPlan, ahead: impl Fn(usize)) {
+        if plan.len == 9 {
+            self.prefetch_planned::<9>(plan, ahead)
+        } else {
+            self.prefetch_planned::<27>(plan, ahead)
+        }
+    }
+
+    /// `prefetch_planned_members` of a plan of `LEN` cells: their occupancy bits gathered
+    /// into one mask first (no branch per cell), then the occupied cells' heads read.
+    #[inline(always)]
+    fn prefetch_planned<const LEN: usize>(&self, plan: &ScanPlan, ahead: impl Fn(usize)) {
+        let grid = &self.grids[0];
+        let occupied = &grid.occupied[..];
+        let mut m = 0u32;
+        for (k, &c) in plan.cells[..LEN].iter().enumerate() {
+            let c = c as usize;
+            m |= (((occupied[c >> 6] >> (c & 63)) & 1) as u32) << k;
+        }
+        while m != 0 {
+            let k = m.trailing_zeros() as usize;
+            m &= m - 1;
+            let j = grid.head[plan.cells[k] as usize] as usize;
+            prefetch_ahead_at(&self.link, j);
+            ahead(j);
         }
     }
 

@@ -138,12 +138,24 @@ pub fn prefetch_ahead<T>(x: &T) {
 /// `prefetch` (L1) or, with `AHEAD`, `prefetch_ahead` (L2).
 #[inline(always)]
 pub fn prefetch_to<const AHEAD: bool, T>(x: &T) {
+    prefetch_address::<AHEAD>((x as *const T).cast());
+}
+
+/// `prefetch_ahead` of element `k` of `s`, without the bounds check an index would cost (the
+/// asking ahead of `World::step` issues a few dozen of these an event): a prefetch never
+/// faults, so even an index past the end would only fetch a useless line.
+#[inline(always)]
+pub fn prefetch_ahead_at<T>(s: &[T], k: usize) {
+    prefetch_address::<true>(s.as_ptr().wrapping_add(k).cast());
+}
+
+#[inline(always)]
+fn prefetch_address<const AHEAD: bool>(p: *const i8) {
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0, _MM_HINT_T1};
-        let p = (x as *const T).cast::<i8>();
-        // SAFETY: a prefetch is only a hint; it never faults and never reads into a value, and the
-        // address comes from a valid reference.
+        // SAFETY: a prefetch is only a hint: it never faults, whatever the address, and never
+        // reads into a value.
         unsafe {
             if AHEAD {
                 _mm_prefetch::<_MM_HINT_T1>(p)
@@ -153,7 +165,7 @@ pub fn prefetch_to<const AHEAD: bool, T>(x: &T) {
         };
     }
     #[cfg(not(target_arch = "x86_64"))]
-    let _ = x;
+    let _ = p;
 }
 
 #[cfg(test)]

@@ -17,8 +17,8 @@ use super::calendar::{Calendar, Lookahead, TournamentTree};
 use super::candidates::{Candidate, CandidateTable, Ranking, TwoCandidates};
 use super::collide::{self, PairTable};
 use super::drivers::{Drive, DriveRecord};
-use super::neighbours::{default_shell, CellList, NeighbourMethod, Space, PREFETCH_ABOVE};
-use super::particles::{axpy, dot, image_shift, prefetch, prefetch_ahead, prefetch_to, sub, Particles, Vec3};
+use super::neighbours::{default_shell, CellList, NeighbourMethod, ScanPlan, Space, PREFETCH_ABOVE};
+use super::particles::{axpy, dot, image_shift, prefetch, prefetch_ahead, prefetch_ahead_at, prefetch_to, sub, Particles, Vec3};
 use super::predict::{contact_time, contact_times_nearest, crossing_time, Partners, LANES};
 use super::shell_lists::ShellLists;
 use crate::mixture::Mixture;
@@ -193,6 +193,9 @@ pub struct World<C: Calendar = TournamentTree> {
     lookahead: Lookahead,
     /// The particle the last event asked ahead for as the one after next (`usize::MAX`: none).
     asked: usize,
+    /// With cells of one grid: the next event's cells, from the second stage to the third.
+    plan: ScanPlan,
+    mask: u32,
 }
 
 /// Systems from this size on are renumbered in space order as they run (below it their data
@@ -284,6 +287,8 @@ impl<C: Calendar> World<C> {
             prefetch_next: false,
             lookahead: Lookahead::default(),
             asked: usize::MAX,
+            plan: ScanPlan::default(),
+            mask: std::env::var("GM_MASK").ok().and_then(|v| v.parse().ok()).unwrap_or(0),
         };
         w.prefetch_next = !matches!(w.space, Space::AllPairs)
             && n * std::mem::size_of::<super::particles::Record>() > PREFETCH_NEXT_ABOVE;
@@ -760,7 +765,7 @@ impl<C: Calendar> World<C> {
     /// neighbours' records (and a collision's partner), or for a rebuild their rows and the
     /// anchor cells around it.
     #[inline]
-    fn prefetch_next_cells(&self, r: Option<usize>) {
+    fn prefetch_next_cells(&mut self, r: Option<usize>) {
         let Some(r) = r else {
             return;
         };
@@ -770,7 +775,14 @@ impl<C: Calendar> World<C> {
         if kind == EventKind::Collision && matches!(self.space, Space::Lists(_)) {
             self.prefetch_particle::<true>(self.cands.first(r).partner as usize);
         }
+        let event = self.p.rec[r].event;
         match (&self.space, kind) {
+            (Space::Cells(cells), EventKind::Cross { axis, up }) if cells.single_grid() => {
+                cells.plan_crossing(r, axis as usize, up, event, &mut self.plan)
+            }
+            (Space::Cells(cells), EventKind::Collision) if cells.single_grid() => {
+                cells.plan_around(r, event, &mut self.plan)
+            }
             (Space::Cells(cells), EventKind::Cross { axis, up }) => cells.prefetch_crossing(r, axis as usize, up),
             (Space::Cells(cells), EventKind::Collision) => cells.prefetch_around(r),
             (Space::Lists(nl), EventKind::Collision) => {
@@ -802,8 +814,12 @@ impl<C: Calendar> World<C> {
             return;
         }
         let ahead = |j: usize| prefetch_ahead(&self.p.rec[j]);
-        let kind = EventKind::unpack(self.p.rec[r].event);
+        let event = self.p.rec[r].event;
+        let kind = EventKind::unpack(event);
         match (&self.space, kind) {
+            (Space::Cells(cells), _) if self.plan.is_for(r, event) => {
+                cells.prefetch_planned_members(&self.plan, |j| prefetch_ahead_at(&self.p.rec, j))
+            }
             (Space::Cells(cells), EventKind::Cross { axis, up }) => {
                 cells.prefetch_crossing_members(r, axis as usize, up, ahead)
             }
@@ -833,11 +849,12 @@ impl<C: Calendar> World<C> {
         self.prefetch_particle::<false>(i);
         // The next two events' particles, likely the calendar's second and third entries: a
         // pipeline two events deep, whose misses overlap this event (`prefetch_next_cells`).
-        let (next, after) = if self.prefetch_next {
+        let (next, after) = if self.prefetch_next && self.mask & 1 == 0 {
             self.calendar.next_two(&mut self.lookahead)
         } else {
             (None, None)
         };
+        if self.mask & 8 == 0 {
         if let Some(r) = after {
             self.prefetch_particle::<true>(r);
         }
@@ -845,7 +862,18 @@ impl<C: Calendar> World<C> {
         if let Some(r) = next.filter(|&r| r != self.asked) {
             self.prefetch_particle::<true>(r);
         }
+        }
         self.asked = after.unwrap_or(usize::MAX);
+        if self.mask & 6 != 0 {
+            if self.mask & 2 == 0 {
+                self.prefetch_next_cells(next);
+            }
+            let out = self.process(i, t);
+            if self.mask & 4 == 0 {
+                self.prefetch_next_members(next);
+            }
+            return out;
+        }
         self.prefetch_next_cells(next);
         let out = self.process(i, t);
         self.prefetch_next_members(next);
