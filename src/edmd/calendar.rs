@@ -8,7 +8,7 @@
 //! Ties are broken by particle index (lower first) in every implementation, so that the fast
 //! tree and the sorted-vector reference pop events in exactly the same order.
 
-use super::particles::{prefetch_to, select_f64};
+use super::particles::{prefetch_at, prefetch_line_at, select_f64};
 
 /// What every calendar offers.
 pub trait Calendar {
@@ -457,17 +457,17 @@ impl Calendar for TournamentTree {
     #[inline(always)]
     fn prefetch<const AHEAD: bool>(&self, i: usize) {
         let q = i / LEAF;
-        prefetch_to::<AHEAD, _>(&self.leaf[q]);
+        prefetch_at::<AHEAD, _>(&self.leaf, q);
         let mut c = self.p0 + q;
         for _ in 0..PREFETCH_LEVELS {
             if c == 1 {
                 break;
             }
             let (p, _) = parent(c);
-            let g = &self.kids[p];
-            prefetch_to::<AHEAD, _>(&g.t);
+            // A group's times, and its particles in its second line.
+            prefetch_at::<AHEAD, _>(&self.kids, p);
             if std::mem::size_of::<Group>() > 64 {
-                prefetch_to::<AHEAD, _>(&g.i);
+                prefetch_line_at::<AHEAD, _>(&self.kids, p, 1);
             }
             c = p;
         }

@@ -9,7 +9,7 @@
 //! (docs/PERFORMANCE.md, sixth session). `CandidateTable` holds one or two per particle.
 
 use super::ordering::permute_in_place;
-use super::particles::select_f64;
+use super::particles::{prefetch_at, select_f64};
 
 /// Partner of an absent candidate.
 pub const NO_PARTNER: u32 = u32::MAX;
@@ -132,6 +132,12 @@ impl CandidateTable {
     #[inline(always)]
     pub fn first(&self, i: usize) -> &Candidate {
         &self.data[self.off + i * self.per]
+    }
+
+    /// Ask for particle i's candidates ahead of use (`particles::prefetch_at`).
+    #[inline(always)]
+    pub fn prefetch<const AHEAD: bool>(&self, i: usize) {
+        prefetch_at::<AHEAD, _>(&self.data, self.off + i * self.per);
     }
 
     /// Particle i's second candidate (absent without a second place).

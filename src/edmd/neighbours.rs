@@ -25,7 +25,7 @@
 //! flight to 256 cells beyond the box; a particle about to fly further is re-referenced into
 //! the box (its stored state moved to the present, which leaves its trajectory unchanged).
 
-use super::particles::{prefetch_ahead, prefetch_ahead_at, prefetch_to, Vec3};
+use super::particles::{prefetch_ahead, prefetch_ahead_at, prefetch_at, Vec3};
 
 /// Which neighbour structure a run uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
@@ -527,9 +527,9 @@ impl CellList {
     /// (with `AHEAD`, for a later event: `particles::prefetch_to`).
     #[inline(always)]
     pub fn prefetch<const AHEAD: bool>(&self, i: usize) {
-        prefetch_to::<AHEAD, _>(&self.link[i]);
+        prefetch_at::<AHEAD, _>(&self.link, i);
         if self.k > LINK_CLASSES {
-            prefetch_to::<AHEAD, _>(&self.class[i]);
+            prefetch_at::<AHEAD, _>(&self.class, i);
         }
     }
 

@@ -146,7 +146,20 @@ pub fn prefetch_to<const AHEAD: bool, T>(x: &T) {
 /// faults, so even an index past the end would only fetch a useless line.
 #[inline(always)]
 pub fn prefetch_ahead_at<T>(s: &[T], k: usize) {
-    prefetch_address::<true>(s.as_ptr().wrapping_add(k).cast());
+    prefetch_at::<true, T>(s, k);
+}
+
+/// `prefetch_to` of element `k` of `s`, without a bounds check (as `prefetch_ahead_at`).
+#[inline(always)]
+pub fn prefetch_at<const AHEAD: bool, T>(s: &[T], k: usize) {
+    prefetch_line_at::<AHEAD, T>(s, k, 0);
+}
+
+/// `prefetch_at` of the `line`-th 64-byte line of element `k` of `s` (for elements of more
+/// than one line).
+#[inline(always)]
+pub fn prefetch_line_at<const AHEAD: bool, T>(s: &[T], k: usize, line: usize) {
+    prefetch_address::<AHEAD>(s.as_ptr().wrapping_add(k).cast::<i8>().wrapping_add(64 * line));
 }
 
 #[inline(always)]

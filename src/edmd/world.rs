@@ -18,7 +18,7 @@ use super::candidates::{Candidate, CandidateTable, Ranking, TwoCandidates};
 use super::collide::{self, PairTable};
 use super::drivers::{Drive, DriveRecord};
 use super::neighbours::{default_shell, CellList, NeighbourMethod, ScanPlan, Space, PREFETCH_ABOVE};
-use super::particles::{axpy, dot, image_shift, prefetch, prefetch_ahead, prefetch_ahead_at, prefetch_to, sub, Particles, Vec3};
+use super::particles::{axpy, dot, image_shift, prefetch, prefetch_ahead, prefetch_ahead_at, prefetch_at, sub, Particles, Vec3};
 use super::predict::{contact_time, contact_times_nearest, crossing_time, Partners, LANES};
 use super::shell_lists::ShellLists;
 use crate::mixture::Mixture;
@@ -727,8 +727,8 @@ impl<C: Calendar> World<C> {
         if !self.prefetch {
             return;
         }
-        prefetch_to::<AHEAD, _>(&self.p.rec[i]);
-        prefetch_to::<AHEAD, _>(self.cands.first(i));
+        prefetch_at::<AHEAD, _>(&self.p.rec, i);
+        self.cands.prefetch::<AHEAD>(i);
         self.calendar.prefetch::<AHEAD>(i);
         match &self.space {
             Space::Lists(nl) => nl.prefetch::<AHEAD>(i),
@@ -764,7 +764,7 @@ impl<C: Calendar> World<C> {
     /// event: with cells, the heads and occupancy bits of the cells it scans; with lists, its
     /// neighbours' records (and a collision's partner), or for a rebuild their rows and the
     /// anchor cells around it.
-    #[inline]
+    #[inline(always)]
     fn prefetch_next_cells(&mut self, r: Option<usize>) {
         let Some(r) = r else {
             return;
@@ -805,7 +805,7 @@ impl<C: Calendar> World<C> {
     /// with cells the first members of r's occupied cells, links and records, are asked for,
     /// so that r's scan, next, finds them in cache; with lists, a collision's partner's
     /// neighbours. Only if r is still the next event.
-    #[inline]
+    #[inline(always)]
     fn prefetch_next_members(&self, r: Option<usize>) {
         let Some(r) = r else {
             return;
