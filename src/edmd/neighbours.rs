@@ -25,7 +25,7 @@
 //! flight to 256 cells beyond the box; a particle about to fly further is re-referenced into
 //! the box (its stored state moved to the present, which leaves its trajectory unchanged).
 
-use super::particles::{prefetch_ahead, prefetch_ahead_at, prefetch_at, Vec3};
+use super::particles::{prefetch_ahead_at, prefetch_at, Vec3};
 
 /// Which neighbour structure a run uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
@@ -293,18 +293,24 @@ impl Run {
     }
 }
 
-/// With spheres of one size: the cells a later event's scan will read, worked out once by the
-/// second stage of asking ahead (`World::step`), which asks for their heads, and read back by
-/// the third, which asks for their occupied cells' first members. Only a hint: a plan that no
-/// longer matches its particle's event is ignored.
+/// The cells a later event's scan will read, worked out once by the second stage of asking
+/// ahead (`World::step`), which asks for their heads, and read back by the third, which asks
+/// for the occupied ones' first members. Only a hint: a plan that no longer matches its
+/// particle's event is ignored.
 #[derive(Clone, Copy, Debug)]
 pub struct ScanPlan {
     /// The particle and its event kind (packed) when planned (`NIL`: no plan).
     particle: u32,
     event: u16,
     len: u8,
-    cells: [u32; 27],
+    /// Cell indices, with the grid's number above `PLAN_GRID_SHIFT` when there are several.
+    cells: [u32; PLAN_CELLS],
 }
+
+/// Cells a plan holds: two grids' 27 (a plan of more grids keeps only its first 54 cells).
+const PLAN_CELLS: usize = 54;
+/// A grid has at most 512³ = 2²⁷ cells (`MAX_CELLS_PER_EDGE`).
+const PLAN_GRID_SHIFT: u32 = 27;
 
 impl Default for ScanPlan {
     fn default() -> Self {
@@ -312,7 +318,7 @@ impl Default for ScanPlan {
             particle: NIL,
             event: 0,
             len: 0,
-            cells: [0; 27],
+            cells: [0; PLAN_CELLS],
         }
     }
 }
@@ -323,7 +329,31 @@ impl ScanPlan {
     pub fn is_for(&self, i: usize, event: u16) -> bool {
         self.particle == i as u32 && self.event == event
     }
+
+    #[inline(always)]
+    fn start(&mut self, i: usize, event: u16) {
+        (self.particle, self.event, self.len) = (i as u32, event, 0);
+    }
+
+    #[inline(always)]
+    fn push(&mut self, grid: usize, cell: usize) {
+        if (self.len as usize) < PLAN_CELLS {
+            self.cells[self.len as usize] = (grid << PLAN_GRID_SHIFT | cell) as u32;
+            self.len += 1;
+        }
+    }
+
+    /// A planned cell's grid and index.
+    #[inline(always)]
+    fn entry(e: u32) -> (usize, usize) {
+        (
+            (e >> PLAN_GRID_SHIFT) as usize,
+            (e & ((1 << PLAN_GRID_SHIFT) - 1)) as usize,
+        )
+    }
 }
+
+const _: () = assert!((MAX_CELLS_PER_EDGE as u64).pow(3) <= 1 << PLAN_GRID_SHIFT);
 
 /// Nested size-class grids (see the module's documentation) with intrusive singly linked
 /// lists (O(1) insert; remove walks the short list from its head).
@@ -533,79 +563,92 @@ impl CellList {
         }
     }
 
-    /// Ask for the list heads and occupancy bits of the cells of class b's grid covering the
-    /// fine offsets `range` around fine coordinate `u` (each row of cells along x is
-    /// contiguous, so its two ends cover it). Addresses only: nothing is read. Like every
-    /// `prefetch_*` helper below, for a later event (`World::step`'s stages), into L2 only.
+    /// The second stage of asking ahead (`World::step`) for a crossing of particle i along
+    /// `axis` (`event` its kind, packed): ask for the heads and occupancy bits of its old and
+    /// new cells in its own grid and of the new layers of cells its scans will visit, and keep
+    /// those layers in `plan` for the third stage (`prefetch_planned_members`): the cell
+    /// arithmetic done once for both, and prefetches without bounds checks (the asking ahead
+    /// cost ~1 600 instructions an event at N = 3 × 10⁵, φ = 0.1, a third of them in these two
+    /// stages' arithmetic; docs/PERFORMANCE.md, nineteenth session).
     #[inline]
-    fn prefetch_cells(&self, b: usize, u: [i32; 3], range: [[i32; 2]; 3]) {
+    pub fn plan_crossing(&self, i: usize, axis: usize, up: bool, event: u16, plan: &mut ScanPlan) {
+        if self.k == 1 {
+            // The axis a constant in each copy: its two others and their strides then are too.
+            return match axis {
+                0 => self.plan_crossing_along::<0>(i, up, event, plan),
+                1 => self.plan_crossing_along::<1>(i, up, event, plan),
+                _ => self.plan_crossing_along::<2>(i, up, event, plan),
+            };
+        }
+        plan.start(i, event);
+        let a = self.class_of(i);
+        let u = self.coord(i);
+        let d = if up { 1 } else { -1 };
+        let mut v = u;
+        v[axis] += d;
+        // The old and the new cell (ranges run low to high): asked for, not planned.
+        let mut r = [[0, 0]; 3];
+        r[axis] = if up { [0, 1] } else { [-1, 0] };
+        self.plan_cells(a, u, r, None);
+        for b in 0..self.k {
+            let reach = self.reach[a * self.k + b];
+            let mut layer = [[-reach, reach]; 3];
+            layer[axis] = [d * reach, d * reach];
+            self.plan_cells(b, v, layer, Some(plan));
+        }
+    }
+
+    /// The second stage for a full scan of particle i (`plan_crossing`): the cells around it
+    /// in every grid.
+    #[inline]
+    pub fn plan_around(&self, i: usize, event: u16, plan: &mut ScanPlan) {
+        if self.k == 1 {
+            return self.plan_around_one(i, event, plan);
+        }
+        plan.start(i, event);
+        let a = self.class_of(i);
+        let u = self.coord(i);
+        for b in 0..self.k {
+            let reach = self.reach[a * self.k + b];
+            self.plan_cells(b, u, [[-reach, reach]; 3], Some(plan));
+        }
+    }
+
+    /// Ask for the list heads and occupancy bits of the cells of grid b covering the fine
+    /// offsets `range` around fine coordinate `u` (each row of cells along x is contiguous, so
+    /// its two ends cover it), and add the cells to `plan` if they form a block of at most
+    /// 3 × 3 × 3 (a big sphere's small partners, in 7³ fine cells at σ1/σ2 = 4, are left to
+    /// their scan). Addresses only: nothing is read.
+    #[inline]
+    fn plan_cells(&self, b: usize, u: [i32; 3], range: [[i32; 2]; 3], mut plan: Option<&mut ScanPlan>) {
         let grid = &self.grids[b];
         let [xr, yr, zr] = grid.cover(u, range);
+        if [xr, yr, zr].iter().any(|r| r[1] - r[0] >= 3) {
+            plan = None;
+        }
         let ncu = grid.nc as usize;
+        let nx = (xr[1] - xr[0] + 1) as usize;
+        let mut xs = [0usize; 3];
+        if plan.is_some() {
+            for (k, x) in xs.iter_mut().enumerate().take(nx) {
+                *x = grid.wrap(xr[0] + k as i32);
+            }
+        }
         let ends = [grid.wrap(xr[0]), grid.wrap(xr[1])];
         for cz in zr[0]..=zr[1] {
             let z = grid.wrap(cz) * ncu;
             for cy in yr[0]..=yr[1] {
                 let base = (z + grid.wrap(cy)) * ncu;
                 for x in ends {
-                    prefetch_ahead(&grid.head[base + x]);
-                    prefetch_ahead(&grid.occupied[(base + x) >> 6]);
+                    prefetch_ahead_at(&grid.head, base + x);
+                    prefetch_ahead_at(&grid.occupied, (base + x) >> 6);
+                }
+                if let Some(plan) = plan.as_deref_mut() {
+                    for &x in &xs[..nx] {
+                        plan.push(b, base + x);
+                    }
                 }
             }
-        }
-    }
-
-    /// Ask ahead for what particle i's crossing along `axis` will read: its old and new cells'
-    /// heads in its own grid and the new layers of cells its scans visit.
-    #[inline]
-    pub fn prefetch_crossing(&self, i: usize, axis: usize, up: bool) {
-        let a = self.class_of(i);
-        let u = self.coord(i);
-        let d = if up { 1 } else { -1 };
-        if self.k == 1 {
-            let grid = &self.grids[0];
-            let mut v = u;
-            v[axis] += d;
-            let (old, new) = (grid.cell_index(u), grid.cell_index(v));
-            for c in self.fine_layer(u, axis, 2 * d).into_iter().chain([old, new]) {
-                prefetch_ahead(&grid.head[c]);
-                prefetch_ahead(&grid.occupied[c >> 6]);
-            }
-            return;
-        }
-        let mut v = u;
-        v[axis] += d;
-        // The old and the new cell (ranges run low to high).
-        let mut r = [[0, 0]; 3];
-        r[axis] = if up { [0, 1] } else { [-1, 0] };
-        self.prefetch_cells(a, u, r);
-        for b in 0..self.k {
-            let reach = self.reach[a * self.k + b];
-            let mut layer = [[-reach, reach]; 3];
-            layer[axis] = [d * reach, d * reach];
-            self.prefetch_cells(b, v, layer);
-        }
-    }
-
-    /// One grid (spheres of one size): `prefetch_crossing` and `prefetch_around` then have
-    /// the cheaper forms `plan_crossing` and `plan_around`.
-    #[inline(always)]
-    pub fn single_grid(&self) -> bool {
-        self.k == 1
-    }
-
-    /// With one grid, `prefetch_crossing` that also keeps in `plan` the new layer's cells for
-    /// `prefetch_planned_members`: one pass of the cell arithmetic for both stages, and
-    /// prefetches without bounds checks (the asking ahead cost ~1 000 instructions an event at
-    /// N = 3 × 10⁵, φ = 0.1, half of them in these two stages' arithmetic; docs/PERFORMANCE.md).
-    /// `event` is i's event kind, packed.
-    #[inline]
-    pub fn plan_crossing(&self, i: usize, axis: usize, up: bool, event: u16, plan: &mut ScanPlan) {
-        // The axis a constant in each copy: its two others and their strides then are too.
-        match axis {
-            0 => self.plan_crossing_along::<0>(i, up, event, plan),
-            1 => self.plan_crossing_along::<1>(i, up, event, plan),
-            _ => self.plan_crossing_along::<2>(i, up, event, plan),
         }
     }
 
@@ -648,15 +691,20 @@ impl CellList {
         }
     }
 
-    /// With one grid, `prefetch_around` that also keeps the 27 cells in `plan` (as
-    /// `plan_crossing`).
-    #[inline]
-    pub fn plan_around(&self, i: usize, event: u16, plan: &mut ScanPlan) {
+    /// `plan_around` with one grid: the 27 cells around i.
+    #[inline(always)]
+    fn plan_around_one(&self, i: usize, event: u16, plan: &mut ScanPlan) {
         debug_assert!(self.k == 1);
         let grid = &self.grids[0];
         let u = self.coord(i);
         let ncu = grid.nc as usize;
-        let around = |x: i32, stride: usize| [grid.wrap(x - 1) * stride, grid.wrap(x) * stride, grid.wrap(x + 1) * stride];
+        let around = |x: i32, stride: usize| {
+            [
+                grid.wrap(x - 1) * stride,
+                grid.wrap(x) * stride,
+                grid.wrap(x + 1) * stride,
+            ]
+        };
         let (xs, ys, zs) = (around(u[0], 1), around(u[1], ncu), around(u[2], ncu * ncu));
         *plan = ScanPlan {
             particle: i as u32,
@@ -664,12 +712,12 @@ impl CellList {
             len: 27,
             ..*plan
         };
-        for (r, row) in plan.cells.chunks_exact_mut(3).enumerate() {
+        for (r, row) in plan.cells[..27].chunks_exact_mut(3).enumerate() {
             let base = zs[r / 3] + ys[r % 3];
             for (c, x) in row.iter_mut().zip(xs) {
                 *c = (base + x) as u32;
             }
-            // A row's two ends cover it (as in `prefetch_cells`).
+            // A row's two ends cover it (as in `plan_cells`).
             for x in [xs[0], xs[2]] {
                 prefetch_ahead_at(&grid.head, base + x);
                 prefetch_ahead_at(&grid.occupied, (base + x) >> 6);
@@ -681,10 +729,31 @@ impl CellList {
     /// planned cells that are occupied, their links and (through `ahead`) their data.
     #[inline]
     pub fn prefetch_planned_members(&self, plan: &ScanPlan, ahead: impl Fn(usize)) {
+        if self.k > 1 {
+            return self.prefetch_planned_in_grids(plan, ahead);
+        }
         if plan.len == 9 {
             self.prefetch_planned::<9>(plan, ahead)
         } else {
             self.prefetch_planned::<27>(plan, ahead)
+        }
+    }
+
+    /// `prefetch_planned_members` with several grids: each planned cell tagged with its grid.
+    #[inline]
+    fn prefetch_planned_in_grids(&self, plan: &ScanPlan, ahead: impl Fn(usize)) {
+        let mut m = 0u64;
+        for (k, &e) in plan.cells[..plan.len as usize].iter().enumerate() {
+            let (b, c) = ScanPlan::entry(e);
+            m |= ((self.grids[b].occupied[c >> 6] >> (c & 63)) & 1) << k;
+        }
+        while m != 0 {
+            let k = m.trailing_zeros() as usize;
+            m &= m - 1;
+            let (b, c) = ScanPlan::entry(plan.cells[k]);
+            let j = self.grids[b].head[c] as usize;
+            prefetch_ahead_at(&self.link, j);
+            ahead(j);
         }
     }
 
@@ -705,114 +774,6 @@ impl CellList {
             let j = grid.head[plan.cells[k] as usize] as usize;
             prefetch_ahead_at(&self.link, j);
             ahead(j);
-        }
-    }
-
-    /// Ask ahead for what a full scan of particle i reads first: the heads and occupancy bits
-    /// of the cells around it in every grid.
-    #[inline]
-    pub fn prefetch_around(&self, i: usize) {
-        let a = self.class_of(i);
-        let u = self.coord(i);
-        for b in 0..self.k {
-            let reach = self.reach[a * self.k + b];
-            self.prefetch_cells(b, u, [[-reach, reach]; 3]);
-        }
-    }
-
-    /// Ask for the first members (their links, and through `ahead` their data) of the
-    /// occupied cells of class b's grid covering the fine offsets `range` around u, whose
-    /// heads and occupancy bits were asked for before (`prefetch_cells`). Blocks wider than
-    /// 3 × 3 × 3 cells (a big sphere's small partners) are left to their scan.
-    #[inline]
-    fn prefetch_members(&self, b: usize, u: [i32; 3], range: [[i32; 2]; 3], ahead: &impl Fn(usize)) {
-        let grid = &self.grids[b];
-        let [xr, yr, zr] = grid.cover(u, range);
-        if [xr, yr, zr].iter().any(|r| r[1] - r[0] >= 3) {
-            return;
-        }
-        let ncu = grid.nc as usize;
-        let mut xs = [0usize; 3];
-        let nx = (xr[1] - xr[0] + 1) as usize;
-        for (k, x) in xs.iter_mut().enumerate().take(nx) {
-            *x = grid.wrap(xr[0] + k as i32);
-        }
-        // The occupied cells collected without a branch per cell, then their heads read.
-        let mut cells = [0usize; 27];
-        let mut n = 0;
-        for cz in zr[0]..=zr[1] {
-            let z = grid.wrap(cz) * ncu;
-            for cy in yr[0]..=yr[1] {
-                let base = (z + grid.wrap(cy)) * ncu;
-                for &x in &xs[..nx] {
-                    let c = base + x;
-                    cells[n] = c;
-                    n += ((grid.occupied[c >> 6] >> (c & 63)) & 1) as usize;
-                }
-            }
-        }
-        for &c in &cells[..n] {
-            let j = grid.head[c] as usize;
-            prefetch_ahead(&self.link[j]);
-            ahead(j);
-        }
-    }
-
-    /// With one size: the 3 × 3 fine cells at offset `at` along `axis` from u (−1, 0, +1 along
-    /// the other two axes), in a fixed order, so that the loops over them have constant trip
-    /// counts whatever the axis.
-    #[inline(always)]
-    fn fine_layer(&self, u: [i32; 3], axis: usize, at: i32) -> [usize; 9] {
-        let grid = &self.grids[0];
-        let ncu = grid.nc as usize;
-        let stride = [1, ncu, ncu * ncu];
-        let (p, q) = ((axis + 1) % 3, (axis + 2) % 3);
-        let w = |k: usize, o: i32| grid.wrap(u[k] + o) * stride[k];
-        let fixed = w(axis, at);
-        let (wp, wq) = ([w(p, -1), w(p, 0), w(p, 1)], [w(q, -1), w(q, 0), w(q, 1)]);
-        std::array::from_fn(|k| fixed + wp[k % 3] + wq[k / 3])
-    }
-
-    /// The first members of the new layers of cells that particle i's crossing along `axis`
-    /// will scan (as `prefetch_crossing` asks for their heads).
-    #[inline]
-    pub fn prefetch_crossing_members(&self, i: usize, axis: usize, up: bool, ahead: impl Fn(usize)) {
-        let a = self.class_of(i);
-        let d = if up { 1 } else { -1 };
-        if self.k == 1 {
-            let grid = &self.grids[0];
-            let layer = self.fine_layer(self.coord(i), axis, 2 * d);
-            let mut cells = [0usize; 9];
-            let mut n = 0;
-            for c in layer {
-                cells[n] = c;
-                n += ((grid.occupied[c >> 6] >> (c & 63)) & 1) as usize;
-            }
-            for &c in &cells[..n] {
-                let j = grid.head[c] as usize;
-                prefetch_ahead(&self.link[j]);
-                ahead(j);
-            }
-            return;
-        }
-        let mut v = self.coord(i);
-        v[axis] += d;
-        for b in 0..self.k {
-            let reach = self.reach[a * self.k + b];
-            let mut layer = [[-reach, reach]; 3];
-            layer[axis] = [d * reach, d * reach];
-            self.prefetch_members(b, v, layer, &ahead);
-        }
-    }
-
-    /// The first members of the cells around particle i that a full scan of it reads.
-    #[inline]
-    pub fn prefetch_members_around(&self, i: usize, ahead: impl Fn(usize)) {
-        let a = self.class_of(i);
-        let u = self.coord(i);
-        for b in 0..self.k {
-            let reach = self.reach[a * self.k + b];
-            self.prefetch_members(b, u, [[-reach, reach]; 3], &ahead);
         }
     }
 
@@ -1546,6 +1507,85 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    /// The lookahead's scan plans (`plan_around`, `plan_crossing`) hold the cell of every
+    /// partner the scan they plan for then offers, in every grid they plan (those whose block
+    /// is at most 3 cells wide), unless they are full (`PLAN_CELLS`, three grids or more), and
+    /// the third stage offers only the first members of planned cells. They are hints, so
+    /// nothing else checks them: a plan that missed cells would only be slower.
+    #[test]
+    fn scan_plans_hold_the_cells_their_scans_read() {
+        let l = 24.0;
+        let cases = [
+            (vec![(1.0, 1500)], 4),
+            (vec![(1.0, 1000), (4.0, 25)], 5),
+            (vec![(1.0, 600), (1.5, 300), (2.0, 150)], 6),
+        ];
+        for (kinds, seed) in cases {
+            let (d, x) = spheres(l, &kinds, seed);
+            let mut c = CellList::new(l, &d, |i| x[i], true).expect("grids");
+            let planned_grid = |c: &CellList, i: usize, b: usize| {
+                let reach = c.reach[c.class_of(i) * c.k + b];
+                let cover = c.grids[b].cover(c.coord(i), [[-reach, reach]; 3]);
+                cover.iter().all(|r| r[1] - r[0] < 3)
+            };
+            let planned = |plan: &ScanPlan| -> HashSet<(usize, usize)> {
+                plan.cells[..plan.len as usize]
+                    .iter()
+                    .map(|&e| ScanPlan::entry(e))
+                    .collect()
+            };
+            let check_members = |c: &CellList, plan: &ScanPlan, cells: &HashSet<(usize, usize)>| {
+                let asked = std::cell::RefCell::new(Vec::new());
+                c.prefetch_planned_members(plan, |j| asked.borrow_mut().push(j));
+                for &j in asked.borrow().iter() {
+                    let (b, s) = c.slot(j);
+                    assert!(
+                        cells.contains(&(b, s)) && c.grids[b].head[s] == j as u32,
+                        "{j} not a planned head"
+                    );
+                }
+            };
+            let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed + 20);
+            let (mut tested, mut crossings) = (0, 0);
+            for _ in 0..300 {
+                let i = rng.gen_range(0..x.len());
+                let mut plan = ScanPlan::default();
+                c.plan_around(i, 7, &mut plan);
+                assert!(plan.is_for(i, 7) && !plan.is_for(i, 8));
+                let cells = planned(&plan);
+                let full = plan.len as usize == PLAN_CELLS;
+                for (j, _) in offered(&c, i, l) {
+                    let (b, s) = c.slot(j);
+                    if j != i && planned_grid(&c, i, b) && !full {
+                        assert!(cells.contains(&(b, s)), "partner {j} of {i} outside the plan");
+                        tested += 1;
+                    }
+                }
+                check_members(&c, &plan, &cells);
+                // A crossing, planned before i moves, scanned after.
+                let (axis, up) = (rng.gen_range(0..3), rng.gen::<bool>());
+                c.plan_crossing(i, axis, up, 9, &mut plan);
+                let cells = planned(&plan);
+                assert!(plan.len as usize != PLAN_CELLS, "a crossing's layers fill a plan");
+                check_members(&c, &plan, &cells);
+                let mut u = c.coord(i);
+                u[axis] += if up { 1 } else { -1 };
+                c.set_coord(i, u);
+                c.for_each_in_new_layer(i, (axis, up), l, |_| {}, &mut |j, _: Vec3| {
+                    let (b, s) = c.slot(j);
+                    if planned_grid(&c, i, b) {
+                        assert!(cells.contains(&(b, s)), "new partner {j} of {i} outside the plan");
+                        crossings += 1;
+                    }
+                });
+            }
+            assert!(
+                tested > 300 && crossings > 100,
+                "only {tested} and {crossings} partners checked"
+            );
         }
     }
 

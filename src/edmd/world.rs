@@ -18,7 +18,9 @@ use super::candidates::{Candidate, CandidateTable, Ranking, TwoCandidates};
 use super::collide::{self, PairTable};
 use super::drivers::{Drive, DriveRecord};
 use super::neighbours::{default_shell, CellList, NeighbourMethod, ScanPlan, Space, PREFETCH_ABOVE};
-use super::particles::{axpy, dot, image_shift, prefetch, prefetch_ahead, prefetch_ahead_at, prefetch_at, sub, Particles, Vec3};
+use super::particles::{
+    axpy, dot, image_shift, prefetch, prefetch_ahead, prefetch_ahead_at, prefetch_at, sub, Particles, Vec3,
+};
 use super::predict::{contact_time, contact_times_nearest, crossing_time, Partners, LANES};
 use super::shell_lists::ShellLists;
 use crate::mixture::Mixture;
@@ -193,9 +195,8 @@ pub struct World<C: Calendar = TournamentTree> {
     lookahead: Lookahead,
     /// The particle the last event asked ahead for as the one after next (`usize::MAX`: none).
     asked: usize,
-    /// With cells of one grid: the next event's cells, from the second stage to the third.
+    /// With cells: the next event's cells, from the second stage of asking ahead to the third.
     plan: ScanPlan,
-    mask: u32,
 }
 
 /// Systems from this size on are renumbered in space order as they run (below it their data
@@ -288,7 +289,6 @@ impl<C: Calendar> World<C> {
             lookahead: Lookahead::default(),
             asked: usize::MAX,
             plan: ScanPlan::default(),
-            mask: std::env::var("GM_MASK").ok().and_then(|v| v.parse().ok()).unwrap_or(0),
         };
         w.prefetch_next = !matches!(w.space, Space::AllPairs)
             && n * std::mem::size_of::<super::particles::Record>() > PREFETCH_NEXT_ABOVE;
@@ -761,9 +761,9 @@ impl<C: Calendar> World<C> {
     /// 16 MiB). Its record, candidate and cell link or list were asked for when the event
     /// before this one began, r then being the calendar's third entry; they have arrived, and
     /// what r's event will read next (by its kind) is asked for now, at the start of this
-    /// event: with cells, the heads and occupancy bits of the cells it scans; with lists, its
-    /// neighbours' records (and a collision's partner), or for a rebuild their rows and the
-    /// anchor cells around it.
+    /// event: with cells, the heads and occupancy bits of the cells it scans, which are kept
+    /// in `plan` for the third stage; with lists, its neighbours' records (and a collision's
+    /// partner), or for a rebuild their rows and the anchor cells around it.
     #[inline(always)]
     fn prefetch_next_cells(&mut self, r: Option<usize>) {
         let Some(r) = r else {
@@ -777,14 +777,10 @@ impl<C: Calendar> World<C> {
         }
         let event = self.p.rec[r].event;
         match (&self.space, kind) {
-            (Space::Cells(cells), EventKind::Cross { axis, up }) if cells.single_grid() => {
+            (Space::Cells(cells), EventKind::Cross { axis, up }) => {
                 cells.plan_crossing(r, axis as usize, up, event, &mut self.plan)
             }
-            (Space::Cells(cells), EventKind::Collision) if cells.single_grid() => {
-                cells.plan_around(r, event, &mut self.plan)
-            }
-            (Space::Cells(cells), EventKind::Cross { axis, up }) => cells.prefetch_crossing(r, axis as usize, up),
-            (Space::Cells(cells), EventKind::Collision) => cells.prefetch_around(r),
+            (Space::Cells(cells), EventKind::Collision) => cells.plan_around(r, event, &mut self.plan),
             (Space::Lists(nl), EventKind::Collision) => {
                 for &k in nl.of(r) {
                     prefetch_ahead(&self.p.rec[k as usize]);
@@ -802,9 +798,10 @@ impl<C: Calendar> World<C> {
     }
 
     /// The third stage, at the end of this event: what the second asked for has arrived, and
-    /// with cells the first members of r's occupied cells, links and records, are asked for,
-    /// so that r's scan, next, finds them in cache; with lists, a collision's partner's
-    /// neighbours. Only if r is still the next event.
+    /// with cells the first members of the occupied cells it planned, links and records, are
+    /// asked for, so that r's scan, next, finds them in cache (unless r's event has changed
+    /// since: then the plan is stale and nothing is asked for); with lists, a collision's
+    /// partner's neighbours. Only if r is still the next event.
     #[inline(always)]
     fn prefetch_next_members(&self, r: Option<usize>) {
         let Some(r) = r else {
@@ -813,17 +810,11 @@ impl<C: Calendar> World<C> {
         if self.calendar.min().0 != r {
             return;
         }
-        let ahead = |j: usize| prefetch_ahead(&self.p.rec[j]);
         let event = self.p.rec[r].event;
-        let kind = EventKind::unpack(event);
-        match (&self.space, kind) {
+        match (&self.space, EventKind::unpack(event)) {
             (Space::Cells(cells), _) if self.plan.is_for(r, event) => {
                 cells.prefetch_planned_members(&self.plan, |j| prefetch_ahead_at(&self.p.rec, j))
             }
-            (Space::Cells(cells), EventKind::Cross { axis, up }) => {
-                cells.prefetch_crossing_members(r, axis as usize, up, ahead)
-            }
-            (Space::Cells(cells), EventKind::Collision) => cells.prefetch_members_around(r, ahead),
             (Space::Lists(nl), EventKind::Collision) => {
                 // A collision event has its partner in the candidate entered with it.
                 for &k in nl.of(self.cands.first(r).partner as usize) {
@@ -849,12 +840,11 @@ impl<C: Calendar> World<C> {
         self.prefetch_particle::<false>(i);
         // The next two events' particles, likely the calendar's second and third entries: a
         // pipeline two events deep, whose misses overlap this event (`prefetch_next_cells`).
-        let (next, after) = if self.prefetch_next && self.mask & 1 == 0 {
+        let (next, after) = if self.prefetch_next {
             self.calendar.next_two(&mut self.lookahead)
         } else {
             (None, None)
         };
-        if self.mask & 8 == 0 {
         if let Some(r) = after {
             self.prefetch_particle::<true>(r);
         }
@@ -862,18 +852,7 @@ impl<C: Calendar> World<C> {
         if let Some(r) = next.filter(|&r| r != self.asked) {
             self.prefetch_particle::<true>(r);
         }
-        }
         self.asked = after.unwrap_or(usize::MAX);
-        if self.mask & 6 != 0 {
-            if self.mask & 2 == 0 {
-                self.prefetch_next_cells(next);
-            }
-            let out = self.process(i, t);
-            if self.mask & 4 == 0 {
-                self.prefetch_next_members(next);
-            }
-            return out;
-        }
         self.prefetch_next_cells(next);
         let out = self.process(i, t);
         self.prefetch_next_members(next);
