@@ -568,8 +568,8 @@ impl CellList {
     /// new cells in its own grid and of the new layers of cells its scans will visit, and keep
     /// those layers in `plan` for the third stage (`prefetch_planned_members`): the cell
     /// arithmetic done once for both, and prefetches without bounds checks (the asking ahead
-    /// cost ~1 600 instructions an event at N = 3 × 10⁵, φ = 0.1, a third of them in these two
-    /// stages' arithmetic; docs/PERFORMANCE.md, nineteenth session).
+    /// cost ~1 600 instructions an event at N = 3 × 10⁵, φ = 0.1, two thirds of them in these
+    /// two stages; ~940 since: docs/PERFORMANCE.md, nineteenth session).
     #[inline]
     pub fn plan_crossing(&self, i: usize, axis: usize, up: bool, event: u16, plan: &mut ScanPlan) {
         if self.k == 1 {
@@ -652,6 +652,8 @@ impl CellList {
         }
     }
 
+    /// `plan_crossing` with one grid, along `AXIS`: the new layer is the 3 × 3 cells two cells
+    /// from i's (the scan after the crossing reads the layer beyond its new cell).
     #[inline(always)]
     fn plan_crossing_along<const AXIS: usize>(&self, i: usize, up: bool, event: u16, plan: &mut ScanPlan) {
         debug_assert!(self.k == 1);
@@ -670,16 +672,11 @@ impl CellList {
         );
         let wp = [grid.wrap(u[p] - 1) * sp, grid.wrap(u[p]) * sp, grid.wrap(u[p] + 1) * sp];
         let wq = [grid.wrap(u[q] - 1) * sq, grid.wrap(u[q]) * sq, grid.wrap(u[q] + 1) * sq];
-        // The layer in `fine_layer`'s order.
         for k in 0..9 {
             plan.cells[k] = (at_layer + wp[k % 3] + wq[k / 3]) as u32;
         }
-        *plan = ScanPlan {
-            particle: i as u32,
-            event,
-            len: 9,
-            ..*plan
-        };
+        plan.start(i, event);
+        plan.len = 9;
         let centre = wp[1] + wq[1];
         for c in [at_old + centre, at_new + centre] {
             prefetch_ahead_at(&grid.head, c);
@@ -706,12 +703,8 @@ impl CellList {
             ]
         };
         let (xs, ys, zs) = (around(u[0], 1), around(u[1], ncu), around(u[2], ncu * ncu));
-        *plan = ScanPlan {
-            particle: i as u32,
-            event,
-            len: 27,
-            ..*plan
-        };
+        plan.start(i, event);
+        plan.len = 27;
         for (r, row) in plan.cells[..27].chunks_exact_mut(3).enumerate() {
             let base = zs[r / 3] + ys[r % 3];
             for (c, x) in row.iter_mut().zip(xs) {
