@@ -554,7 +554,7 @@ impl CellList {
     }
 
     /// Ask for particle i's cell coordinate and list link, and its size class, ahead of use
-    /// (with `AHEAD`, for a later event: `particles::prefetch_to`).
+    /// (with `AHEAD`, for a later event: `particles::prefetch_at`).
     #[inline(always)]
     pub fn prefetch<const AHEAD: bool>(&self, i: usize) {
         prefetch_at::<AHEAD, _>(&self.link, i);

@@ -769,13 +769,13 @@ impl<C: Calendar> World<C> {
         let Some(r) = r else {
             return;
         };
-        let kind = EventKind::unpack(self.p.rec[r].event);
+        let event = self.p.rec[r].event;
+        let kind = EventKind::unpack(event);
         // With lists, a collision's partner too (with cells that lost: 0.95-0.98 at φ = 0.2
         // with L1 hints, 0.98-1.00 with L2 hints).
         if kind == EventKind::Collision && matches!(self.space, Space::Lists(_)) {
             self.prefetch_particle::<true>(self.cands.first(r).partner as usize);
         }
-        let event = self.p.rec[r].event;
         match (&self.space, kind) {
             (Space::Cells(cells), EventKind::Cross { axis, up }) => {
                 cells.plan_crossing(r, axis as usize, up, event, &mut self.plan)
