@@ -378,6 +378,49 @@ fn dense_monodisperse_start_is_made_and_stays_overlap_free() {
 }
 
 #[test]
+fn large_systems_are_numbered_along_one_curve_for_every_species_and_give_positions_back_by_species() {
+    // From N = 50 000 on the engine numbers the particles along the Morton curve of all
+    // species together (`World::new`), though the set-up gives each species' positions in a
+    // block of its own. `into_positions` must still return them species by species (the
+    // lattice melt of `init` relies on it), and the very positions given.
+    let mix = Mixture::new(&MixtureSpec::binary(8.0, 1.0, 1.0, 0.05, 50_000, 1.0, 1.0, 1.0)).unwrap();
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+    let labels = init::species_labels(&mix);
+    let pos = init::positions(&mix, &mut rng).unwrap();
+    let vel = init::velocities(&mix, &labels, VelocityInit::Maxwell, &mut rng);
+    let w: World = World::new(&mix, labels.clone(), pos.clone(), vel, EngineOptions::default());
+    let n = w.len();
+    // In Morton order, ties (particles in one ordering cell) aside.
+    let (l, d) = (mix.box_length, mix.max_diameter());
+    let bits = granmix::edmd::ordering::key_bits(l, d);
+    let keys: Vec<u64> = (0..n)
+        .map(|i| granmix::edmd::ordering::morton_key(w.position(i), l, bits))
+        .collect();
+    assert!(keys.windows(2).all(|k| k[0] <= k[1]), "not in Morton order");
+    // The species mixed: with half the particles of each, a species changes at about every
+    // other particle along the curve (in blocks it would change once).
+    let changes = (1..n).filter(|&i| w.p.rec[i].species != w.p.rec[i - 1].species).count();
+    assert!(changes > n / 4, "{changes} changes of species along the numbering");
+    let bits_of = |v: &[[f64; 3]]| {
+        let mut b: Vec<[u64; 3]> = v.iter().map(|x| x.map(f64::to_bits)).collect();
+        b.sort_unstable();
+        b
+    };
+    let back = w.into_positions();
+    let mut start = 0;
+    for s in 0..2u32 {
+        let count = labels.iter().filter(|&&x| x == s).count();
+        let range = start..start + count;
+        assert_eq!(
+            bits_of(&back[range.clone()]),
+            bits_of(&pos[range]),
+            "species {s}'s positions"
+        );
+        start += count;
+    }
+}
+
+#[test]
 fn unequal_sizes_insert_at_phi_0_3() {
     for ratio in [0.25, 4.0] {
         let mix = Mixture::new(&MixtureSpec::binary(1.0, ratio, 1.0, 0.3, 1000, 1.0, 1.0, 1.0)).unwrap();

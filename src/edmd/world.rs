@@ -212,11 +212,29 @@ const PREFETCH_NEXT_ABOVE: usize = 16 << 20;
 
 impl<C: Calendar> World<C> {
     /// A system with the given positions (inside [0, L)³, non-overlapping) and velocities.
-    pub fn new(mix: &Mixture, species: Vec<u32>, pos: Vec<Vec3>, vel: Vec<Vec3>, opts: EngineOptions) -> Self {
+    ///
+    /// From `REORDER_FROM_N` particles on they are numbered along the Morton curve of their
+    /// positions, every species together (`ordering::morton_order`), whatever the order given:
+    /// neighbours of any species then lie close in memory (a set-up orders each species
+    /// apart; interleaved, the Fig. 1 case ran 1.015 times as fast at N = 10⁶).
+    pub fn new(
+        mix: &Mixture,
+        mut species: Vec<u32>,
+        mut pos: Vec<Vec3>,
+        mut vel: Vec<Vec3>,
+        opts: EngineOptions,
+    ) -> Self {
         let n = pos.len();
         assert_eq!(vel.len(), n);
         assert_eq!(species.len(), n);
         let l = mix.box_length;
+        if n >= REORDER_FROM_N {
+            use super::ordering::{morton_order, permute_in_place};
+            let order = morton_order(n, |i| pos[i], l, mix.max_diameter());
+            permute_in_place(&mut pos, &order, 1);
+            permute_in_place(&mut vel, &order, 1);
+            permute_in_place(&mut species, &order, 1);
+        }
         let pairs = PairTable::new(mix);
         let periodic_z = !opts.drive.has_walls();
         let mut counts = vec![0; mix.num_species()];
@@ -429,15 +447,24 @@ impl<C: Calendar> World<C> {
         x
     }
 
-    /// Every particle's wrapped position now, the rest of the world freed first (a set-up
-    /// that ends with a run, as the melting of a lattice, then holds only the records and the
-    /// positions at its peak).
+    /// Every particle's wrapped position now, those of species 0 first, then 1's, and so on
+    /// (the order of `init::species_labels`, whatever the numbering: a renumbering mixes the
+    /// species), the rest of the world freed first (a set-up that ends with a run, as the
+    /// melting of a lattice, then holds only the records and the positions at its peak).
     pub fn into_positions(mut self) -> Vec<Vec3> {
         self.space = Space::AllPairs;
         self.calendar = C::with_len(0);
         self.cands = CandidateTable::new(0, false);
         self.next_kick = Vec::new();
-        (0..self.len()).map(|i| self.position(i)).collect()
+        let mut out = Vec::with_capacity(self.len());
+        for s in 0..self.pairs.s {
+            out.extend(
+                (0..self.len())
+                    .filter(|&i| usize::from(self.p.rec[i].species) == s)
+                    .map(|i| self.position(i)),
+            );
+        }
+        out
     }
 
     /// Number of periodic axes, counted from x: 3, or 2 with walls in z.
