@@ -379,11 +379,11 @@ fn dense_monodisperse_start_is_made_and_stays_overlap_free() {
 
 #[test]
 fn large_systems_are_numbered_along_one_curve_for_every_species_and_give_positions_back_by_species() {
-    // From N = 50 000 on the engine numbers the particles along the Morton curve of all
+    // From N = 50 000 on (here 60 000) the engine numbers the particles along the Morton curve of all
     // species together (`World::new`), though the set-up gives each species' positions in a
     // block of its own. `into_positions` must still return them species by species (the
     // lattice melt of `init` relies on it), and the very positions given.
-    let mix = Mixture::new(&MixtureSpec::binary(8.0, 1.0, 1.0, 0.05, 50_000, 1.0, 1.0, 1.0)).unwrap();
+    let mix = Mixture::new(&MixtureSpec::binary(8.0, 1.0, 1.0, 0.05, 60_000, 1.0, 1.0, 1.0)).unwrap();
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
     let labels = init::species_labels(&mix);
     let pos = init::positions(&mix, &mut rng).unwrap();

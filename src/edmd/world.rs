@@ -216,7 +216,8 @@ impl<C: Calendar> World<C> {
     /// From `REORDER_FROM_N` particles on they are numbered along the Morton curve of their
     /// positions, every species together (`ordering::morton_order`), whatever the order given:
     /// neighbours of any species then lie close in memory (a set-up orders each species
-    /// apart; interleaved, the Fig. 1 case ran 1.015 times as fast at N = 10⁶).
+    /// apart; interleaved, the Fig. 1 case ran 1.00–1.015 times as fast at N = 10⁶:
+    /// docs/PERFORMANCE.md, twentieth session).
     pub fn new(
         mix: &Mixture,
         mut species: Vec<u32>,
