@@ -7,15 +7,17 @@
 //!   of 2^s fine cells per edge (s chosen so that they are about one diameter of the class
 //!   wide), so a particle's fine coordinate gives its cell in every grid and it sits in one
 //!   list only. Partners are defined in fine cells: j (class b) is a partner of i (class a)
-//!   when their fine coordinates differ by at most R_ab = ⌈σ_ab / w⌉ along every axis
-//!   (σ_ab = (d_a + d_b)/2, w the fine width), which holds every pair closer than σ_ab and
-//!   is symmetric. A full scan visits the cells of class b's grid that cover that range, and
-//!   in grids coarser than the fine one tests only the members within it; after a fine
-//!   crossing, only the new layer at distance R_ab. With equal sizes this is the plain 27-cell
-//!   list; with σ1/σ2 = 4 the small spheres meet each other in the 27 fine cells around them
-//!   and the big ones in the big spheres' grid (cells four fine cells wide), and a big sphere
-//!   finds its ~65 small partners in the 7³ fine cells around it. The periodic image of a
-//!   partner follows exactly from the cell coordinates.
+//!   when their fine cells could hold points closer than σ_ab = (d_a + d_b)/2: with d the
+//!   offset between the cells and w the fine width, when Σ_k max(|d_k| − 1, 0)² w² < σ_ab²
+//!   (`Shape`), so within R_ab = ⌈σ_ab / w⌉ cells along every axis. That holds every pair
+//!   closer than σ_ab and is symmetric. A full scan visits the cells of class b's grid that
+//!   cover the block of offsets, and tests only the members the relation admits (in a fine
+//!   grid, whole rows of cells at once); after a fine crossing, only the layer of cells the
+//!   move brought into the relation. With equal sizes this is the plain 27-cell list; with
+//!   σ1/σ2 = 4 the small spheres meet each other in the 27 fine cells around them and the big
+//!   ones in the big spheres' grid (cells four fine cells wide), and a big sphere finds its
+//!   ~50 small partners in the 251 fine cells of the 7³ block that are not its corners. The
+//!   periodic image of a partner follows exactly from the cell coordinates.
 //! * `Space::AllPairs`: every other particle, in each of its 27 nearest periodic images; the
 //!   O(N²) brute-force reference, and the fallback for boxes too small for a grid.
 //!
@@ -102,6 +104,96 @@ struct Grid {
     /// member per cell or more on average, else none; none either while the records fit in a
     /// typical L3 cache, `DEEP_PREFETCH_ABOVE`).
     ranks: u8,
+}
+
+/// Scans of a class pair: the full scan, then a crossing's, by axis and direction
+/// (`Shape::kind`).
+const SHAPE_KINDS: usize = 7;
+
+/// Where a scan of one class for another's partners looks, and which members it offers.
+///
+/// j (class b) is a partner of i (class a) when their fine cells could hold points closer than
+/// σ_ab: with d the fine offset from i's cell to j's and m(x) = max(|x| − 1, 0) the gap between
+/// cells x apart, in cell widths w, when Σ_k m(d_k)² w² < σ_ab². That is the block of
+/// (2R_ab + 1)³ cells without the corners that lie farther than σ_ab (at σ1/σ2 = 4 a big
+/// sphere's small partners lie in 251 of its 343 fine cells); it holds every pair closer than
+/// σ_ab and is symmetric (d → −d). With R_ab = 1 it is the plain 27 cells. After i moves one
+/// cell up (down) along an axis, its new partners are those with d in the relation and d + e
+/// (d − e) not, e the axis's unit offset: a layer of one cell per line along the axis, at d_k
+/// from 1 to R_ab.
+#[derive(Clone, Debug)]
+struct Shape {
+    /// The block of fine offsets the scan covers.
+    range: [[i32; 2]; 3],
+    /// The largest integer below (σ_ab / w)², with the margin of `reach`: j qualifies when
+    /// Σ m(d)² ≤ `within`…
+    within: i32,
+    /// … and Σ m(d + step)² > `beyond` (a layer: `within` and the step back to i's old cell;
+    /// a full scan: −1, always).
+    step: [i32; 3],
+    beyond: i32,
+    /// Per row of `range` along x (its y offset fastest), the offsets that qualify: bit c for
+    /// d_x = range[0][0] + c (empty when the rows are longer than 64 cells). Used by wide scans
+    /// of fine grids, whose cells are the relation's.
+    rows: Vec<u64>,
+}
+
+/// m(x)² for the gap m(x) = max(|x| − 1, 0) between two cells x apart (`Shape`).
+#[inline(always)]
+fn gap2(x: i32) -> i32 {
+    let m = (x.abs() - 1).max(0);
+    m * m
+}
+
+impl Shape {
+    /// Index of a full scan (None) or of a crossing along `axis`, up or down, in `SHAPE_KINDS`.
+    #[inline(always)]
+    fn kind(crossing: Option<(usize, bool)>) -> usize {
+        match crossing {
+            None => 0,
+            Some((axis, up)) => 1 + 2 * axis + up as usize,
+        }
+    }
+
+    fn new(reach: i32, within: i32, crossing: Option<(usize, bool)>) -> Self {
+        let mut range = [[-reach, reach]; 3];
+        let mut step = [0; 3];
+        let mut beyond = -1;
+        if let Some((axis, up)) = crossing {
+            let d = if up { 1 } else { -1 };
+            range[axis] = if up { [1, reach] } else { [-reach, -1] };
+            step[axis] = d;
+            beyond = within;
+        }
+        let mut shape = Shape {
+            range,
+            within,
+            step,
+            beyond,
+            rows: Vec::new(),
+        };
+        let [xr, yr, zr] = range;
+        if xr[1] - xr[0] < 64 {
+            for z in zr[0]..=zr[1] {
+                for y in yr[0]..=yr[1] {
+                    let bits = (xr[0]..=xr[1])
+                        .enumerate()
+                        .filter(|&(_, x)| shape.holds([x, y, z]))
+                        .fold(0u64, |m, (c, _)| m | 1 << c);
+                    shape.rows.push(bits);
+                }
+            }
+        }
+        shape
+    }
+
+    /// Whether a member at fine offset d from i qualifies (see the type's documentation).
+    #[inline(always)]
+    fn holds(&self, d: [i32; 3]) -> bool {
+        let inside = gap2(d[0]) + gap2(d[1]) + gap2(d[2]);
+        let before = gap2(d[0] + self.step[0]) + gap2(d[1] + self.step[1]) + gap2(d[2] + self.step[2]);
+        (inside <= self.within) & (before > self.beyond)
+    }
 }
 
 /// Systems of more particles than this (their 64-byte records beyond 16 MiB) prefetch the
@@ -370,6 +462,9 @@ pub struct CellList {
     /// R_ab at a·K + b: class-b partners of a class-a particle are within R_ab fine cells
     /// along every axis.
     reach: Vec<i32>,
+    /// The scans of class b for class a's partners at (a·K + b)·`SHAPE_KINDS` + kind
+    /// (`Shape::kind`), where R_ab > 1 or b's grid is coarser than the fine one.
+    shapes: Vec<Shape>,
     /// Class of each particle when there are more than `LINK_CLASSES` (else empty: with one
     /// class every particle's is 0, and with up to four it rides in its link's spare bits).
     class: Vec<u8>,
@@ -435,11 +530,22 @@ impl CellList {
         }
         let width = l / nc as f64;
         let mut reach = vec![1; k * k];
+        let mut shapes = Vec::with_capacity(k * k * SHAPE_KINDS);
         for a in 0..k {
             for b in 0..k {
                 // R w ≥ σ_ab, with a margin for round-off at the cell walls.
-                let sigma = 0.5 * (sizes[a] + sizes[b]);
-                reach[a * k + b] = ((sigma * (1.0 + 1e-9) / width).ceil() as i32).max(1);
+                let sigma = 0.5 * (sizes[a] + sizes[b]) * (1.0 + 1e-9) / width;
+                let r = (sigma.ceil() as i32).max(1);
+                reach[a * k + b] = r;
+                // Σ m² < (σ_ab / w)² (`Shape`): at most the largest integer below it.
+                let within = ((sigma * sigma).ceil() as i32 - 1).max(0);
+                debug_assert!((r - 1).pow(2) <= within && r * r > within);
+                shapes.push(Shape::new(r, within, None));
+                for axis in 0..3 {
+                    for up in [false, true] {
+                        shapes.push(Shape::new(r, within, Some((axis, up))));
+                    }
+                }
             }
         }
         // A scan's offsets must fit `pack_offsets` (spheres nearly as large as the box).
@@ -486,6 +592,7 @@ impl CellList {
             grids,
             k,
             reach,
+            shapes,
             class,
             link: vec![
                 Link {
@@ -591,9 +698,7 @@ impl CellList {
         r[axis] = if up { [0, 1] } else { [-1, 0] };
         self.plan_cells(a, u, r, None);
         for b in 0..self.k {
-            let reach = self.reach[a * self.k + b];
-            let mut layer = [[-reach, reach]; 3];
-            layer[axis] = [d * reach, d * reach];
+            let layer = self.shape(a, b, Some((axis, up))).range;
             self.plan_cells(b, v, layer, Some(plan));
         }
     }
@@ -609,8 +714,7 @@ impl CellList {
         let a = self.class_of(i);
         let u = self.coord(i);
         for b in 0..self.k {
-            let reach = self.reach[a * self.k + b];
-            self.plan_cells(b, u, [[-reach, reach]; 3], Some(plan));
+            self.plan_cells(b, u, self.shape(a, b, None).range, Some(plan));
         }
     }
 
@@ -873,14 +977,21 @@ impl CellList {
             if reach == 1 && self.grids[b].shift == 0 {
                 self.for_each_in_fine(i, b, l, [[-1, 1]; 3], &ahead, f);
             } else {
-                self.for_each_in(i, b, l, [[-reach, reach]; 3], &ahead, f);
+                self.for_each_in(i, b, l, self.shape(a, b, None), &ahead, f);
             }
         }
     }
 
+    /// The scan of class b for class-a partners: full, or after a crossing.
+    #[inline(always)]
+    fn shape(&self, a: usize, b: usize, crossing: Option<(usize, bool)>) -> &Shape {
+        &self.shapes[(a * self.k + b) * SHAPE_KINDS + Shape::kind(crossing)]
+    }
+
     /// The partners that became neighbours when particle i moved one fine cell along `axis` (up
-    /// or down): in each class b, those in the layer of fine cells at distance R_ab on that
-    /// side. `ahead` as in `for_each_neighbour_ahead`.
+    /// or down): in each class b, those in the layer of fine cells that the move brought into
+    /// the relation (`Shape`; with R_ab = 1 the plane at distance 1 on that side). `ahead` as
+    /// in `for_each_neighbour_ahead`.
     #[inline(always)]
     pub fn for_each_in_new_layer(
         &self,
@@ -900,38 +1011,28 @@ impl CellList {
         let a = self.class_of(i);
         for b in 0..self.k {
             let reach = self.reach[a * self.k + b];
-            let mut r = [[-reach, reach]; 3];
-            r[axis] = [d * reach, d * reach];
             if reach == 1 && self.grids[b].shift == 0 {
                 let mut r = [[-1, 1]; 3];
                 r[axis] = [d, d];
                 self.for_each_in_fine(i, b, l, r, &ahead, f);
             } else {
-                self.for_each_in(i, b, l, r, &ahead, f);
+                self.for_each_in(i, b, l, self.shape(a, b, Some((axis, up))), &ahead, f);
             }
         }
     }
 
-    /// Offer f the class-b partners of i within the fine offsets `range`: through `scan` when
-    /// they lie in at most 3 × 3 × 3 cells of b's grid (the common case), else `scan_wide` (a
-    /// big sphere's small partners lie in 7³ fine cells at σ1/σ2 = 4).
+    /// Offer f the class-b partners of i that `shape` admits: through `scan` when they lie in
+    /// at most 3 × 3 × 3 cells of b's grid (the common case), else `scan_wide` (a big sphere's
+    /// small partners lie in 7³ fine cells at σ1/σ2 = 4).
     #[inline(always)]
-    fn for_each_in(
-        &self,
-        i: usize,
-        b: usize,
-        l: f64,
-        range: [[i32; 2]; 3],
-        ahead: &impl Fn(usize),
-        f: &mut impl Visit,
-    ) {
+    fn for_each_in(&self, i: usize, b: usize, l: f64, shape: &Shape, ahead: &impl Fn(usize), f: &mut impl Visit) {
         let grid = &self.grids[b];
         let ui = self.coord(i);
-        let cover = grid.cover(ui, range);
+        let cover = grid.cover(ui, shape.range);
         if cover.iter().all(|r| r[1] - r[0] < 3) {
-            self.scan(grid, ui, range, cover, l, ahead, f);
+            self.scan(grid, ui, Some(shape), cover, l, ahead, f);
         } else {
-            self.scan_wide(grid, ui, range, cover, l, ahead, f);
+            self.scan_wide(grid, ui, shape, cover, l, ahead, f);
         }
     }
 
@@ -951,17 +1052,19 @@ impl CellList {
         debug_assert_eq!(self.grids[b].shift, 0);
         let ui = self.coord(i);
         let cover = [0, 1, 2].map(|k| [ui[k] + range[k][0], ui[k] + range[k][1]]);
-        self.scan(&self.grids[b], ui, range, cover, l, ahead, f);
+        self.scan(&self.grids[b], ui, None, cover, l, ahead, f);
     }
 
-    /// Scan of at most 3 × 3 × 3 cells of `grid` (`cover`).
+    /// Scan of at most 3 × 3 × 3 cells of `grid` (`cover`). In a grid coarser than the fine
+    /// one, its members are filtered by `shape`; a fine grid's 3³ cells are all partners'
+    /// (R = 1: a `Shape` of R_ab ≥ 2 covers 5 cells or more along an axis, a wide scan).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn scan(
         &self,
         grid: &Grid,
         ui: [i32; 3],
-        range: [[i32; 2]; 3],
+        shape: Option<&Shape>,
         cover: [[i32; 2]; 3],
         l: f64,
         ahead: &impl Fn(usize),
@@ -1043,12 +1146,14 @@ impl CellList {
             let iy = r - iz * ny;
             let cu = [xr[0] + ix as i32, yr[0] + iy as i32, zr[0] + iz as i32];
             let head = grid.head[row[r] + xw[ix]];
-            if grid.shift == 0 {
-                let home = xa.packed[ix] | ya.packed[iy] << COORD_BITS | za.packed[iz] << (2 * COORD_BITS);
-                let shift = [xa.shift[ix], ya.shift[iy], za.shift[iz]];
-                self.walk_fine(head, cu, (home, shift), grid, l, f);
-            } else {
-                self.walk(grid, head, cu, ui, range, l, f);
+            match shape {
+                Some(shape) if grid.shift > 0 => self.walk(grid, head, cu, ui, shape, l, f),
+                _ => {
+                    debug_assert!(grid.shift == 0 && shape.is_none_or(|s| s.range[0][1] - s.range[0][0] < 3));
+                    let home = xa.packed[ix] | ya.packed[iy] << COORD_BITS | za.packed[iz] << (2 * COORD_BITS);
+                    let shift = [xa.shift[ix], ya.shift[iy], za.shift[iz]];
+                    self.walk_fine(head, cu, (home, shift), grid, l, f);
+                }
             }
         }
     }
@@ -1103,16 +1208,16 @@ impl CellList {
         }
     }
 
-    /// Scan of any block of cells of `grid` (`cover`): its occupied cells are collected,
-    /// `BATCH` at a time (`occupied_wide`), and their heads and first members asked for
-    /// together before they are walked.
+    /// Scan of any block of cells of `grid` (`cover`, of `shape`'s range): its occupied cells
+    /// are collected, `BATCH` at a time (`occupied_wide`, in a fine grid only those `shape`
+    /// admits), and their heads and first members asked for together before they are walked.
     #[inline(never)]
     #[allow(clippy::too_many_arguments)]
     fn scan_wide(
         &self,
         grid: &Grid,
         ui: [i32; 3],
-        range: [[i32; 2]; 3],
+        shape: &Shape,
         cover: [[i32; 2]; 3],
         l: f64,
         ahead: &impl Fn(usize),
@@ -1126,7 +1231,7 @@ impl CellList {
         // Where a wide scan resumes: the next cell of `cover`, as (z, y, x).
         let mut at = [cover[2][0], cover[1][0], cover[0][0]];
         loop {
-            let (n, more) = self.occupied_wide(grid, cover, &mut at, (&mut cells, &mut offs, &mut homes));
+            let (n, more) = self.occupied_wide(grid, cover, shape, &mut at, (&mut cells, &mut offs, &mut homes));
             let (cells, offs, homes) = (&cells[..n], &offs[..n], &homes[..n]);
             if grid.prefetch_heads {
                 // The occupied cells' list heads, asked for together (each a cache miss at
@@ -1163,7 +1268,7 @@ impl CellList {
                     ];
                     self.walk_fine(head, cu, (home, shift), grid, l, f);
                 } else {
-                    self.walk(grid, head, cu, ui, range, l, f);
+                    self.walk(grid, head, cu, ui, shape, l, f);
                 }
             }
             if !more {
@@ -1173,20 +1278,11 @@ impl CellList {
     }
 
     /// Offer the members of list `j` (visited as the cell of unwrapped coordinate `cu` in
-    /// `grid`, coarser than the fine one; `walk_fine` walks those) that lie within the fine
-    /// offsets `range` of ui to f, with their periodic images.
+    /// `grid`, coarser than the fine one; `walk_fine` walks those) that `shape` admits at their
+    /// fine offsets from ui to f, with their periodic images.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn walk(
-        &self,
-        grid: &Grid,
-        mut j: u32,
-        cu: [i32; 3],
-        ui: [i32; 3],
-        range: [[i32; 2]; 3],
-        l: f64,
-        f: &mut impl Visit,
-    ) {
+    fn walk(&self, grid: &Grid, mut j: u32, cu: [i32; 3], ui: [i32; 3], shape: &Shape, l: f64, f: &mut impl Visit) {
         let s = grid.shift;
         debug_assert!(s > 0, "fine grids are walked by walk_fine");
         while j != NIL {
@@ -1195,13 +1291,9 @@ impl CellList {
             // (cu − j's cell) is a multiple of nc: the image index per axis.
             let q = [cu[0] - (uf[0] >> s), cu[1] - (uf[1] >> s), cu[2] - (uf[2] >> s)];
             // Coarse cells, few to the box at small N: images are common, and whether a
-            // member is within range is a coin toss; one branch for both.
-            let mut within = true;
-            for k in 0..3 {
-                let d = uf[k] + (q[k] << s) - ui[k];
-                within &= (range[k][0] <= d) & (d <= range[k][1]);
-            }
-            if within {
+            // member qualifies is a coin toss; one branch for both.
+            let d = [0, 1, 2].map(|k| uf[k] + (q[k] << s) - ui[k]);
+            if shape.holds(d) {
                 let shift = [
                     grid.image_exact(q[0], l),
                     grid.image_exact(q[1], l),
@@ -1219,21 +1311,27 @@ impl CellList {
     /// packed); returns how many, and whether cells are left (then `at` is where to resume).
     /// The bits of as many rows as fit are gathered into one word before its occupied cells
     /// are listed: a loop over each row's few occupied cells was a mispredicted exit per row,
-    /// 8 % of a σ1/σ2 = 4 mixture's mispredicted branches (callgrind, N = 10³).
+    /// 8 % of a σ1/σ2 = 4 mixture's mispredicted branches (callgrind, N = 10³). In a fine grid
+    /// (whose cover is `shape`'s range around i) only the cells `shape` admits are listed, and
+    /// rows without any are not read.
     #[inline(never)]
     #[allow(clippy::type_complexity)]
     fn occupied_wide(
         &self,
         grid: &Grid,
         cover: [[i32; 2]; 3],
+        shape: &Shape,
         at: &mut [i32; 3],
         (cells, offs, homes): (&mut [u32; WIDE], &mut [u32; WIDE], &mut [u32; WIDE]),
     ) -> (usize, bool) {
         let [xr, yr, zr] = cover;
         let nx = (xr[1] - xr[0] + 1) as usize;
         if nx > 64 {
-            return self.occupied_long_rows(grid, cover, at, (cells, offs, homes));
+            return self.occupied_long_rows(grid, cover, shape, at, (cells, offs, homes));
         }
+        let ny = (yr[1] - yr[0] + 1) as usize;
+        let fine = grid.shift == 0;
+        debug_assert!(!fine || shape.rows.len() == ny * (zr[1] - zr[0] + 1) as usize);
         let nc = grid.nc;
         let ncu = nc as usize;
         let wrap = |x: i32| grid.wrap(x);
@@ -1269,13 +1367,25 @@ impl CellList {
                     (cy, cz) = (yr[0], cz + 1);
                     continue;
                 }
+                let keep = if fine {
+                    shape.rows[(cy - yr[0]) as usize + (cz - zr[0]) as usize * ny]
+                } else {
+                    u64::MAX
+                };
+                if keep == 0 {
+                    cy += 1;
+                    if cy > yr[1] {
+                        (cy, cz) = (yr[0], cz + 1);
+                    }
+                    continue;
+                }
                 let (wy, wz) = (wrap(cy), wrap(cz));
                 let b = (wz * ncu + wy) * ncu;
                 let mut bits = 0u64;
                 for &(w, len, c) in &runs[..nr] {
                     bits |= occupancy(&grid.occupied, b + w, len) << c;
                 }
-                word |= bits << (rows * nx);
+                word |= (bits & keep) << (rows * nx);
                 base[rows] = b;
                 home[rows] = pack_axis(wy as i32) << COORD_BITS | pack_axis(wz as i32) << (2 * COORD_BITS);
                 oyz[rows] = pack_offsets(0, (cy - yr[0]) as usize, (cz - zr[0]) as usize);
@@ -1306,13 +1416,15 @@ impl CellList {
     }
 
     /// `occupied_wide` for rows of more than 64 cells (partners more than 31 fine cells
-    /// away: spheres some 60 times the smallest), up to `BATCH` cells, resuming within a row.
+    /// away: spheres some 60 times the smallest), up to `BATCH` cells, resuming within a row;
+    /// in a fine grid `shape` tested cell by cell.
     #[inline(never)]
     #[allow(clippy::type_complexity)]
     fn occupied_long_rows(
         &self,
         grid: &Grid,
         cover: [[i32; 2]; 3],
+        shape: &Shape,
         at: &mut [i32; 3],
         (cells, offs, homes): (&mut [u32; WIDE], &mut [u32; WIDE], &mut [u32; WIDE]),
     ) -> (usize, bool) {
@@ -1352,6 +1464,15 @@ impl CellList {
                                 return (n, true);
                             }
                             bits &= bits - 1;
+                            // The fine offset from i (the cover is the shape's range around it).
+                            let d = [
+                                cx + k as i32 - xr[0] + shape.range[0][0],
+                                cy - yr[0] + shape.range[1][0],
+                                cz - zr[0] + shape.range[2][0],
+                            ];
+                            if grid.shift == 0 && !shape.holds(d) {
+                                continue;
+                            }
                             cells[n] = (base + w + k) as u32;
                             homes[n] = home_yz | pack_axis((w + k) as i32);
                             offs[n] = pack_offsets(
@@ -1501,6 +1622,75 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The partner relation leaves out only pairs whose fine cells are at least σ_ab apart at
+    /// their closest points (so no pair that could touch before a crossing), and at σ1/σ2 = 4
+    /// it does leave out the corners of a big sphere's block of small partners: its scans
+    /// offer only the cells of the rounded block, fewer than the (2R + 1)³ of the cube.
+    #[test]
+    fn rounded_blocks_leave_out_only_cells_beyond_contact() {
+        let l = 24.0;
+        // Fine cells one small diameter wide: R = 3 for a big sphere's small partners.
+        let kinds = [(1.0, 3000), (4.0, 40)];
+        let (d, x) = spheres(l, &kinds, 7);
+        let c = CellList::new(l, &d, |i| x[i], true).expect("grids");
+        let w = c.width;
+        let mut cells_seen = HashSet::new();
+        for i in 0..x.len() {
+            let ui = c.coord(i);
+            for (j, img) in offered(&c, i, l) {
+                if j == i {
+                    continue;
+                }
+                let uj = c.coord(j);
+                let gap2: f64 = (0..3)
+                    .map(|k| {
+                        let dk = uj[k] as i64 + img[k] * c.nc as i64 - ui[k] as i64;
+                        ((dk.abs() - 1).max(0) as f64 * w).powi(2)
+                    })
+                    .sum();
+                let sigma = 0.5 * (d[i] + d[j]) * (1.0 + 1e-9);
+                assert!(
+                    gap2 < sigma * sigma,
+                    "({i}, {j}): cells {} apart, σ {sigma}",
+                    gap2.sqrt()
+                );
+                if d[i] == 4.0 && d[j] == 1.0 {
+                    cells_seen.insert(
+                        (0..3)
+                            .map(|k| uj[k] as i64 + img[k] * c.nc as i64 - ui[k] as i64)
+                            .collect::<Vec<_>>(),
+                    );
+                }
+            }
+        }
+        // The cube of a big sphere's small partners, and the part of it the relation keeps.
+        let r = c.reach[c.k];
+        assert!(r >= 3, "R = {r}");
+        let shape = c.shape(1, 0, None);
+        let kept = (0..(2 * r + 1).pow(3))
+            .filter(|q| {
+                let dq = [
+                    q % (2 * r + 1) - r,
+                    q / (2 * r + 1) % (2 * r + 1) - r,
+                    q / (2 * r + 1).pow(2) - r,
+                ];
+                shape.holds(dq)
+            })
+            .count();
+        assert!(
+            (kept as f64) < 0.85 * ((2 * r + 1).pow(3) as f64),
+            "{kept} of {} cells kept",
+            (2 * r + 1).pow(3)
+        );
+        // Occupied offsets seen in the scans: within the kept cells, and most of them (40 big
+        // spheres among 3000 small ones fill nearly every offset).
+        assert!(
+            cells_seen.len() <= kept && cells_seen.len() > kept / 2,
+            "{} of {kept}",
+            cells_seen.len()
+        );
     }
 
     /// The lookahead's scan plans (`plan_around`, `plan_crossing`) hold the cell of every
