@@ -1149,7 +1149,7 @@ impl CellList {
             match shape {
                 Some(shape) if grid.shift > 0 => self.walk(grid, head, cu, ui, shape, l, f),
                 _ => {
-                    debug_assert!(grid.shift == 0 && shape.is_none_or(|s| s.range[0][1] - s.range[0][0] < 3));
+                    debug_assert!(grid.shift == 0 && shape.is_none_or(|s| s.range.iter().all(|r| r[1] - r[0] < 3)));
                     let home = xa.packed[ix] | ya.packed[iy] << COORD_BITS | za.packed[iz] << (2 * COORD_BITS);
                     let shift = [xa.shift[ix], ya.shift[iy], za.shift[iz]];
                     self.walk_fine(head, cu, (home, shift), grid, l, f);
