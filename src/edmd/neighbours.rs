@@ -1464,14 +1464,16 @@ impl CellList {
                                 return (n, true);
                             }
                             bits &= bits - 1;
-                            // The fine offset from i (the cover is the shape's range around it).
-                            let d = [
-                                cx + k as i32 - xr[0] + shape.range[0][0],
-                                cy - yr[0] + shape.range[1][0],
-                                cz - zr[0] + shape.range[2][0],
-                            ];
-                            if grid.shift == 0 && !shape.holds(d) {
-                                continue;
+                            if grid.shift == 0 {
+                                // The fine offset from i (the cover is the shape's range around it).
+                                let d = [
+                                    cx + k as i32 - xr[0] + shape.range[0][0],
+                                    cy - yr[0] + shape.range[1][0],
+                                    cz - zr[0] + shape.range[2][0],
+                                ];
+                                if !shape.holds(d) {
+                                    continue;
+                                }
                             }
                             cells[n] = (base + w + k) as u32;
                             homes[n] = home_yz | pack_axis((w + k) as i32);
@@ -1691,6 +1693,56 @@ mod tests {
             "{} of {kept}",
             cells_seen.len()
         );
+    }
+
+    /// Wide scans offer exactly the members of the cells their shape admits, also with rows
+    /// longer than 64 cells (`occupied_long_rows`, partners more than 31 cells away): a
+    /// shape of R = 40 in a grid of 81 cells per edge, whose block covers every cell once,
+    /// full and after a crossing along y (rows of 81 cells) and along x (rows of 40).
+    #[test]
+    fn wide_scans_offer_exactly_the_cells_their_shape_admits() {
+        let l = 81.5;
+        let (d, x) = spheres(l, &[(1.0, 110_000)], 8);
+        let c = CellList::new(l, &d, |i| x[i], true).expect("grid");
+        assert_eq!(c.nc, 81);
+        let r: i32 = 40;
+        // Between (R − 1)² and R²: the corners left out.
+        let within = (r - 1).pow(2) + 5;
+        let nc = c.nc;
+        let rep = |q: i32| (q + r).rem_euclid(nc) - r;
+        for crossing in [None, Some((1, true)), Some((0, false))] {
+            let shape = Shape::new(r, within, crossing);
+            for i in [0, 4321, 99_999] {
+                let ui = c.coord(i);
+                let mut offered = Vec::new();
+                c.for_each_in(i, 0, l, &shape, &|_| {}, &mut |j: usize, s: Vec3| {
+                    offered.push(j);
+                    // The image brings j within the block of i's cell.
+                    let uj = c.coord(j);
+                    for k in 0..3 {
+                        let dk = uj[k] - ui[k] + (s[k] / l).round() as i32 * nc;
+                        assert_eq!(dk, rep(uj[k] - ui[k]), "{j}: image along {k}");
+                    }
+                });
+                let n = offered.len();
+                offered.sort_unstable();
+                offered.dedup();
+                assert_eq!(offered.len(), n, "a member offered twice");
+                let expected: Vec<usize> = (0..x.len())
+                    .filter(|&j| {
+                        let uj = c.coord(j);
+                        shape.holds([0, 1, 2].map(|k| rep(uj[k] - ui[k])))
+                    })
+                    .collect();
+                assert!(expected.len() > 500, "{crossing:?}: {} partners", expected.len());
+                let extra = offered.iter().filter(|j| expected.binary_search(j).is_err()).count();
+                let missed = expected.iter().filter(|j| offered.binary_search(j).is_err()).count();
+                assert!(
+                    extra == 0 && missed == 0,
+                    "{crossing:?}, particle {i}: {extra} extra, {missed} missed"
+                );
+            }
+        }
     }
 
     /// The lookahead's scan plans (`plan_around`, `plan_crossing`) hold the cell of every
