@@ -157,7 +157,8 @@ pub struct BenchArgs {
     /// Timed segments per state (consecutive, same run): the median is reported, and the best
     #[arg(long, default_value_t = 3)]
     pub repeat: usize,
-    /// Only the states whose name contains this text, e.g. --case "phi=0.45"
+    /// Only the states whose name contains this text (or any of several, comma separated),
+    /// e.g. --case "phi=0.45" or --case "phi=0.2,binary"
     #[arg(long)]
     pub case: Option<String>,
     /// Neighbour structure [default: the engine's choice for each state]

@@ -435,3 +435,35 @@ fn bench_alternate_reports_every_state_once() {
         assert!(r["peak_rss_bytes_per_particle"].is_null(), "{r}");
     }
 }
+
+/// `bench --case` takes several texts, comma separated (a state is timed if its name holds
+/// any), and a text that no state's name holds is an error naming the parameter and the
+/// states, with a non-zero exit.
+#[test]
+fn bench_case_takes_several_texts_and_rejects_one_that_matches_nothing() {
+    let v = bench_json(&[
+        "--case",
+        "phi=0.2, binary",
+        "--warmup",
+        "0.5",
+        "--collisions",
+        "1",
+        "--repeat",
+        "1",
+    ]);
+    let cases: Vec<&str> = v["results"]
+        .as_array()
+        .expect("results")
+        .iter()
+        .map(|r| r["case"].as_str().unwrap())
+        .collect();
+    assert_eq!(cases, ["mono-elastic phi=0.2", "binary size-ratio=4 phi=0.2"]);
+    let o = granmix(&["bench", "--case", "phi=0.3", "--collisions", "1"]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("case") && err.contains("phi=0.3") && err.contains("mono-elastic phi=0.45"),
+        "{err}"
+    );
+    assert!(o.stdout.is_empty(), "{}", String::from_utf8_lossy(&o.stdout));
+}

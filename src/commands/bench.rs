@@ -108,12 +108,36 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
         opts.neighbours = m;
     }
     opts.shell = args.shell;
+    // `--case`: one text or several, comma separated; a state is timed if its name contains
+    // any of them.
+    let wanted: Option<Vec<&str>> = args
+        .case
+        .as_deref()
+        .map(|c| c.split(',').map(str::trim).filter(|t| !t.is_empty()).collect());
+    let all = cases(&sizes);
     let mut states: Vec<(String, Mixture)> = Vec::new();
-    for (name, spec) in cases(&sizes) {
-        if args.case.as_ref().is_some_and(|c| !name.contains(c.as_str())) {
+    for (name, spec) in &all {
+        if wanted.as_ref().is_some_and(|w| !w.iter().any(|c| name.contains(c))) {
             continue;
         }
-        states.push((name, Mixture::new(&spec)?));
+        states.push((name.clone(), Mixture::new(spec)?));
+    }
+    if states.is_empty() {
+        let mut names: Vec<&str> = Vec::new();
+        for (n, _) in &all {
+            if !names.contains(&n.as_str()) {
+                names.push(n);
+            }
+        }
+        return Err(InputError::range(
+            "case",
+            format!("{:?}", args.case.as_deref().unwrap_or("")),
+            &format!(
+                "text found in a state's name (several separated by commas), one of: {}",
+                names.join("; ")
+            ),
+        )
+        .into());
     }
     let mut out = Vec::new();
     if args.alternate {
