@@ -463,7 +463,8 @@ pub struct CellList {
     /// along every axis.
     reach: Vec<i32>,
     /// The scans of class b for class a's partners at (a·K + b)·`SHAPE_KINDS` + kind
-    /// (`Shape::kind`), where R_ab > 1 or b's grid is coarser than the fine one.
+    /// (`Shape::kind`), for every pair: the plans read their ranges, and the scans their
+    /// filters where R_ab > 1 or b's grid is coarser than the fine one.
     shapes: Vec<Shape>,
     /// Class of each particle when there are more than `LINK_CLASSES` (else empty: with one
     /// class every particle's is 0, and with up to four it rides in its link's spare bits).
@@ -1646,12 +1647,11 @@ mod tests {
                     continue;
                 }
                 let uj = c.coord(j);
-                let gap2: f64 = (0..3)
-                    .map(|k| {
-                        let dk = uj[k] as i64 + img[k] * c.nc as i64 - ui[k] as i64;
-                        ((dk.abs() - 1).max(0) as f64 * w).powi(2)
-                    })
-                    .sum();
+                // The cells' offset in i's frame, with j's image.
+                let dc: Vec<i64> = (0..3)
+                    .map(|k| uj[k] as i64 + img[k] * c.nc as i64 - ui[k] as i64)
+                    .collect();
+                let gap2: f64 = dc.iter().map(|dk| ((dk.abs() - 1).max(0) as f64 * w).powi(2)).sum();
                 let sigma = 0.5 * (d[i] + d[j]) * (1.0 + 1e-9);
                 assert!(
                     gap2 < sigma * sigma,
@@ -1659,15 +1659,13 @@ mod tests {
                     gap2.sqrt()
                 );
                 if d[i] == 4.0 && d[j] == 1.0 {
-                    cells_seen.insert(
-                        (0..3)
-                            .map(|k| uj[k] as i64 + img[k] * c.nc as i64 - ui[k] as i64)
-                            .collect::<Vec<_>>(),
-                    );
+                    cells_seen.insert(dc);
                 }
             }
         }
-        // The cube of a big sphere's small partners, and the part of it the relation keeps.
+        // The cube of a big sphere's small partners, and the part of it the relation keeps:
+        // with R = 3 and σ/w between 2 and 3, the cells with two offsets of 3 (68 of 343) go
+        // at least, so at most 275 of 343 (0.80) stay.
         let r = c.reach[c.k];
         assert!(r >= 3, "R = {r}");
         let shape = c.shape(1, 0, None);
