@@ -467,3 +467,57 @@ fn bench_case_takes_several_texts_and_rejects_one_that_matches_nothing() {
     );
     assert!(o.stdout.is_empty(), "{}", String::from_utf8_lossy(&o.stdout));
 }
+
+/// `bench` says where and when its figures were taken: the JSON's `machine` holds the date
+/// (RFC 3339, UTC), granmix's version, the command line and what the system tells of the CPU,
+/// and the table opens with the same as two comment lines.
+#[test]
+fn bench_records_the_machine_the_date_and_the_command() {
+    let args = [
+        "--case",
+        "phi=0.2",
+        "--sizes",
+        "1000",
+        "--warmup",
+        "0",
+        "--collisions",
+        "0.5",
+        "--repeat",
+        "1",
+    ];
+    let v = bench_json(&args);
+    let m = &v["machine"];
+    let date = m["date_utc"].as_str().expect("date_utc");
+    // e.g. 2026-12-15T16:10:02Z
+    let b = date.as_bytes();
+    assert!(
+        date.len() == 20 && b[4] == b'-' && b[7] == b'-' && b[10] == b'T' && b[19] == b'Z',
+        "{date}"
+    );
+    assert_eq!(m["granmix"].as_str(), Some(env!("CARGO_PKG_VERSION")));
+    let command: Vec<&str> = m["command"]
+        .as_array()
+        .expect("command")
+        .iter()
+        .map(|a| a.as_str().unwrap())
+        .collect();
+    assert_eq!(command, [&["bench"][..], &args, &["--json"]].concat());
+    assert!(m["logical_cpus"].as_u64().unwrap() >= 1, "{m}");
+    assert!(m["caches"].is_array(), "{m}");
+    if cfg!(target_os = "linux") {
+        assert!(m["cpu"].is_string(), "{m}");
+    }
+    let out = granmix(&[&["bench"], &args[..]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let lines: Vec<&str> = text.lines().collect();
+    assert!(
+        lines[0].starts_with("# granmix ") && lines[0].contains("bench --case phi=0.2"),
+        "{text}"
+    );
+    assert!(
+        lines[1].starts_with("# ") && lines[1].contains("logical CPUs"),
+        "{text}"
+    );
+    assert!(lines[2].starts_with("case "), "{text}");
+}

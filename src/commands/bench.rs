@@ -300,12 +300,127 @@ impl<'a> State<'a> {
     }
 }
 
+/// Where and when the figures were taken: a benchmark's speeds mean little without the
+/// machine (at N = 10⁶ they follow its memory latency, at 10³ its core; docs/PERFORMANCE.md),
+/// and this machine kind has given different CPUs from one session to the next.
+#[derive(Debug, Serialize)]
+pub struct Machine {
+    /// The start of the run, UTC (RFC 3339).
+    pub date_utc: String,
+    /// granmix's version.
+    pub granmix: String,
+    /// The command line, program name left out.
+    pub command: Vec<String>,
+    /// CPU model name, with family and model numbers (`/proc/cpuinfo`); null where the system
+    /// does not tell.
+    pub cpu: Option<String>,
+    /// Logical CPUs this process may use.
+    pub logical_cpus: usize,
+    /// CPU 0's caches as the system reports them, e.g. "L2 2048K"
+    /// (`/sys/devices/system/cpu/cpu0/cache`); empty where it does not. A guest may reach
+    /// less of a shared cache than it is told (`cargo bench --bench memory_latency`).
+    pub caches: Vec<String>,
+    /// Total memory in bytes (`/proc/meminfo`); null where the system does not tell.
+    pub memory_bytes: Option<u64>,
+}
+
+impl Machine {
+    pub fn describe() -> Self {
+        Machine {
+            date_utc: humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
+            granmix: env!("CARGO_PKG_VERSION").to_string(),
+            command: std::env::args().skip(1).collect(),
+            cpu: cpu_name(),
+            logical_cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            caches: caches(),
+            memory_bytes: total_memory(),
+        }
+    }
+
+    /// Two comment lines for the table's head.
+    fn header(&self) -> String {
+        let mut s = format!(
+            "# granmix {} {}, {}\n",
+            self.granmix,
+            self.command.join(" "),
+            self.date_utc
+        );
+        s += &format!(
+            "# {}, {} logical CPUs",
+            self.cpu.as_deref().unwrap_or("unknown CPU"),
+            self.logical_cpus
+        );
+        if !self.caches.is_empty() {
+            s += &format!(", caches {}", self.caches.join(" "));
+        }
+        if let Some(b) = self.memory_bytes {
+            s += &format!(", {:.1} GiB", b as f64 / (1u64 << 30) as f64);
+        }
+        s + "\n"
+    }
+}
+
+/// "model name (family F, model M)" of the first CPU in `/proc/cpuinfo`.
+fn cpu_name() -> Option<String> {
+    let info = std::fs::read_to_string("/proc/cpuinfo").ok()?;
+    let field = |name: &str| {
+        info.lines()
+            .find(|l| l.split(':').next().is_some_and(|k| k.trim() == name))
+            .and_then(|l| l.split_once(':'))
+            .map(|(_, v)| v.trim().to_string())
+    };
+    let name = field("model name")?;
+    Some(match (field("cpu family"), field("model")) {
+        (Some(f), Some(m)) => format!("{name} (family {f}, model {m})"),
+        _ => name,
+    })
+}
+
+/// CPU 0's caches, "L1d 48K", "L2 2048K", …, from sysfs.
+fn caches() -> Vec<String> {
+    let mut out = Vec::new();
+    for k in 0.. {
+        let dir = format!("/sys/devices/system/cpu/cpu0/cache/index{k}");
+        let read = |f: &str| {
+            std::fs::read_to_string(format!("{dir}/{f}"))
+                .ok()
+                .map(|s| s.trim().to_string())
+        };
+        let (Some(level), Some(kind), Some(size)) = (read("level"), read("type"), read("size")) else {
+            break;
+        };
+        let suffix = match kind.as_str() {
+            "Data" => "d",
+            "Instruction" => "i",
+            _ => "",
+        };
+        out.push(format!("L{level}{suffix} {size}"));
+    }
+    out
+}
+
+/// `MemTotal` from `/proc/meminfo`, in bytes.
+fn total_memory() -> Option<u64> {
+    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = info.lines().find(|l| l.starts_with("MemTotal:"))?;
+    let kb: u64 = line["MemTotal:".len()..]
+        .trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse()
+        .ok()?;
+    Some(kb * 1024)
+}
+
 pub fn execute(args: &BenchArgs) -> anyhow::Result<String> {
+    let machine = Machine::describe();
     let results = run(args)?;
     if args.json {
-        return Ok(serde_json::to_string_pretty(&serde_json::json!({ "results": results }))? + "\n");
+        let v = serde_json::json!({ "machine": machine, "results": results });
+        return Ok(serde_json::to_string_pretty(&v)? + "\n");
     }
-    let mut s = format!(
+    let mut s = machine.header();
+    s += &format!(
         "{:<34} {:>9} {:>7} {:>14} {:>12} {:>12} {:>10} {:>10} {:>10} {:>10}\n",
         "case", "N", "nbrs", "collisions/s", "best", "events/coll", "rebuild/c", "stale/c", "bytes/part", "peak/part"
     );
