@@ -3,7 +3,8 @@
 //! equilibration) is excluded; the Fig. 1 case cools, so its velocities are rescaled by the
 //! engine as in a real run, and each of its segments starts from a fresh state (and again
 //! every 100 collisions per particle within a segment). With `--alternate` all the states and
-//! sizes are timed in turn, segment by segment.
+//! sizes are timed in turn, segment by segment. On a terminal, standard error shows which
+//! state is being set up or timed.
 
 use crate::cli::BenchArgs;
 use crate::edmd::init::VelocityInit;
@@ -11,7 +12,9 @@ use crate::edmd::{EngineOptions, NeighbourMethod, Outcome};
 use crate::error::InputError;
 use crate::mixture::{Mixture, MixtureSpec};
 use crate::protocol::hcs::initial_world;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde::Serialize;
+use std::io::IsTerminal;
 use std::time::Instant;
 
 #[derive(Debug, Serialize)]
@@ -140,32 +143,71 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
         .into());
     }
     let mut out = Vec::new();
+    let progress = Progress::new(states.len() * args.repeat);
     if args.alternate {
         // Every state and size alive at once, one segment of each per round.
-        let mut all = states
-            .iter()
-            .map(|(name, mix)| State::new(name, mix, opts, args))
-            .collect::<anyhow::Result<Vec<_>>>()?;
+        let mut all = Vec::with_capacity(states.len());
+        for (name, mix) in &states {
+            progress.setting_up(name, mix);
+            all.push(State::new(name, mix, opts, args)?);
+        }
         let n_max = all.iter().map(|st| st.n).max().unwrap_or(1);
         let per_segment = ((args.collisions * n_max as f64) as u64).max(1);
         for k in 0..args.repeat {
             for st in &mut all {
+                progress.timing(st, k, args.repeat);
                 st.segment(k, per_segment, opts, args)?;
+                progress.bar.inc(1);
             }
         }
         out.extend(all.into_iter().map(|st| st.result(false)));
     } else {
         for (name, mix) in &states {
             reset_peak_memory();
+            progress.setting_up(name, mix);
             let mut st = State::new(name, mix, opts, args)?;
             let per_segment = ((args.collisions * st.n as f64) as u64).max(1);
             for k in 0..args.repeat {
+                progress.timing(&st, k, args.repeat);
                 st.segment(k, per_segment, opts, args)?;
+                progress.bar.inc(1);
             }
             out.push(st.result(true));
         }
     }
+    progress.bar.finish_and_clear();
     Ok(out)
+}
+
+/// Which state is being set up or timed, on standard error where it is a terminal (hidden
+/// elsewhere). Drawn only between segments, never from a thread of its own, so that it costs
+/// the timed segments nothing.
+struct Progress {
+    bar: ProgressBar,
+}
+
+impl Progress {
+    fn new(segments: usize) -> Self {
+        let bar = if std::io::stderr().is_terminal() {
+            ProgressBar::new(segments as u64)
+        } else {
+            ProgressBar::with_draw_target(Some(segments as u64), ProgressDrawTarget::hidden())
+        };
+        bar.set_style(
+            ProgressStyle::with_template("{bar:30} {pos}/{len} segments, {elapsed}: {msg}").expect("valid template"),
+        );
+        Progress { bar }
+    }
+
+    fn setting_up(&self, name: &str, mix: &Mixture) {
+        self.bar
+            .set_message(format!("{name}, N = {}: setting up", mix.total_particles()));
+    }
+
+    fn timing(&self, st: &State, k: usize, repeat: usize) {
+        self.bar
+            .set_message(format!("{}, N = {}: segment {} of {repeat}", st.name, st.n, k + 1));
+    }
 }
 
 /// A cooling state is only homogeneous for a few hundred collisions per particle (then
