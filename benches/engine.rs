@@ -21,5 +21,6 @@ fn main() {
         json: false,
         alternate: false,
     };
-    print!("{}", bench::execute(&args).expect("benchmark runs"));
+    let command = ["cargo", "bench", "--bench", "engine"].map(String::from).to_vec();
+    print!("{}", bench::execute(&args, command).expect("benchmark runs"));
 }

@@ -20,7 +20,7 @@ fn main() -> ExitCode {
         Command::Reproduce(a) => commands::reproduce::execute(a),
         Command::Sweep(a) => commands::sweep::execute(a),
         Command::Dsmc(a) => commands::dsmc::execute(a),
-        Command::Bench(a) => commands::bench::execute(a),
+        Command::Bench(a) => commands::bench::execute(a, std::env::args().skip(1).collect()),
     };
     match result {
         Ok(text) => {

@@ -351,7 +351,7 @@ pub struct Machine {
     pub date_utc: String,
     /// granmix's version.
     pub granmix: String,
-    /// The command line, program name left out.
+    /// The command line (for `granmix bench`, its arguments without the program's name).
     pub command: Vec<String>,
     /// CPU model name, with family and model numbers (`/proc/cpuinfo`); null where the system
     /// does not tell.
@@ -367,11 +367,12 @@ pub struct Machine {
 }
 
 impl Machine {
-    pub fn describe() -> Self {
+    /// This machine now, for `command`.
+    pub fn describe(command: Vec<String>) -> Self {
         Machine {
             date_utc: humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
             granmix: env!("CARGO_PKG_VERSION").to_string(),
-            command: std::env::args().skip(1).collect(),
+            command,
             cpu: cpu_name(),
             logical_cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
             caches: caches(),
@@ -454,8 +455,10 @@ fn total_memory() -> Option<u64> {
     Some(kb * 1024)
 }
 
-pub fn execute(args: &BenchArgs) -> anyhow::Result<String> {
-    let machine = Machine::describe();
+/// The benchmark's table (or JSON), headed by the machine; `command` is what ran it, for the
+/// record.
+pub fn execute(args: &BenchArgs, command: Vec<String>) -> anyhow::Result<String> {
+    let machine = Machine::describe(command);
     let results = run(args)?;
     if args.json {
         let v = serde_json::json!({ "machine": machine, "results": results });
