@@ -20,7 +20,13 @@ fn main() -> ExitCode {
         Command::Reproduce(a) => commands::reproduce::execute(a),
         Command::Sweep(a) => commands::sweep::execute(a),
         Command::Dsmc(a) => commands::dsmc::execute(a),
-        Command::Bench(a) => commands::bench::execute(a, std::env::args().skip(1).collect()),
+        Command::Bench(a) => commands::bench::execute(
+            a,
+            std::env::args_os()
+                .skip(1)
+                .map(|a| a.to_string_lossy().into_owned())
+                .collect(),
+        ),
     };
     match result {
         Ok(text) => {

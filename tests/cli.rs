@@ -504,7 +504,8 @@ fn bench_records_the_machine_the_date_and_the_command() {
     assert_eq!(command, [&["bench"][..], &args, &["--json"]].concat());
     assert!(m["logical_cpus"].as_u64().unwrap() >= 1, "{m}");
     assert!(m["caches"].is_array(), "{m}");
-    if cfg!(target_os = "linux") {
+    // Linux on x86-64 names the model in /proc/cpuinfo (other architectures use other fields).
+    if cfg!(all(target_os = "linux", target_arch = "x86_64")) {
         assert!(m["cpu"].is_string(), "{m}");
     }
     let out = granmix(&[&["bench"], &args[..]].concat());
