@@ -50,12 +50,14 @@ pub struct BenchResult {
 /// The process's resident memory from `/proc/self/status`: (current, peak) in bytes.
 fn resident_memory() -> Option<(u64, u64)> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let field = |name: &str| -> Option<u64> {
-        let line = status.lines().find(|l| l.starts_with(name))?;
-        let kb: u64 = line[name.len()..].trim().trim_end_matches("kB").trim().parse().ok()?;
-        Some(kb * 1024)
-    };
-    Some((field("VmRSS:")?, field("VmHWM:")?))
+    Some((kb_field(&status, "VmRSS:")?, kb_field(&status, "VmHWM:")?))
+}
+
+/// The value in bytes of a `/proc` line "`name` N kB".
+fn kb_field(text: &str, name: &str) -> Option<u64> {
+    let line = text.lines().find(|l| l.starts_with(name))?;
+    let kb: u64 = line[name.len()..].trim().trim_end_matches("kB").trim().parse().ok()?;
+    Some(kb * 1024)
 }
 
 /// Start a new high-water mark of resident memory at the present one (Linux ≥ 4.0; elsewhere
@@ -444,15 +446,7 @@ fn caches() -> Vec<String> {
 
 /// `MemTotal` from `/proc/meminfo`, in bytes.
 fn total_memory() -> Option<u64> {
-    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = info.lines().find(|l| l.starts_with("MemTotal:"))?;
-    let kb: u64 = line["MemTotal:".len()..]
-        .trim()
-        .trim_end_matches("kB")
-        .trim()
-        .parse()
-        .ok()?;
-    Some(kb * 1024)
+    kb_field(&std::fs::read_to_string("/proc/meminfo").ok()?, "MemTotal:")
 }
 
 /// The benchmark's table (or JSON), headed by the machine; `command` is what ran it, for the
