@@ -85,9 +85,20 @@ struct Grid {
 
 const NONE: u32 = u32::MAX;
 
+/// Buckets per edge of the insertion grid for n spheres in a box of edge l: buckets at least
+/// `reach` wide, and at most 256 per edge or, beyond that, eight per sphere (32 B of heads
+/// each, less than the engine's records, which replace them). A fixed cap of 256 per edge
+/// left six spheres per bucket at N = 10⁸, φ = 0.1, 27 buckets of them tested per attempt:
+/// at N = 3 × 10⁷ the insertion took 175 s with it, 130 s with one bucket per sphere, 104 s
+/// with two, 82 s with buckets `reach` wide (docs/PERFORMANCE.md, twenty-fourth session).
+fn buckets_per_edge(l: f64, reach: f64, n: usize) -> usize {
+    let cap = (((8 * n) as f64).cbrt() as usize).max(256);
+    ((l / reach).floor() as usize).clamp(1, cap)
+}
+
 impl Grid {
     fn new(l: f64, reach: f64, n: usize) -> Self {
-        let nc = ((l / reach).floor() as usize).clamp(1, 256);
+        let nc = buckets_per_edge(l, reach, n);
         Grid {
             nc,
             w: l / nc as f64,
@@ -320,4 +331,29 @@ pub fn velocities<R: Rng>(mix: &Mixture, labels: &[u32], kind: VelocityInit, rng
         }
     }
     v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The insertion grid keeps its buckets below one sphere on average at any N (at φ = 0.1,
+    /// buckets one diameter wide hold 6φ/π ≈ 0.19), so that an attempt tests a few spheres, not
+    /// dozens: at N = 10⁸ the old cap of 256 per edge gave 6.0. And the heads stay within
+    /// eight per sphere.
+    #[test]
+    fn insertion_buckets_stay_small_at_any_size() {
+        let phi: f64 = 0.1;
+        for n in [1_000usize, 1_000_000, 10_000_000, 100_000_000, 1_000_000_000] {
+            let l = (n as f64 * std::f64::consts::PI / (6.0 * phi)).cbrt();
+            let nc = buckets_per_edge(l, 1.0, n) as f64;
+            let per_bucket = n as f64 / nc.powi(3);
+            assert!(per_bucket < 1.0, "N = {n}: {per_bucket:.2} spheres per bucket");
+            assert!(
+                nc.powi(3) <= (8 * n).max(256usize.pow(3)) as f64,
+                "N = {n}: {nc} buckets per edge"
+            );
+            assert!(l / nc >= 1.0, "N = {n}: buckets narrower than the reach");
+        }
+    }
 }
