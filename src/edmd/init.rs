@@ -10,7 +10,7 @@
 
 use super::neighbours::NeighbourMethod;
 use super::ordering::{permuted, spatial_order};
-use super::particles::{dot, Vec3};
+use super::particles::{dot, prefetch_at, Vec3};
 use super::world::{EngineOptions, World};
 use crate::error::InputError;
 use crate::mixture::Mixture;
@@ -40,14 +40,18 @@ pub fn species_labels(mix: &Mixture) -> Vec<u32> {
 const LATTICE_ABOVE_PHI: f64 = 0.3;
 
 /// Random non-overlapping positions for the particles of `species_labels(mix)`.
-pub fn positions<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, InputError> {
+pub fn positions<R: Rng + Clone>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, InputError> {
     positions_for(mix, rng, NeighbourMethod::Auto)
 }
 
 /// `positions` for a run with neighbour structure `neighbours`: a dense start is melted with
 /// cell grids when the run uses them (chosen for their memory, 103 B per particle at φ = 0.45
 /// against the lists' 256 B), else with the engine's choice.
-pub fn positions_for<R: Rng>(mix: &Mixture, rng: &mut R, neighbours: NeighbourMethod) -> Result<Vec<Vec3>, InputError> {
+pub fn positions_for<R: Rng + Clone>(
+    mix: &Mixture,
+    rng: &mut R,
+    neighbours: NeighbourMethod,
+) -> Result<Vec<Vec3>, InputError> {
     let melt = match neighbours {
         NeighbourMethod::Cells => NeighbourMethod::Cells,
         _ => NeighbourMethod::Auto,
@@ -125,11 +129,19 @@ impl Grid {
     fn index(&self, c: [usize; 3]) -> usize {
         (c[2] * self.nc + c[1]) * self.nc + c[0]
     }
+
+    /// The 27 buckets around x's, wrapped (the grid has at least 3 per edge).
+    fn around(&self, x: Vec3) -> [usize; 27] {
+        let nc = self.nc;
+        let c = [self.cell(x[0]), self.cell(x[1]), self.cell(x[2])];
+        let w = |k: usize, d: usize| (c[k] + nc + d - 1) % nc;
+        std::array::from_fn(|q| self.index([w(0, q % 3), w(1, q / 3 % 3), w(2, q / 9)]))
+    }
 }
 
 /// Random non-overlapping positions between hard walls at z = 0 and z = L (every sphere at
 /// least its radius from each wall); random insertion only.
-pub fn positions_between_walls<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, InputError> {
+pub fn positions_between_walls<R: Rng + Clone>(mix: &Mixture, rng: &mut R) -> Result<Vec<Vec3>, InputError> {
     random_insertion(mix, rng, true).map(|p| spatially_ordered(mix, p)).ok_or_else(|| {
         InputError::InitialState(format!(
             "random insertion of {} spheres between walls at phi = {:.3} failed; wall runs are supported up to phi = 0.3",
@@ -139,7 +151,19 @@ pub fn positions_between_walls<R: Rng>(mix: &Mixture, rng: &mut R) -> Result<Vec
     })
 }
 
-fn random_insertion<R: Rng>(mix: &Mixture, rng: &mut R, walls: bool) -> Option<Vec<Vec3>> {
+/// From this many spheres on, the insertion asks ahead for what its attempts will read (at
+/// N = 10⁸ an attempt otherwise waits on some twenty cache misses in turn); below it the
+/// grid fits in cache.
+const INSERTION_AHEAD_FROM: usize = 100_000;
+
+fn random_insertion<R: Rng + Clone>(mix: &Mixture, rng: &mut R, walls: bool) -> Option<Vec<Vec3>> {
+    let ahead = mix.total_particles() >= INSERTION_AHEAD_FROM;
+    random_insertion_with(mix, rng, walls, ahead)
+}
+
+/// `random_insertion`, asking ahead (`INSERTION_AHEAD_FROM`) if `ahead`: the same positions
+/// either way, and the generator left in the same state.
+fn random_insertion_with<R: Rng + Clone>(mix: &Mixture, rng: &mut R, walls: bool, ahead: bool) -> Option<Vec<Vec3>> {
     let l = mix.box_length;
     let labels = species_labels(mix);
     let n = labels.len();
@@ -157,6 +181,7 @@ fn random_insertion<R: Rng>(mix: &Mixture, rng: &mut R, walls: bool) -> Option<V
     let mut pos = vec![[0.0; 3]; n];
     let max_attempts: u64 = 20_000 + 2_000 * n as u64;
     let mut attempts: u64 = 0;
+    let ahead = ahead && grid.nc >= 3;
     for &i in &order {
         let di = diam[labels[i] as usize];
         // Buckets within the largest contact distance of this sphere.
@@ -175,6 +200,24 @@ fn random_insertion<R: Rng>(mix: &Mixture, rng: &mut R, walls: bool) -> Option<V
             let x = [a, b, z];
             let c = [grid.cell(x[0]), grid.cell(x[1]), grid.cell(x[2])];
             let nc = grid.nc as i64;
+            if ahead && range == 1 {
+                // Hints only, which change nothing drawn or decided: the buckets of the next
+                // attempt (its three numbers read from a copy of the generator; between walls
+                // its z is a little off, which costs only the hint), and the first members of
+                // this attempt's buckets (whose heads the last attempt asked for).
+                let mut peek = rng.clone();
+                let y = [peek.gen::<f64>() * l, peek.gen::<f64>() * l, peek.gen::<f64>() * l];
+                for b in grid.around(y) {
+                    prefetch_at::<false, _>(&grid.head, b);
+                }
+                for b in grid.around(x) {
+                    let k = grid.head[b];
+                    if k != NONE {
+                        prefetch_at::<false, _>(&pos, k as usize);
+                        prefetch_at::<false, _>(&grid.next, k as usize);
+                    }
+                }
+            }
             let mut ok = true;
             let span = if 2 * range + 1 >= nc { 0..nc } else { -range..range + 1 };
             'search: for dz in span.clone() {
@@ -336,6 +379,40 @@ pub fn velocities<R: Rng>(mix: &Mixture, labels: &[u32], kind: VelocityInit, rng
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Asking ahead during the insertion changes nothing: the same positions bit for bit, in
+    /// a box and between walls, and the generator in the same state after (the velocities
+    /// are drawn from it next).
+    #[test]
+    fn insertion_asking_ahead_changes_nothing() {
+        use crate::mixture::{Amounts, MixtureSpec};
+        use rand::SeedableRng;
+        let spec = MixtureSpec {
+            masses: vec![1.0, 2.0],
+            diameters: vec![1.0, 1.3],
+            amounts: Amounts::Counts(vec![15_000, 5_000]),
+            phi: 0.15,
+            particles: 20_000,
+            alpha: vec![1.0; 4],
+            binary_names: false,
+        };
+        let mix = Mixture::new(&spec).unwrap();
+        for walls in [false, true] {
+            let mut a = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(11);
+            let mut b = a.clone();
+            let pa = random_insertion_with(&mix, &mut a, walls, false).unwrap();
+            let pb = random_insertion_with(&mix, &mut b, walls, true).unwrap();
+            assert!(pa
+                .iter()
+                .zip(&pb)
+                .all(|(x, y)| x.map(f64::to_bits) == y.map(f64::to_bits)));
+            assert_eq!(
+                a.gen::<u64>(),
+                b.gen::<u64>(),
+                "walls = {walls}: generators differ after"
+            );
+        }
+    }
 
     /// The insertion grid keeps its buckets below one sphere on average at any N (at φ = 0.1,
     /// buckets one diameter wide hold 6φ/π ≈ 0.19), so that an attempt tests a few spheres, not
