@@ -370,6 +370,9 @@ pub fn resolve_simulate_from(file: &FileConfig, args: &SimulateArgs) -> Result<S
     if replicas == 0 {
         return Err(InputError::range("replicas", 0, "at least 1 replica"));
     }
+    // Replicas run in parallel, one per thread of the pool.
+    let at_once = replicas.min(rayon::current_num_threads());
+    crate::memory::check_engine_memory(&mixture, &engine, at_once, crate::memory::available_memory())?;
     let d = file.drive.clone().unwrap_or_default();
     let dd = DriveParams::default();
     let mode = args.driving.or(d.mode).unwrap_or(Mode::Hcs);

@@ -11,6 +11,7 @@ pub mod edmd;
 pub mod error;
 pub mod figures;
 pub mod huge_pages;
+pub mod memory;
 pub mod mixture;
 pub mod output;
 pub mod protocol;

@@ -136,6 +136,24 @@ fn bad_inputs_are_rejected_clearly() {
     rejects(&["--size-ratio", "0"], "size-ratio = 0");
     rejects(&["--replicas", "0"], "replicas = 0");
     rejects(&["--haff-samples", "1"], "haff-samples = 1");
+    // Beyond the engine's 32-bit particle numbers; then a size whose engine alone needs at
+    // least 4 × 10⁹ × 96 B = 384 GB, more than any machine of this project's kind has: refused
+    // at once, before any set-up, rather than killed by the kernel mid-way.
+    rejects(&["-n", "5000000000"], "particles = 5000000000: at most 4294967294");
+    rejects(&["-n", "4000000000", "--replicas", "1"], "MemAvailable");
+}
+
+#[test]
+fn bench_refuses_sizes_the_memory_cannot_hold() {
+    for extra in [&[][..], &["--alternate"][..]] {
+        let mut args = vec!["bench", "--sizes", "1000,4000000000", "--case", "mono-elastic phi=0.1"];
+        args.extend_from_slice(extra);
+        let o = granmix(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{extra:?}: {err}");
+        assert!(err.contains("GB available (MemAvailable)"), "{extra:?}: {err}");
+        assert!(o.stdout.is_empty(), "{extra:?}: a state was timed before the refusal");
+    }
 }
 
 #[test]

@@ -493,3 +493,58 @@ fn cells_follow_particles_hundreds_of_cells_out_of_the_box() {
     let dv = w.velocity(0)[0] - w.velocity(1)[0];
     assert!((dv.abs() - 2.0 * d).abs() < 1e-9, "relative velocity {dv}");
 }
+
+/// `World::min_bytes`, the lower bound that refuses runs too large for the machine before
+/// their set-up, is one: at most the arrays the engine then holds, for cells, lists, one size
+/// and a mixture. For one size with cells it is nearly exact: what it leaves out is the
+/// calendar's inner nodes (one 96-byte group per 56 leaves, 1.7 B per particle) and the
+/// padding of its last leaf group.
+#[test]
+fn min_bytes_is_a_lower_bound_on_the_engines_arrays() {
+    let cases = [
+        (
+            MixtureSpec::binary(1.0, 1.0, 1.0, 0.1, 3000, 1.0, 1.0, 1.0),
+            NeighbourMethod::Cells,
+        ),
+        (
+            MixtureSpec::binary(1.0, 1.0, 1.0, 0.2, 3000, 1.0, 1.0, 1.0),
+            NeighbourMethod::Auto,
+        ),
+        (
+            MixtureSpec::binary(1.0, 1.0, 1.0, 0.45, 2000, 1.0, 1.0, 1.0),
+            NeighbourMethod::Lists,
+        ),
+        (
+            MixtureSpec::binary(2.0, 2.0, 1.0, 0.2, 2000, 0.9, 0.9, 0.9),
+            NeighbourMethod::Cells,
+        ),
+        (
+            MixtureSpec::binary(2.0, 2.0, 1.0, 0.2, 2000, 0.9, 0.9, 0.9),
+            NeighbourMethod::Lists,
+        ),
+    ];
+    for (spec, neighbours) in cases {
+        let mix = Mixture::new(&spec).unwrap();
+        let opts = EngineOptions {
+            neighbours,
+            ..EngineOptions::default()
+        };
+        let bound = World::<TournamentTree>::min_bytes(&mix, &opts) as usize;
+        let w: World<TournamentTree> = world(&mix, opts, 5, VelocityInit::Uniform);
+        let (held, n) = (w.memory_bytes(), mix.total_particles());
+        let what = format!(
+            "phi = {}, {:?}: bound {bound}, held {held}",
+            mix.phi(),
+            w.neighbour_method()
+        );
+        assert!(bound <= held, "{what}");
+        if w.uses_cells() && spec.diameters[0] == spec.diameters[1] {
+            let calendar = TournamentTree::with_len(n).memory_bytes();
+            assert_eq!(
+                held - bound,
+                calendar - 8 * n,
+                "{what}: not the calendar's inner nodes apart"
+            );
+        }
+    }
+}

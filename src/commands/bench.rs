@@ -8,8 +8,9 @@
 
 use crate::cli::BenchArgs;
 use crate::edmd::init::VelocityInit;
-use crate::edmd::{EngineOptions, NeighbourMethod, Outcome};
+use crate::edmd::{EngineOptions, NeighbourMethod, Outcome, TournamentTree, World};
 use crate::error::InputError;
+use crate::memory::{available_memory, check_engine_memory, kb_field, total_memory};
 use crate::mixture::{Mixture, MixtureSpec};
 use crate::protocol::hcs::initial_world;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -51,13 +52,6 @@ pub struct BenchResult {
 fn resident_memory() -> Option<(u64, u64)> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
     Some((kb_field(&status, "VmRSS:")?, kb_field(&status, "VmHWM:")?))
-}
-
-/// The value in bytes of a `/proc` line "`name` N kB".
-fn kb_field(text: &str, name: &str) -> Option<u64> {
-    let line = text.lines().find(|l| l.starts_with(name))?;
-    let kb: u64 = line[name.len()..].trim().trim_end_matches("kB").trim().parse().ok()?;
-    Some(kb * 1024)
 }
 
 /// Start a new high-water mark of resident memory at the present one (Linux ≥ 4.0; elsewhere
@@ -143,6 +137,32 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
             ),
         )
         .into());
+    }
+    // Sizes the machine cannot hold are refused before any state is set up: each state alone,
+    // or with `--alternate` all of them together.
+    let available = available_memory();
+    if args.alternate {
+        let need: u64 = states
+            .iter()
+            .map(|(_, m)| World::<TournamentTree>::min_bytes(m, &opts))
+            .sum();
+        if let Some(a) = available.filter(|&a| need > a) {
+            return Err(InputError::range(
+                "sizes",
+                format!("{sizes:?}"),
+                &format!(
+                    "with --alternate every state is alive at once, and their engines alone need at least {:.1} GB; \
+                     this machine has {:.1} GB available (MemAvailable): time fewer or smaller states, or drop --alternate",
+                    need as f64 / 1e9,
+                    a as f64 / 1e9
+                ),
+            )
+            .into());
+        }
+    } else {
+        for (_, mix) in &states {
+            check_engine_memory(mix, &opts, 1, available)?;
+        }
     }
     let mut out = Vec::new();
     let progress = Progress::new(states.len() * args.repeat);
@@ -442,11 +462,6 @@ fn caches() -> Vec<String> {
         out.push(format!("L{level}{suffix} {size}"));
     }
     out
-}
-
-/// `MemTotal` from `/proc/meminfo`, in bytes.
-fn total_memory() -> Option<u64> {
-    kb_field(&std::fs::read_to_string("/proc/meminfo").ok()?, "MemTotal:")
 }
 
 /// The benchmark's table (or JSON), headed by the machine; `command` is what ran it, for the

@@ -611,6 +611,15 @@ impl CellList {
         Some(c)
     }
 
+    /// `memory_bytes` of the grid `new` makes for n spheres of one diameter d in a box of edge
+    /// l, sized as `new` sizes it (0 where `new` would make none: the box is too small).
+    pub fn bytes_one_size(l: f64, n: usize, d: f64) -> usize {
+        cells_per_edge(l, d, n, CELLS_PER_MEMBER).map_or(0, |nc| {
+            let cells = (nc.min(MAX_CELLS_PER_EDGE) as usize).pow(3);
+            4 * cells + 8 * cells.div_ceil(64) + std::mem::size_of::<Link>() * n
+        })
+    }
+
     pub fn memory_bytes(&self) -> usize {
         self.grids
             .iter()

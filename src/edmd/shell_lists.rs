@@ -442,6 +442,12 @@ impl ShellLists {
         self.list = list;
     }
 
+    /// A lower bound on `memory_bytes` for n particles: anchors, lengths and one chunk per
+    /// list (the anchor index left out).
+    pub fn min_bytes(n: usize) -> usize {
+        n * (std::mem::size_of::<Anchor>() + 4 + 4 * CHUNK)
+    }
+
     pub fn memory_bytes(&self) -> usize {
         std::mem::size_of::<Anchor>() * self.anchor.len()
             + 4 * (self.len.len() + self.list.data.len())

@@ -512,6 +512,31 @@ impl<C: Calendar> World<C> {
         bytes(&p.rec) + self.cands.memory_bytes() + bytes(&self.next_kick) + self.calendar.memory_bytes() + cells
     }
 
+    /// A lower bound on `memory_bytes` of the world `new` would make for `mix` with `opts`,
+    /// computed without making it: the records, one candidate and one calendar time per
+    /// particle, and of the neighbour structure what is certain: with one size, the cell grid
+    /// exactly (`CellList::bytes_one_size`), or for lists their smallest form
+    /// (`ShellLists::min_bytes`) unless the cells they fall back to are smaller. A run that
+    /// cannot have this much memory cannot run.
+    pub fn min_bytes(mix: &Mixture, opts: &EngineOptions) -> u64 {
+        let n = mix.total_particles();
+        let d = mix.species[0].diameter;
+        let cells = if mix.species.iter().all(|s| s.diameter == d) {
+            CellList::bytes_one_size(mix.box_length, n, d)
+        } else {
+            0
+        };
+        let space = match opts.neighbours.resolve(mix.phi()) {
+            NeighbourMethod::Lists => ShellLists::min_bytes(n).min(cells),
+            NeighbourMethod::Cells | NeighbourMethod::Auto => cells,
+            NeighbourMethod::AllPairs => 0,
+        };
+        let per = std::mem::size_of::<super::particles::Record>()
+            + std::mem::size_of::<Candidate>()
+            + std::mem::size_of::<f64>();
+        (n * per + space) as u64
+    }
+
     /// Recompute the kinetic energy sums from the velocities (removes accumulated round-off).
     pub fn recompute_kinetic_energy(&mut self) {
         for e in &mut self.ke {
