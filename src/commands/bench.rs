@@ -139,8 +139,11 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
         .into());
     }
     // Sizes the machine cannot hold are refused before any state is set up: each state alone,
-    // or with `--alternate` all of them together.
+    // and with `--alternate` all of them together.
     let available = available_memory();
+    for (_, mix) in &states {
+        check_engine_memory(mix, &opts, 1, available)?;
+    }
     if args.alternate {
         let need: u64 = states
             .iter()
@@ -158,10 +161,6 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
                 ),
             )
             .into());
-        }
-    } else {
-        for (_, mix) in &states {
-            check_engine_memory(mix, &opts, 1, available)?;
         }
     }
     let mut out = Vec::new();
