@@ -45,16 +45,19 @@ pub fn check_engine_memory(
         return Ok(());
     };
     let one = World::<TournamentTree>::min_bytes(mix, engine);
-    let need = one.saturating_mul(at_once.max(1) as u64);
+    let k = at_once.max(1) as u64;
+    let need = one.saturating_mul(k);
     if need <= available {
         return Ok(());
     }
     let gb = |b: u64| b as f64 / 1e9;
     let fit = |k: u64| n as f64 * available as f64 / (one as f64 * k as f64);
-    let at_once_note = if at_once > 1 {
+    let together = if k > 1 {
         format!(
-            " for {at_once} runs alive at once ({} with one at a time: RAYON_NUM_THREADS=1 or --replicas 1)",
-            format_args!("{:.2e}", fit(1))
+            " for each of {k} runs alive at once, {:.1} GB in all ({:.2e} particles fit with one at a time: \
+             RAYON_NUM_THREADS=1 or --replicas 1)",
+            gb(need),
+            fit(1)
         )
     } else {
         String::new()
@@ -63,13 +66,12 @@ pub fn check_engine_memory(
         "particles",
         n,
         &format!(
-            "the engine alone needs at least {:.1} GB ({:.0} B per particle) for each run, {:.1} GB in all, \
-             and this machine has {:.1} GB available (MemAvailable); at most about {:.2e} particles fit{at_once_note}",
+            "the engine alone needs at least {:.1} GB ({:.0} B per particle){together}, and this machine has \
+             {:.1} GB available (MemAvailable); at most about {:.2e} particles fit",
             gb(one),
             one as f64 / n as f64,
-            gb(need),
             gb(available),
-            fit(at_once.max(1) as u64),
+            fit(k),
         ),
     ))
 }
