@@ -9,6 +9,12 @@
 //! session"). The block is a chain of 64-byte slots in one random cycle (Sattolo's shuffle),
 //! each holding the index of the next, so every load waits for the one before and neither the
 //! hardware prefetchers nor overlapping misses hide its latency.
+//!
+//! A second table, for the largest block: k chains through the same cycle walked side by
+//! side, whose loads are independent of each other, so that up to k misses can be in flight
+//! at once. Its "in flight" column, the one-chain time over the time per load, is how many
+//! misses one core keeps going on this machine: the most the engine's asking ahead can
+//! overlap.
 
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -30,7 +36,8 @@ struct Slot {
 /// Dependent loads timed per block.
 const STEPS: usize = 20_000_000;
 
-fn latency_ns(mib: usize, rng: &mut Xoshiro256PlusPlus) -> f64 {
+/// A block of `mib` MiB whose slots form one random cycle.
+fn block(mib: usize, rng: &mut Xoshiro256PlusPlus) -> Vec<Slot> {
     let n = (mib << 20) / std::mem::size_of::<Slot>();
     // Sattolo: a uniformly random permutation with a single cycle through all n slots.
     let mut perm: Vec<u64> = (0..n as u64).collect();
@@ -42,7 +49,11 @@ fn latency_ns(mib: usize, rng: &mut Xoshiro256PlusPlus) -> f64 {
     for (k, s) in slots.iter_mut().enumerate() {
         s.next = perm[k];
     }
-    drop(perm);
+    slots
+}
+
+fn latency_ns(slots: &[Slot]) -> f64 {
+    let n = slots.len();
     // Once round the cycle (up to STEPS) to warm the caches and TLB as far as they reach.
     let mut p = 0usize;
     for _ in 0..n.min(STEPS) {
@@ -55,6 +66,27 @@ fn latency_ns(mib: usize, rng: &mut Xoshiro256PlusPlus) -> f64 {
     let dt = t.elapsed().as_secs_f64();
     black_box(p);
     dt / STEPS as f64 * 1e9
+}
+
+/// Time per load of `K` chains walked side by side, each from its own random slot of the
+/// cycle (so they lie far apart along it and do not share lines).
+fn chains_ns<const K: usize>(slots: &[Slot], rng: &mut Xoshiro256PlusPlus) -> f64 {
+    let mut p: [usize; K] = std::array::from_fn(|_| rng.gen_range(0..slots.len()));
+    let steps = STEPS / K;
+    for _ in 0..steps.min(slots.len() / K) {
+        for q in &mut p {
+            *q = slots[*q].next as usize;
+        }
+    }
+    let t = Instant::now();
+    for _ in 0..steps {
+        for q in &mut p {
+            *q = slots[*q].next as usize;
+        }
+    }
+    let dt = t.elapsed().as_secs_f64();
+    black_box(p);
+    dt / (steps * K) as f64 * 1e9
 }
 
 /// Latency of a dependent load from blocks of the given sizes.
@@ -78,7 +110,27 @@ fn main() {
     };
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
     println!("{:>8}  {:>12}", "MiB", "ns per load");
-    for mib in sizes {
-        println!("{mib:>8}  {:>12.1}", latency_ns(mib as usize, &mut rng));
+    for &mib in &sizes {
+        println!("{mib:>8}  {:>12.1}", latency_ns(&block(mib as usize, &mut rng)));
+    }
+    // Misses in flight, in the largest block.
+    let mib = sizes.iter().copied().max().unwrap_or(256);
+    let slots = block(mib as usize, &mut rng);
+    let one = latency_ns(&slots);
+    println!();
+    println!("{mib} MiB, chains walked side by side");
+    println!("{:>8}  {:>12}  {:>10}", "chains", "ns per load", "in flight");
+    let times = [
+        (1, one),
+        (2, chains_ns::<2>(&slots, &mut rng)),
+        (4, chains_ns::<4>(&slots, &mut rng)),
+        (8, chains_ns::<8>(&slots, &mut rng)),
+        (12, chains_ns::<12>(&slots, &mut rng)),
+        (16, chains_ns::<16>(&slots, &mut rng)),
+        (24, chains_ns::<24>(&slots, &mut rng)),
+        (32, chains_ns::<32>(&slots, &mut rng)),
+    ];
+    for (k, ns) in times {
+        println!("{k:>8}  {ns:>12.1}  {:>10.1}", one / ns);
     }
 }
