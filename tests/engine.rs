@@ -172,6 +172,66 @@ fn state_multiset<C: Calendar>(w: &World<C>) -> Vec<(u16, [u64; 3], [u64; 3])> {
 }
 
 #[test]
+fn asking_ahead_leaves_the_dynamics_unchanged() {
+    // The engine asks ahead for the next events' data from N ≈ 2.6 × 10⁵ on, from hints of
+    // which events come next (`lookahead.rs`). Forced on at small N, where its hints are
+    // often wrong (a window of ~47 entries among a few hundred), through renumberings
+    // (every 997 collisions) and rescalings: the collisions and the final state must be
+    // the same bits as without it. Cells (one size, inelastic; three sizes), lists (one
+    // size; three sizes) and white noise.
+    let noise = granmix::edmd::Drive::WhiteNoise {
+        d: 0.5,
+        rate: 0.3,
+        seed: 5,
+    };
+    let cases = [
+        (
+            MixtureSpec::binary(2.0, 1.0, 1.0, 0.2, 300, 0.9, 0.9, 0.9),
+            NeighbourMethod::Cells,
+            granmix::edmd::Drive::None,
+        ),
+        (
+            MixtureSpec::binary(1.0, 1.0, 1.0, 0.45, 256, 1.0, 1.0, 1.0),
+            NeighbourMethod::Lists,
+            granmix::edmd::Drive::None,
+        ),
+        (three_sizes(), NeighbourMethod::Lists, granmix::edmd::Drive::None),
+        (three_sizes(), NeighbourMethod::Cells, granmix::edmd::Drive::None),
+        (
+            MixtureSpec::binary(4.0, 1.0, 1.0, 0.1, 300, 0.8, 0.8, 0.8),
+            NeighbourMethod::Cells,
+            noise,
+        ),
+    ];
+    for (spec, neighbours, drive) in cases {
+        let mix = Mixture::new(&spec).unwrap();
+        let opts = EngineOptions {
+            neighbours,
+            shell: Some(0.2),
+            rescale: drive == granmix::edmd::Drive::None,
+            drive,
+        };
+        let mut plain: World<TournamentTree> = world(&mix, opts, 19, VelocityInit::Uniform);
+        let mut ahead: World<TournamentTree> = world(&mix, opts, 19, VelocityInit::Uniform);
+        plain.set_asking_ahead(false);
+        ahead.set_asking_ahead(true);
+        plain.set_reorder_every(997);
+        ahead.set_reorder_every(997);
+        let a = sequence(&mut plain, 12_000);
+        let b = sequence(&mut ahead, 12_000);
+        for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+            assert_eq!(x, y, "{neighbours:?}, phi {}: collision {k} differs", mix.phi());
+        }
+        assert_eq!(plain.time(), ahead.time());
+        assert_eq!(
+            state_multiset(&plain),
+            state_multiset(&ahead),
+            "{neighbours:?}: final states differ"
+        );
+    }
+}
+
+#[test]
 fn renumbering_in_space_order_leaves_the_dynamics_unchanged() {
     // Renumbering the particles (done automatically from N = 50 000 on, forced here every 997
     // collisions) relabels every structure in place: the collision times, and in the end every

@@ -39,61 +39,21 @@ pub trait Calendar {
     /// this event or with `AHEAD` a later one (`particles::prefetch_to`).
     #[inline(always)]
     fn prefetch<const AHEAD: bool>(&self, _i: usize) {}
-    /// The particles with the second and third earliest entries, if the calendar knows them
-    /// cheaply: the next two events' (a hint for prefetching two events ahead). `memo` carries
-    /// work from one call to the next (`Lookahead`); a fresh one is always right.
-    #[inline(always)]
-    fn next_two(&self, _memo: &mut Lookahead) -> (Option<usize>, Option<usize>) {
-        (None, None)
+    /// Hints of the entries earlier than `bound`, unsorted, into `out`: what the engine asks
+    /// ahead for (`lookahead.rs`). Not exact: the tree gives, for every block of its
+    /// particles whose earliest entry is earlier, that entry only. `false` if the calendar
+    /// cannot tell cheaply (then nothing is asked ahead for).
+    fn upcoming(&self, _bound: f64, _out: &mut Vec<(f64, u32)>, _scratch: &mut UpcomingScratch) -> bool {
+        false
     }
 }
 
-/// What `TournamentTree::next_two` learns about the path of the second entry r below the
-/// node c it won: the best two of r's rivals there (r's leaf mates and siblings), and where
-/// the best is. When r's event comes next, as it nearly always does, the call then walks r's
-/// path from c up only: the events in between update other paths (c's subtree holds
-/// neither the particle they move nor, mostly, its partner). If one did update it, the
-/// hint is only less exact.
-#[derive(Clone, Copy, Debug)]
-pub struct Lookahead {
-    r: u32,
-    node: usize,
-    first: (f64, u32),
-    second: (f64, u32),
-    group: usize,
-    lane: usize,
-    /// The best's lane in `group`.
-    won: usize,
-}
-
-impl Lookahead {
-    /// One level of a walk up a path, from the child in lane `l` of node p's group `g`: its
-    /// siblings' earliest is met, and the best two so far kept without branches on the
-    /// times (which level wins is unpredictable).
-    #[inline(always)]
-    fn meet(&mut self, p: usize, l: usize, g: &Group) {
-        let (b, k) = soonest_without(&g.t, &g.i, l, l);
-        let b_wins = b.0 < self.first.0;
-        self.second = sooner(self.second, if b_wins { self.first } else { b });
-        self.first = if b_wins { b } else { self.first };
-        self.group = std::hint::select_unpredictable(b_wins, p, self.group);
-        self.lane = std::hint::select_unpredictable(b_wins, l, self.lane);
-        self.won = std::hint::select_unpredictable(b_wins, k, self.won);
-    }
-}
-
-impl Default for Lookahead {
-    fn default() -> Self {
-        Lookahead {
-            r: u32::MAX,
-            node: 0,
-            first: (f64::INFINITY, u32::MAX),
-            second: (f64::INFINITY, u32::MAX),
-            group: 0,
-            lane: 0,
-            won: 0,
-        }
-    }
+/// The frontier buffers of `Calendar::upcoming`'s walk, kept between calls so that it
+/// allocates nothing once they have grown.
+#[derive(Clone, Debug, Default)]
+pub struct UpcomingScratch {
+    cur: Vec<u32>,
+    next: Vec<u32>,
 }
 
 /// A `WAYS`-way tournament tree over the particles, with eight-way leaf groups: O(log N)
@@ -166,17 +126,6 @@ fn earlier(a: (f64, u32), b: (f64, u32)) -> (f64, u32) {
     )
 }
 
-/// The earlier of two entries by time alone (on a tie, either): for hints, where ties do not
-/// matter and the index comparison would double the chain of dependent operations.
-#[inline(always)]
-fn sooner(a: (f64, u32), b: (f64, u32)) -> (f64, u32) {
-    let b_wins = b.0 < a.0;
-    (
-        select_f64(b_wins, b.0, a.0),
-        std::hint::select_unpredictable(b_wins, b.1, a.1),
-    )
-}
-
 /// `v[0] ∘ v[1] ∘ … ∘ v[K−1]` for K a power of two, halves against halves: log2 K levels,
 /// each a vector operation.
 #[inline(always)]
@@ -206,47 +155,6 @@ fn winner_without<const K: usize>(t: &[f64; K], i: &[u32; K], lane: usize) -> (f
     // branches of selects here.
     let i: [u32; K] = std::array::from_fn(|k| i[k] | (((t[k] == m) & (k != lane)) as u32).wrapping_sub(1));
     (m, halves(i, u32::min))
-}
-
-/// An earliest entry of a group other than lanes `a` and `b` (the same lane to leave out one),
-/// for hints, and its lane: times that differ in their last three bits only count as equal,
-/// and a tie goes to the lower lane, whatever the particle indices (`soonest_lane_without`).
-/// At N = 10⁶ the exact reduction of `winner_without` (ties to the lowest index) made
-/// `next_two` a quarter of the run.
-#[inline(always)]
-fn soonest_without<const K: usize>(t: &[f64; K], i: &[u32; K], a: usize, b: usize) -> ((f64, u32), usize) {
-    let (m, k) = soonest_lane_without(t, a, b);
-    ((m, i[k]), k)
-}
-
-/// `soonest_without` for leaf group q, whose particles are 8q … 8q + 7: no index array.
-#[inline(always)]
-fn soonest_in_leaf(t: &[f64; LEAF], q: usize, a: usize, b: usize) -> (f64, u32) {
-    let (m, k) = soonest_lane_without(t, a, b);
-    (m, (LEAF * q + k) as u32)
-}
-
-/// A least time of a group other than lanes `a` and `b` (to within its last three bits), and
-/// its lane: one integer minimum over keys that carry the lane in the low bits of the time's
-/// bit pattern, which orders as the time does for times ≥ 0 (calendar times start at 0 and
-/// only grow or are scaled by a positive factor; a negative one would only spoil the hint).
-/// Both lanes are left out in registers, not by overwriting a time in a copy of the group:
-/// that copy, read back as a vector, stalled on the store (7 % of `next_two`'s samples at
-/// N = 10⁶).
-#[inline(always)]
-fn soonest_lane_without<const K: usize>(t: &[f64; K], a: usize, b: usize) -> (f64, usize) {
-    debug_assert!(K <= 8);
-    let keys: [i64; K] = std::array::from_fn(|k| {
-        let key = (t[k].to_bits() as i64 & !7) | k as i64;
-        if (k == a) | (k == b) {
-            i64::MAX
-        } else {
-            key
-        }
-    });
-    let k = (halves(keys, |a, b| if b < a { b } else { a }) & 7) as usize;
-    let k = k.min(K - 1);
-    (if (k == a) | (k == b) { f64::INFINITY } else { t[k] }, k)
 }
 
 /// The earliest of a group.
@@ -379,77 +287,74 @@ impl Calendar for TournamentTree {
         std::mem::size_of::<Times>() * self.leaf.len() + std::mem::size_of::<Group>() * self.kids.len()
     }
 
-    /// The second and third entries. The second is the earliest rival r along the winner's
-    /// path (its seven leaf-group mates and, at each level, the winners of its node's
-    /// siblings), won at node c. The third is the earliest of the other rivals along
-    /// that path, the runner-up within c's group, and r's own rivals below c: its leaf mates
-    /// and its siblings on the way up to c. r's path below c is the one its own event will
-    /// update, asked for when r was the third (`prefetch`).
-    fn next_two(&self, memo: &mut Lookahead) -> (Option<usize>, Option<usize>) {
-        // The earliest rival at each level of the winner's path (level 0: its leaf mates),
-        // and the best two of those, kept without branches on the times: which level wins is
-        // unpredictable. The levels below `memo.node` come from the last call if it walked
-        // this path.
-        let i = self.root.1 as usize;
-        let q = i / LEAF;
-        let mut w = if memo.r == i as u32 {
-            *memo
-        } else {
-            Lookahead {
-                r: i as u32,
-                node: self.p0 + q,
-                first: soonest_in_leaf(&self.leaf[q].0, q, i % LEAF, i % LEAF),
-                ..Lookahead::default()
-            }
-        };
-        let mut c = w.node;
-        while c != 1 {
-            let (p, l) = parent(c);
-            w.meet(p, l, &self.kids[p]);
-            c = p;
+    /// The walk visits, level by level from the root, the nodes whose winner is earlier than
+    /// `bound`, and takes the winners of the nodes from `q0` on (at most 64 particles each,
+    /// eight leaf groups) as the entries: two entries of one such block before a bound near
+    /// the minimum are rare (at N = 10⁶, ~47 entries among 15 600 blocks), and the walk then
+    /// reads only the groups above them (under 300 kB at N = 10⁶, so mostly cached), about
+    /// three per entry.
+    fn upcoming(&self, bound: f64, out: &mut Vec<(f64, u32)>, scratch: &mut UpcomingScratch) -> bool {
+        out.clear();
+        if self.root.0 >= bound {
+            return true;
         }
-        let Lookahead {
-            first,
-            second,
-            group,
-            lane,
-            won,
-            ..
-        } = w;
-        memo.r = u32::MAX;
-        if !first.0.is_finite() {
-            return (None, None);
+        if self.p0 <= 1 {
+            // One leaf group: the tree's winner.
+            out.push(self.root);
+            return true;
         }
-        let r = first.1 as usize;
-        let mut third = second;
-        if group == 0 {
-            // r is i's leaf mate: its rivals are all on i's path (and nothing is kept: i's
-            // own time, a rival of r, is about to change).
-            third = sooner(third, soonest_in_leaf(&self.leaf[q].0, q, r % LEAF, i % LEAF));
-        } else {
-            let g = &self.kids[group];
-            third = sooner(third, soonest_without(&g.t, &g.i, won, lane).0);
-            // r's own rivals below the node it won, kept as the best two for the next call.
-            let node = WAYS * (group - 1) + 2 + won;
-            let q = r / LEAF;
-            let mut m = Lookahead {
-                r: r as u32,
-                node,
-                first: soonest_in_leaf(&self.leaf[q].0, q, r % LEAF, r % LEAF),
-                ..Lookahead::default()
-            };
-            let mut c = self.p0 + q;
-            while c != node && c > 1 {
-                let (p, l) = parent(c);
-                m.meet(p, l, &self.kids[p]);
-                c = p;
+        let q0 = parent(self.p0).0;
+        let UpcomingScratch { cur, next } = scratch;
+        cur.clear();
+        cur.push(1);
+        let mut taken = 0;
+        while !cur.is_empty() {
+            // A level's groups asked for at once, so that their misses overlap.
+            for &p in cur.iter() {
+                prefetch_at::<false, _>(&self.kids, p as usize);
+                if WAYS * (p as usize - 1) + 2 + WAYS > q0 {
+                    // Entries are taken from this group: its particles' line too.
+                    prefetch_line_at::<false, _>(&self.kids, p as usize, 1);
+                }
             }
-            third = sooner(third, m.first);
-            if c == node {
-                *memo = m;
+            // Every lane written, each list's length advanced by the lane's test: no branch
+            // on the times, which one lane in eight or so passes.
+            next.clear();
+            next.resize(WAYS * cur.len(), 0);
+            out.resize(taken + WAYS * cur.len(), (0.0, 0));
+            let mut len = 0;
+            for &p in cur.iter() {
+                let g = &self.kids[p as usize];
+                let c0 = WAYS * (p as usize - 1) + 2;
+                if c0 + WAYS <= q0 {
+                    for l in 0..WAYS {
+                        next[len] = (c0 + l) as u32;
+                        len += (g.t[l] < bound) as usize;
+                    }
+                } else if c0 >= q0 {
+                    for l in 0..WAYS {
+                        out[taken] = (g.t[l], g.i[l]);
+                        taken += (g.t[l] < bound) as usize;
+                    }
+                } else {
+                    for l in 0..WAYS {
+                        if g.t[l] < bound {
+                            if c0 + l < q0 {
+                                next[len] = (c0 + l) as u32;
+                                len += 1;
+                            } else {
+                                out[taken] = (g.t[l], g.i[l]);
+                                taken += 1;
+                            }
+                        }
+                    }
+                }
             }
+            next.truncate(len);
+            std::mem::swap(cur, next);
         }
-        (Some(r), third.0.is_finite().then_some(third.1 as usize))
+        out.truncate(taken);
+        true
     }
 
     /// The leaf group and the `PREFETCH_LEVELS` lowest levels of i's path: the ones that are
@@ -553,53 +458,68 @@ mod tests {
                 a.set(i, t);
                 b.set(i, t);
                 assert_eq!(a.min(), b.min());
-                if n > 1 {
-                    let t2 = b.entries[1].0;
-                    // By time: on a tie the hint may name either entry. A fresh memo: these
-                    // updates touch any path, not the events' pattern it relies on.
-                    let time = |e: Option<usize>| e.map_or(f64::INFINITY, |k| a.time(k));
-                    assert_eq!(time(a.next_two(&mut Lookahead::default()).0), t2);
-                }
-                if n > 2 {
-                    let t3 = b.entries[2].0;
-                    let time = |e: Option<usize>| e.map_or(f64::INFINITY, |k| a.time(k));
-                    assert_eq!(time(a.next_two(&mut Lookahead::default()).1), t3, "n = {n}");
-                }
             }
         }
     }
     #[test]
-    fn lookahead_memo_follows_the_events() {
-        // Events as the engine runs them: the earliest entry is moved to a later time, and the
-        // next two are asked for with the memo kept from call to call. The hint must stay exact.
-        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(5);
-        for n in [3usize, 9, 33, 200, 5000, 20_000] {
+    fn upcoming_entries_are_the_earliest_of_their_blocks() {
+        // A tree whose lowest nodes all lie on one level (8⁴ leaf groups): every node taken by
+        // the walk is an aligned block of 64 particles. Each entry earlier than the bound that
+        // is alone in its block must be given, and nothing else but the earliest of a block
+        // holding several.
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(11);
+        for n in [8 * 4096, 8 * 512] {
             let mut a = TournamentTree::with_len(n);
-            let mut b = SortedVec::with_len(n);
-            for k in 0..n {
-                let t = rng.gen_range(0.0..1.0);
+            let times: Vec<f64> = (0..n).map(|_| rng.gen_range(0.0..1.0)).collect();
+            for (k, &t) in times.iter().enumerate() {
                 a.set(k, t);
-                b.set(k, t);
             }
-            let mut memo = Lookahead::default();
-            let mut reused = 0;
-            for _ in 0..20_000 {
-                let (i, t) = a.min();
-                if memo.r == i as u32 {
-                    reused += 1;
+            let mut scratch = UpcomingScratch::default();
+            let mut out = Vec::new();
+            for bound in [0.0, 1e-4, 1e-3, 1e-2, 2.0] {
+                assert!(a.upcoming(bound, &mut out, &mut scratch));
+                let mut given: Vec<u32> = out.iter().map(|e| e.1).collect();
+                given.sort_unstable();
+                let mut want = Vec::new();
+                for block in times.chunks(64).enumerate() {
+                    let (b, ts) = block;
+                    let early: Vec<usize> = (0..ts.len()).filter(|&k| ts[k] < bound).collect();
+                    if let Some(&k) = early.iter().min_by(|&&x, &&y| ts[x].total_cmp(&ts[y])) {
+                        want.push((64 * b + k) as u32);
+                    }
                 }
-                let (r, r2) = a.next_two(&mut memo);
-                assert_eq!(r.map(|k| a.time(k)), Some(b.entries[1].0), "n = {n}");
-                assert_eq!(r2.map(|k| a.time(k)), Some(b.entries[2].0), "n = {n}");
-                let t_new = t + rng.gen_range(0.0..1.0);
-                a.set(i, t_new);
-                b.set(i, t_new);
+                assert_eq!(given, want, "n = {n}, bound = {bound}");
+                for &(t, i) in &out {
+                    assert_eq!(t, times[i as usize]);
+                }
             }
-            // The memo is used: the runner-up's event comes next unless i's new time is
-            // earlier, and r is i's leaf mate (no memo) about once in 8 for the larger n.
-            if n >= 5000 {
-                assert!(reused > 10_000, "memo reused {reused} times of 20000, n = {n}");
+        }
+        // Any other size: what is given is real, earlier than the bound, given once, and
+        // includes the earliest entry of all.
+        for n in [1usize, 7, 9, 100, 1001, 5000, 70_000] {
+            let mut a = TournamentTree::with_len(n);
+            let times: Vec<f64> = (0..n).map(|_| rng.gen_range(0.0..1.0)).collect();
+            for (k, &t) in times.iter().enumerate() {
+                a.set(k, t);
             }
+            let mut scratch = UpcomingScratch::default();
+            let mut out = Vec::new();
+            let bound = 0.05;
+            assert!(a.upcoming(bound, &mut out, &mut scratch));
+            let mut seen = std::collections::HashSet::new();
+            for &(t, i) in &out {
+                assert!(seen.insert(i), "n = {n}: particle {i} given twice");
+                assert_eq!(t, times[i as usize]);
+                assert!(t < bound);
+            }
+            if a.min().1 < bound {
+                assert!(
+                    seen.contains(&(a.min().0 as u32)),
+                    "n = {n}: the earliest entry is missing"
+                );
+            }
+            let early = times.iter().filter(|&&t| t < bound).count();
+            assert!(out.len() <= early && (early == 0 || !out.is_empty()), "n = {n}");
         }
     }
 }

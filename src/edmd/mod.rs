@@ -2,7 +2,7 @@
 //!
 //! Pipeline, one file each: `particles` (flat state arrays) → `neighbours` (cell grids or all
 //! pairs) and `shell_lists` (neighbour lists with a shell) → `predict` (contact and cell-exit
-//! times) → `candidates` (what a prediction keeps) → `calendar` (one event per particle) →
+//! times) → `candidates` (what a prediction keeps) → `calendar` (one event per particle; `lookahead` reads the next few off it) →
 //! `collide` (the collision rule) → `world` (the event loop) → `observe` (measurements).
 //! `init` makes initial states; `ordering` numbers the particles in space order.
 
@@ -11,6 +11,7 @@ pub mod candidates;
 pub mod collide;
 pub mod drivers;
 pub mod init;
+pub mod lookahead;
 pub mod neighbours;
 pub mod observe;
 pub mod ordering;

@@ -422,6 +422,12 @@ impl ScanPlan {
         self.particle == i as u32 && self.event == event
     }
 
+    /// No plan (a slot about to be reused).
+    #[inline(always)]
+    pub fn clear(&mut self) {
+        self.particle = NIL;
+    }
+
     #[inline(always)]
     fn start(&mut self, i: usize, event: u16) {
         (self.particle, self.event, self.len) = (i as u32, event, 0);

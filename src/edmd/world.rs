@@ -13,10 +13,11 @@
 //! exactly the same number in the new units: the collision sequence is bit-for-bit unchanged.
 //! Real (unscaled) quantities follow from `scale_exp` K: v_real = v·2^−K, t_real = t·2^K.
 
-use super::calendar::{Calendar, Lookahead, TournamentTree};
+use super::calendar::{Calendar, TournamentTree};
 use super::candidates::{Candidate, CandidateTable, Ranking, TwoCandidates};
 use super::collide::{self, PairTable};
 use super::drivers::{Drive, DriveRecord};
+use super::lookahead::Lookahead;
 use super::neighbours::{default_shell, CellList, NeighbourMethod, ScanPlan, Space, PREFETCH_ABOVE};
 use super::particles::{
     axpy, dot, image_shift, prefetch, prefetch_ahead, prefetch_ahead_at, prefetch_at, sub, Particles, Vec3,
@@ -187,17 +188,34 @@ pub struct World<C: Calendar = TournamentTree> {
     /// smaller systems everything sits in the L2 cache and prefetches only cost instructions.
     prefetch: bool,
     /// Cells or lists, and records beyond 16 MiB (N > 2¹⁸, past a typical L3 cache): each
-    /// event also asks the calendar for its second and third entries, the likely next two
-    /// events' particles, and asks ahead for what they will read (`step`). Where the records
-    /// fit in the L3 cache, finding those entries costs more than it saves.
+    /// event also asks ahead for what the next four events will read (`step`), their
+    /// particles known from `ahead`. Where the records fit in the L3 cache, finding those
+    /// events costs more than it saves.
     prefetch_next: bool,
-    /// Carried from one event's `Calendar::next_two` to the next.
-    lookahead: Lookahead,
-    /// The particle the last event asked ahead for as the one after next (`usize::MAX`: none).
-    asked: usize,
-    /// With cells: the next event's cells, from the second stage of asking ahead to the third.
-    plan: ScanPlan,
+    /// The next events' particles (hints).
+    ahead: Lookahead,
+    /// With cells: the cells of the events two and one ahead, from the second stage of
+    /// asking ahead to the third (a ring, the older plans kept: a plan is found by its
+    /// particle and event kind). Boxed and taken out while a stage fills one, so that the
+    /// stage can read the rest of the world without copying it.
+    plans: Option<Box<[ScanPlan; PLANS]>>,
+    /// Plans made so far (the next goes into slot `plan_count % PLANS`).
+    plan_count: usize,
 }
+
+/// Scan plans kept (`World::plans`): more than the two in flight, so that one made for an
+/// event that was put off is still found when it comes.
+const PLANS: usize = 8;
+
+/// How far ahead each stage of asking ahead works (`World::step`), in events: the records
+/// (with candidate, calendar path and cell link) of the fourth next event, the cells' heads
+/// of the second, the cells' first members of the next. Each stage has one or two events'
+/// time for its misses before the next one reads them. Against stages one event apart (the
+/// third, second and next, the depths of the lookahead before): 1.04–1.10 at N = 10⁶
+/// (docs/PERFORMANCE.md, twenty-fifth session).
+const RECORDS_AHEAD: usize = 4;
+const CELLS_AHEAD: usize = 2;
+const MEMBERS_AHEAD: usize = 1;
 
 /// Systems from this size on are renumbered in space order as they run (below it their data
 /// fit in cache and the order does not matter).
@@ -305,9 +323,9 @@ impl<C: Calendar> World<C> {
             next_reorder: 0,
             prefetch: n * std::mem::size_of::<super::particles::Record>() > PREFETCH_ABOVE,
             prefetch_next: false,
-            lookahead: Lookahead::default(),
-            asked: usize::MAX,
-            plan: ScanPlan::default(),
+            ahead: Lookahead::default(),
+            plans: Some(Box::new([ScanPlan::default(); PLANS])),
+            plan_count: 0,
         };
         w.prefetch_next = !matches!(w.space, Space::AllPairs)
             && n * std::mem::size_of::<super::particles::Record>() > PREFETCH_NEXT_ABOVE;
@@ -726,6 +744,16 @@ impl<C: Calendar> World<C> {
         self.schedule(i, c, exit);
     }
 
+    /// Ask ahead for what the next events will read (`step`), or not. On by default where
+    /// the records exceed 16 MiB (`PREFETCH_NEXT_ABOVE`), with cells or lists. Hints only:
+    /// the dynamics is the same bits either way (tested at small N, where it is off by
+    /// default).
+    pub fn set_asking_ahead(&mut self, on: bool) {
+        let on = on && !matches!(self.space, Space::AllPairs);
+        self.prefetch_next = on;
+        self.prefetch |= on;
+    }
+
     /// Renumber the particles in space order every `collisions` collisions from now on (0:
     /// never). On by default from N = 50 000 on.
     pub fn set_reorder_every(&mut self, collisions: u64) {
@@ -762,8 +790,7 @@ impl<C: Calendar> World<C> {
             permute_in_place(&mut self.next_kick, order, 1);
         }
         self.calendar.renumber(order);
-        self.lookahead = Lookahead::default();
-        self.asked = usize::MAX;
+        self.ahead.clear(1.0);
         match &mut self.space {
             Space::Lists(nl) => nl.renumber(order, &inv),
             Space::Cells(c) => c.renumber(order, &inv),
@@ -810,18 +837,14 @@ impl<C: Calendar> World<C> {
         self.calendar.min().1
     }
 
-    /// The second stage of asking ahead for the next event's particle r (records beyond
-    /// 16 MiB). Its record, candidate and cell link or list were asked for when the event
-    /// before this one began, r then being the calendar's third entry; they have arrived, and
-    /// what r's event will read next (by its kind) is asked for now, at the start of this
-    /// event: with cells, the heads and occupancy bits of the cells it scans, which are kept
-    /// in `plan` for the third stage; with lists, its neighbours' records (and a collision's
-    /// partner), or for a rebuild their rows and the anchor cells around it.
+    /// The second stage of asking ahead, for the event `CELLS_AHEAD` ahead, of particle r.
+    /// Its record, candidate and cell link or list were asked for two events ago (the first
+    /// stage); they have arrived, and what r's event will read next (by its kind) is asked
+    /// for now: with cells, the heads and occupancy bits of the cells it scans, which are
+    /// kept in `plan` for the third stage; with lists, its neighbours' records (and a
+    /// collision's partner), or for a rebuild their rows and the anchor cells around it.
     #[inline(always)]
-    fn prefetch_next_cells(&mut self, r: Option<usize>) {
-        let Some(r) = r else {
-            return;
-        };
+    fn plan_ahead(&self, r: usize, plan: &mut ScanPlan) {
         let event = self.p.rec[r].event;
         let kind = EventKind::unpack(event);
         // With lists, a collision's partner too (with cells that lost: 0.95-0.98 at φ = 0.2
@@ -831,9 +854,9 @@ impl<C: Calendar> World<C> {
         }
         match (&self.space, kind) {
             (Space::Cells(cells), EventKind::Cross { axis, up }) => {
-                cells.plan_crossing(r, axis as usize, up, event, &mut self.plan)
+                cells.plan_crossing(r, axis as usize, up, event, plan)
             }
-            (Space::Cells(cells), EventKind::Collision) => cells.plan_around(r, event, &mut self.plan),
+            (Space::Cells(cells), EventKind::Collision) => cells.plan_around(r, event, plan),
             (Space::Lists(nl), EventKind::Collision) => {
                 for &k in nl.of(r) {
                     prefetch_ahead(&self.p.rec[k as usize]);
@@ -850,23 +873,19 @@ impl<C: Calendar> World<C> {
         }
     }
 
-    /// The third stage, at the end of this event: what the second asked for has arrived, and
-    /// with cells the first members of the occupied cells it planned, links and records, are
-    /// asked for, so that r's scan, next, finds them in cache (unless r's event has changed
-    /// since: then the plan is stale and nothing is asked for); with lists, a collision's
-    /// partner's neighbours. Only if r is still the next event.
+    /// The third stage, for the next event, of particle r: what the second asked for has
+    /// arrived, and with cells the first members of the occupied cells it planned, links
+    /// and records, are asked for, so that r's scan finds them in cache (unless r's event
+    /// has changed since: then no plan matches and nothing is asked for); with lists, a
+    /// collision's partner's neighbours.
     #[inline(always)]
-    fn prefetch_next_members(&self, r: Option<usize>) {
-        let Some(r) = r else {
-            return;
-        };
-        if self.calendar.min().0 != r {
-            return;
-        }
+    fn prefetch_members_ahead(&self, r: usize, plans: &[ScanPlan; PLANS]) {
         let event = self.p.rec[r].event;
         match (&self.space, EventKind::unpack(event)) {
-            (Space::Cells(cells), _) if self.plan.is_for(r, event) => {
-                cells.prefetch_planned_members(&self.plan, |j| prefetch_ahead_at(&self.p.rec, j))
+            (Space::Cells(cells), _) => {
+                if let Some(plan) = plans.iter().find(|p| p.is_for(r, event)) {
+                    cells.prefetch_planned_members(plan, |j| prefetch_ahead_at(&self.p.rec, j))
+                }
             }
             (Space::Lists(nl), EventKind::Collision) => {
                 // A collision event has its partner in the candidate entered with it.
@@ -876,6 +895,28 @@ impl<C: Calendar> World<C> {
             }
             _ => {}
         }
+    }
+
+    /// Asking ahead (records beyond 16 MiB), in three stages each a few events ahead of
+    /// the next (`RECORDS_AHEAD`, `CELLS_AHEAD`, `MEMBERS_AHEAD`), the events' particles
+    /// from `ahead`: the misses of three later events overlap this one's work.
+    #[inline(always)]
+    fn ask_ahead(&mut self, i: usize, t: f64) {
+        self.ahead.pass(&self.calendar, i, t, RECORDS_AHEAD);
+        if let Some(r) = self.ahead.next(RECORDS_AHEAD) {
+            self.prefetch_particle::<true>(r);
+        }
+        let mut plans = self.plans.take().expect("the plans are put back after each event");
+        if let Some(r) = self.ahead.next(CELLS_AHEAD) {
+            let plan = &mut plans[self.plan_count % PLANS];
+            self.plan_count += 1;
+            plan.clear();
+            self.plan_ahead(r, plan);
+        }
+        if let Some(r) = self.ahead.next(MEMBERS_AHEAD) {
+            self.prefetch_members_ahead(r, &plans);
+        }
+        self.plans = Some(plans);
     }
 
     /// Process the next event.
@@ -891,25 +932,10 @@ impl<C: Calendar> World<C> {
         self.events_processed += 1;
         self.time = t;
         self.prefetch_particle::<false>(i);
-        // The next two events' particles, likely the calendar's second and third entries: a
-        // pipeline two events deep, whose misses overlap this event (`prefetch_next_cells`).
-        let (next, after) = if self.prefetch_next {
-            self.calendar.next_two(&mut self.lookahead)
-        } else {
-            (None, None)
-        };
-        if let Some(r) = after {
-            self.prefetch_particle::<true>(r);
+        if self.prefetch_next {
+            self.ask_ahead(i, t);
         }
-        // The next particle was nearly always asked for by the last event, as its `after`.
-        if let Some(r) = next.filter(|&r| r != self.asked) {
-            self.prefetch_particle::<true>(r);
-        }
-        self.asked = after.unwrap_or(usize::MAX);
-        self.prefetch_next_cells(next);
-        let out = self.process(i, t);
-        self.prefetch_next_members(next);
-        out
+        self.process(i, t)
     }
 
     /// Process particle i's event, due at time t.
@@ -1101,6 +1127,7 @@ impl<C: Calendar> World<C> {
             r.time *= ft;
         }
         self.calendar.scale_times(ft);
+        self.ahead.clear(ft);
         self.cands.scale_times(ft);
         self.time *= ft;
         self.scale_exp += k;
