@@ -12,12 +12,13 @@
 //! depth each however they are found (docs/PERFORMANCE.md, twentieth session); a walk that
 //! collects ~47 entries at once reads only the cached upper levels, about three groups per
 //! entry. The events' sequence recorded in one run and replayed as the hints of a second
-//! (the same events) showed what knowing the next four events is worth at N = 10⁶: 1.18–1.30
+//! (the same events) showed what knowing the next four events is worth at N = 10⁶: 1.15–1.30
 //! times the speed of the earlier lookahead, which knew the next two (twenty-fifth session).
 
 use super::calendar::{Calendar, UpcomingScratch};
 
-/// Entries a refill aims at (it takes between this and four times as many, ~47 on average).
+/// Entries a refill aims at (it accepts from half to four times as many; ~47 on average at
+/// N = 10⁶).
 const TARGET: usize = 32;
 
 /// The next events' particles, in time order, from the calendar's upcoming entries.
@@ -92,6 +93,8 @@ impl Lookahead {
                 break;
             }
         }
+        // Finite, so that it can shrink again once more events are near.
+        self.window = self.window.min(f64::MAX / 4.0);
         self.sort(t);
     }
 

@@ -210,9 +210,10 @@ const PLANS: usize = 8;
 /// How far ahead each stage of asking ahead works (`World::step`), in events: the records
 /// (with candidate, calendar path and cell link) of the fourth next event, the cells' heads
 /// of the second, the cells' first members of the next. Each stage has one or two events'
-/// time for its misses before the next one reads them. Against stages one event apart (the
-/// third, second and next, the depths of the lookahead before): 1.04–1.10 at N = 10⁶
-/// (docs/PERFORMANCE.md, twenty-fifth session).
+/// time for its misses before the next one reads them. Against the lookahead before (records
+/// two events ahead, heads and members of the next event, the events found by a walk of the
+/// tree each event): 1.03–1.08 at N = 10⁶, the σ1/σ2 = 4 mixture 0.98; with the events known
+/// exactly (a replayed run), 1.15–1.30 (docs/PERFORMANCE.md, twenty-fifth session).
 const RECORDS_AHEAD: usize = 4;
 const CELLS_AHEAD: usize = 2;
 const MEMBERS_AHEAD: usize = 1;
