@@ -171,14 +171,10 @@ fn state_multiset<C: Calendar>(w: &World<C>) -> Vec<(u16, [u64; 3], [u64; 3])> {
     v
 }
 
-#[test]
-fn asking_ahead_leaves_the_dynamics_unchanged() {
-    // The engine asks ahead for the next events' data from N ≈ 2.6 × 10⁵ on, from hints of
-    // which events come next (`lookahead.rs`). Forced on at small N, where its hints are
-    // often wrong (a window of ~47 entries among a few hundred), through renumberings
-    // (every 997 collisions) and rescalings: the collisions and the final state must be
-    // the same bits as without it. Cells (one size, inelastic; three sizes), lists (one
-    // size; three sizes) and white noise.
+/// One state for each path of the engine that keeps state across events: cells (one size,
+/// inelastic and rescaled; three sizes), lists (one size; three sizes) and white noise (kick
+/// times travel with the particles), with their options.
+fn engine_paths() -> Vec<(Mixture, NeighbourMethod, EngineOptions)> {
     let noise = granmix::edmd::Drive::WhiteNoise {
         d: 0.5,
         rate: 0.3,
@@ -203,14 +199,28 @@ fn asking_ahead_leaves_the_dynamics_unchanged() {
             noise,
         ),
     ];
-    for (spec, neighbours, drive) in cases {
-        let mix = Mixture::new(&spec).unwrap();
-        let opts = EngineOptions {
-            neighbours,
-            shell: Some(0.2),
-            rescale: drive == granmix::edmd::Drive::None,
-            drive,
-        };
+    cases
+        .into_iter()
+        .map(|(spec, neighbours, drive)| {
+            let opts = EngineOptions {
+                neighbours,
+                shell: Some(0.2),
+                rescale: drive == granmix::edmd::Drive::None,
+                drive,
+            };
+            (Mixture::new(&spec).unwrap(), neighbours, opts)
+        })
+        .collect()
+}
+
+#[test]
+fn asking_ahead_leaves_the_dynamics_unchanged() {
+    // The engine asks ahead for the next events' data from N ≈ 2.6 × 10⁵ on, from hints of
+    // which events come next (`lookahead.rs`). Forced on at small N, where its hints are
+    // often wrong (a window of ~47 entries among a few hundred), through renumberings
+    // (every 997 collisions) and rescalings: the collisions and the final state must be
+    // the same bits as without it, in every path of `engine_paths`.
+    for (mix, neighbours, opts) in engine_paths() {
         let mut plain: World<TournamentTree> = world(&mix, opts, 19, VelocityInit::Uniform);
         let mut ahead: World<TournamentTree> = world(&mix, opts, 19, VelocityInit::Uniform);
         plain.set_asking_ahead(false);
@@ -238,38 +248,7 @@ fn renumbering_in_space_order_leaves_the_dynamics_unchanged() {
     // particle's position and velocity, must be the same bits as without it. Cells, lists of
     // equal spheres (anchor slot cells), lists of three sizes (anchor cell grids), and white
     // noise (kick times travel with the particles).
-    let noise = granmix::edmd::Drive::WhiteNoise {
-        d: 0.5,
-        rate: 0.3,
-        seed: 5,
-    };
-    let cases = [
-        (
-            MixtureSpec::binary(2.0, 1.0, 1.0, 0.2, 300, 0.9, 0.9, 0.9),
-            NeighbourMethod::Cells,
-            granmix::edmd::Drive::None,
-        ),
-        (
-            MixtureSpec::binary(1.0, 1.0, 1.0, 0.45, 256, 1.0, 1.0, 1.0),
-            NeighbourMethod::Lists,
-            granmix::edmd::Drive::None,
-        ),
-        (three_sizes(), NeighbourMethod::Lists, granmix::edmd::Drive::None),
-        (three_sizes(), NeighbourMethod::Cells, granmix::edmd::Drive::None),
-        (
-            MixtureSpec::binary(4.0, 1.0, 1.0, 0.1, 300, 0.8, 0.8, 0.8),
-            NeighbourMethod::Cells,
-            noise,
-        ),
-    ];
-    for (spec, neighbours, drive) in cases {
-        let mix = Mixture::new(&spec).unwrap();
-        let opts = EngineOptions {
-            neighbours,
-            shell: Some(0.2),
-            rescale: drive == granmix::edmd::Drive::None,
-            drive,
-        };
+    for (mix, neighbours, opts) in engine_paths() {
         let mut plain: World<TournamentTree> = world(&mix, opts, 17, VelocityInit::Uniform);
         let mut moved: World<TournamentTree> = world(&mix, opts, 17, VelocityInit::Uniform);
         assert_eq!(moved.neighbour_method(), neighbours);

@@ -468,12 +468,16 @@ mod tests {
         // is alone in its block must be given, and nothing else but the earliest of a block
         // holding several.
         let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(11);
-        for n in [8 * 4096, 8 * 512] {
+        let mut random_tree = |n: usize| {
             let mut a = TournamentTree::with_len(n);
             let times: Vec<f64> = (0..n).map(|_| rng.gen_range(0.0..1.0)).collect();
             for (k, &t) in times.iter().enumerate() {
                 a.set(k, t);
             }
+            (a, times)
+        };
+        for n in [8 * 4096, 8 * 512] {
+            let (a, times) = random_tree(n);
             let mut scratch = UpcomingScratch::default();
             let mut out = Vec::new();
             for bound in [0.0, 1e-4, 1e-3, 1e-2, 2.0] {
@@ -481,8 +485,7 @@ mod tests {
                 let mut given: Vec<u32> = out.iter().map(|e| e.1).collect();
                 given.sort_unstable();
                 let mut want = Vec::new();
-                for block in times.chunks(64).enumerate() {
-                    let (b, ts) = block;
+                for (b, ts) in times.chunks(64).enumerate() {
                     let early: Vec<usize> = (0..ts.len()).filter(|&k| ts[k] < bound).collect();
                     if let Some(&k) = early.iter().min_by(|&&x, &&y| ts[x].total_cmp(&ts[y])) {
                         want.push((64 * b + k) as u32);
@@ -497,11 +500,7 @@ mod tests {
         // Any other size: what is given is real, earlier than the bound, given once, and
         // includes the earliest entry of all.
         for n in [1usize, 7, 9, 100, 1001, 5000, 70_000] {
-            let mut a = TournamentTree::with_len(n);
-            let times: Vec<f64> = (0..n).map(|_| rng.gen_range(0.0..1.0)).collect();
-            for (k, &t) in times.iter().enumerate() {
-                a.set(k, t);
-            }
+            let (a, times) = random_tree(n);
             let mut scratch = UpcomingScratch::default();
             let mut out = Vec::new();
             let bound = 0.05;
