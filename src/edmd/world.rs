@@ -217,6 +217,13 @@ const PLANS: usize = 8;
 const RECORDS_AHEAD: usize = 4;
 const CELLS_AHEAD: usize = 2;
 const MEMBERS_AHEAD: usize = 1;
+/// With cells, a collision's partner's records are asked for this many events ahead, its
+/// cells' heads `CELLS_AHEAD` and their first members `MEMBERS_AHEAD` ahead. Its scan after
+/// the collision had waited on three misses in a row (link, heads, members): 1.04–1.07 at
+/// N = 10⁶, φ = 0.1 and 0.2 with the partner's cells planned (its records 2 ahead, members
+/// at the event's start), +0–2 % more with all its records (candidate, calendar path) asked
+/// for, level with the stages one event earlier (docs/PERFORMANCE.md, twenty-sixth session).
+const PARTNER_AHEAD: usize = 3;
 
 /// Systems from this size on are renumbered in space order as they run (below it their data
 /// fit in cache and the order does not matter).
@@ -848,8 +855,8 @@ impl<C: Calendar> World<C> {
     fn plan_ahead(&self, r: usize, plan: &mut ScanPlan) {
         let event = self.p.rec[r].event;
         let kind = EventKind::unpack(event);
-        // With lists, a collision's partner too (with cells that lost: 0.95-0.98 at φ = 0.2
-        // with L1 hints, 0.98-1.00 with L2 hints).
+        // With lists, a collision's partner too (with cells `ask_ahead` plans the partner's
+        // cells as well).
         if kind == EventKind::Collision && matches!(self.space, Space::Lists(_)) {
             self.prefetch_particle::<true>(self.cands.first(r).partner as usize);
         }
@@ -900,12 +907,22 @@ impl<C: Calendar> World<C> {
 
     /// Asking ahead (records beyond 16 MiB), in three stages each a few events ahead of
     /// the next (`RECORDS_AHEAD`, `CELLS_AHEAD`, `MEMBERS_AHEAD`), the events' particles
-    /// from `ahead`: the misses of three later events overlap this one's work.
+    /// from `ahead`: the misses of three later events overlap this one's work. With cells,
+    /// a collision's partner too, whose prediction after the collision scans its own cells:
+    /// its records `PARTNER_AHEAD` events ahead, then its cells and their first members with
+    /// its event's particle's.
     #[inline(always)]
     fn ask_ahead(&mut self, i: usize, t: f64) {
         self.ahead.pass(&self.calendar, i, t, RECORDS_AHEAD);
         if let Some(r) = self.ahead.next(RECORDS_AHEAD) {
             self.prefetch_particle::<true>(r);
+        }
+        let cells = matches!(self.space, Space::Cells(_));
+        if cells {
+            // r's record and candidate were asked for an event ago.
+            if let Some(j) = self.ahead.next(PARTNER_AHEAD).and_then(|r| self.partner_of(r)) {
+                self.prefetch_particle::<true>(j);
+            }
         }
         let mut plans = self.plans.take().expect("the plans are put back after each event");
         if let Some(r) = self.ahead.next(CELLS_AHEAD) {
@@ -913,11 +930,29 @@ impl<C: Calendar> World<C> {
             self.plan_count += 1;
             plan.clear();
             self.plan_ahead(r, plan);
+            // Not for a partner that has changed course since (the event will be stale).
+            let live = |j: &usize| self.p.rec[*j].count == self.cands.first(r).count;
+            if let (Space::Cells(c), Some(j)) = (&self.space, self.partner_of(r).filter(live)) {
+                let plan = &mut plans[self.plan_count % PLANS];
+                self.plan_count += 1;
+                plan.clear();
+                c.plan_around(j, self.p.rec[j].event, plan);
+            }
         }
         if let Some(r) = self.ahead.next(MEMBERS_AHEAD) {
             self.prefetch_members_ahead(r, &plans);
+            if let Some(j) = self.partner_of(r).filter(|_| cells) {
+                // Found by its plan only if its event is the one planned for.
+                self.prefetch_members_ahead(j, &plans);
+            }
         }
         self.plans = Some(plans);
+    }
+
+    /// The partner of particle r's pending event if that is a collision.
+    #[inline(always)]
+    fn partner_of(&self, r: usize) -> Option<usize> {
+        (EventKind::unpack(self.p.rec[r].event) == EventKind::Collision).then(|| self.cands.first(r).partner as usize)
     }
 
     /// Process the next event.
