@@ -39,11 +39,12 @@ pub trait Calendar {
     /// this event or with `AHEAD` a later one (`particles::prefetch_to`).
     #[inline(always)]
     fn prefetch<const AHEAD: bool>(&self, _i: usize) {}
-    /// Hints of the entries earlier than `bound`, unsorted, into `out`: what the engine asks
-    /// ahead for (`lookahead.rs`). Not exact: the tree gives, for every block of its
-    /// particles whose earliest entry is earlier, that entry only. `false` if the calendar
-    /// cannot tell cheaply (then nothing is asked ahead for).
-    fn upcoming(&self, _bound: f64, _out: &mut Vec<(f64, u32)>, _scratch: &mut UpcomingScratch) -> bool {
+    /// Hints of the entries earlier than `bound`, unsorted, into `scratch`
+    /// (`UpcomingScratch::entries`): what the engine asks ahead for (`lookahead.rs`). Not
+    /// exact: the tree gives, for every block of its particles whose earliest entry is
+    /// earlier, that entry only. `false` if the calendar cannot tell cheaply (then nothing is
+    /// asked ahead for).
+    fn upcoming(&self, _bound: f64, _scratch: &mut UpcomingScratch) -> bool {
         false
     }
 }
@@ -52,8 +53,28 @@ pub trait Calendar {
 /// allocates nothing once they have grown.
 #[derive(Clone, Debug, Default)]
 pub struct UpcomingScratch {
+    /// This level's nodes and the next's, and the entries found, with their counts: written
+    /// past their counts lane by lane, so kept long enough (never shrunk, so never filled
+    /// again).
     cur: Vec<u32>,
     next: Vec<u32>,
+    found: Vec<(f64, u32)>,
+    taken: usize,
+}
+
+impl UpcomingScratch {
+    /// The entries the last `upcoming` gave (time, particle), unsorted.
+    pub fn entries(&self) -> &[(f64, u32)] {
+        &self.found[..self.taken]
+    }
+}
+
+/// `v` at least `n` long (grown, never shrunk).
+#[inline(always)]
+fn at_least<T: Copy + Default>(v: &mut Vec<T>, n: usize) {
+    if v.len() < n {
+        v.resize(n, T::default());
+    }
 }
 
 /// A `WAYS`-way tournament tree over the particles, with eight-way leaf groups: O(log N)
@@ -293,67 +314,82 @@ impl Calendar for TournamentTree {
     /// the minimum are rare (at N = 10⁶, ~47 entries among 15 600 blocks), and the walk then
     /// reads only the groups above them (under 300 kB at N = 10⁶, so mostly cached), about
     /// three per entry.
-    fn upcoming(&self, bound: f64, out: &mut Vec<(f64, u32)>, scratch: &mut UpcomingScratch) -> bool {
-        out.clear();
+    fn upcoming(&self, bound: f64, scratch: &mut UpcomingScratch) -> bool {
+        let UpcomingScratch {
+            cur,
+            next,
+            found,
+            taken,
+        } = scratch;
+        *taken = 0;
         if self.root.0 >= bound {
             return true;
         }
+        at_least(found, 1);
         if self.p0 <= 1 {
             // One leaf group: the tree's winner.
-            out.push(self.root);
+            (found[0], *taken) = (self.root, 1);
             return true;
         }
         let q0 = parent(self.p0).0;
-        let UpcomingScratch { cur, next } = scratch;
-        cur.clear();
-        cur.push(1);
-        let mut taken = 0;
-        while !cur.is_empty() {
+        at_least(cur, 1);
+        (cur[0], *taken) = (1, 0);
+        let mut nodes = 1;
+        while nodes > 0 {
+            let cur_nodes = &cur[..nodes];
             // A level's groups asked for at once, so that their misses overlap.
-            for &p in cur.iter() {
+            for &p in cur_nodes {
                 prefetch_at::<false, _>(&self.kids, p as usize);
                 if WAYS * (p as usize - 1) + 2 + WAYS > q0 {
                     // Entries are taken from this group: its particles' line too.
                     prefetch_line_at::<false, _>(&self.kids, p as usize, 1);
                 }
             }
-            // Every lane written, each list's length advanced by the lane's test: no branch
-            // on the times, which one lane in eight or so passes.
-            next.clear();
-            next.resize(WAYS * cur.len(), 0);
-            out.resize(taken + WAYS * cur.len(), (0.0, 0));
+            // Every lane written, each list's count advanced by the lane's test: no branch
+            // on the times, which one lane in eight or so passes. A group's lanes go to a
+            // window of `WAYS` slots, indexed modulo `WAYS` (a lane is written at its count,
+            // at most `WAYS` − 1), so that no lane needs a bounds check.
+            let room = WAYS * nodes;
+            at_least(next, room);
+            at_least(found, *taken + room);
             let mut len = 0;
-            for &p in cur.iter() {
+            for &p in cur_nodes {
                 let g = &self.kids[p as usize];
                 let c0 = WAYS * (p as usize - 1) + 2;
+                let pass: [bool; WAYS] = std::array::from_fn(|l| g.t[l] < bound);
                 if c0 + WAYS <= q0 {
-                    for l in 0..WAYS {
-                        next[len] = (c0 + l) as u32;
-                        len += (g.t[l] < bound) as usize;
+                    let dst: &mut [u32; WAYS] = (&mut next[len..len + WAYS]).try_into().expect("room");
+                    let mut k = 0;
+                    for (l, &pass) in pass.iter().enumerate() {
+                        dst[k % WAYS] = (c0 + l) as u32;
+                        k += pass as usize;
                     }
+                    len += k;
                 } else if c0 >= q0 {
-                    for l in 0..WAYS {
-                        out[taken] = (g.t[l], g.i[l]);
-                        taken += (g.t[l] < bound) as usize;
+                    let dst: &mut [(f64, u32); WAYS] = (&mut found[*taken..*taken + WAYS]).try_into().expect("room");
+                    let mut k = 0;
+                    for (l, &pass) in pass.iter().enumerate() {
+                        dst[k % WAYS] = (g.t[l], g.i[l]);
+                        k += pass as usize;
                     }
+                    *taken += k;
                 } else {
-                    for l in 0..WAYS {
-                        if g.t[l] < bound {
+                    for (l, &pass) in pass.iter().enumerate() {
+                        if pass {
                             if c0 + l < q0 {
                                 next[len] = (c0 + l) as u32;
                                 len += 1;
                             } else {
-                                out[taken] = (g.t[l], g.i[l]);
-                                taken += 1;
+                                found[*taken] = (g.t[l], g.i[l]);
+                                *taken += 1;
                             }
                         }
                     }
                 }
             }
-            next.truncate(len);
             std::mem::swap(cur, next);
+            nodes = len;
         }
-        out.truncate(taken);
         true
     }
 
@@ -479,9 +515,9 @@ mod tests {
         for n in [8 * 4096, 8 * 512] {
             let (a, times) = random_tree(n);
             let mut scratch = UpcomingScratch::default();
-            let mut out = Vec::new();
             for bound in [0.0, 1e-4, 1e-3, 1e-2, 2.0] {
-                assert!(a.upcoming(bound, &mut out, &mut scratch));
+                assert!(a.upcoming(bound, &mut scratch));
+                let out = scratch.entries();
                 let mut given: Vec<u32> = out.iter().map(|e| e.1).collect();
                 given.sort_unstable();
                 let mut want = Vec::new();
@@ -492,7 +528,7 @@ mod tests {
                     }
                 }
                 assert_eq!(given, want, "n = {n}, bound = {bound}");
-                for &(t, i) in &out {
+                for &(t, i) in out {
                     assert_eq!(t, times[i as usize]);
                 }
             }
@@ -502,11 +538,11 @@ mod tests {
         for n in [1usize, 7, 9, 100, 1001, 5000, 70_000] {
             let (a, times) = random_tree(n);
             let mut scratch = UpcomingScratch::default();
-            let mut out = Vec::new();
             let bound = 0.05;
-            assert!(a.upcoming(bound, &mut out, &mut scratch));
+            assert!(a.upcoming(bound, &mut scratch));
+            let out = scratch.entries();
             let mut seen = std::collections::HashSet::new();
-            for &(t, i) in &out {
+            for &(t, i) in out {
                 assert!(seen.insert(i), "n = {n}: particle {i} given twice");
                 assert_eq!(t, times[i as usize]);
                 assert!(t < bound);

@@ -31,7 +31,6 @@ pub struct Lookahead {
     /// Width in time of the last refill's window, adapted so that it holds about `TARGET`.
     window: f64,
     scratch: UpcomingScratch,
-    sorted: Vec<(f64, u32)>,
     counts: Vec<u32>,
 }
 
@@ -75,11 +74,11 @@ impl Lookahead {
         }
         // The window doubles from a tiny one at the start, then adapts by a quarter.
         for _ in 0..1100 {
-            if !calendar.upcoming(t + self.window, &mut self.hints, &mut self.scratch) {
+            if !calendar.upcoming(t + self.window, &mut self.scratch) {
                 self.hints.clear();
                 return;
             }
-            let n = self.hints.len();
+            let n = self.scratch.entries().len();
             if n < TARGET / 2 && self.window < f64::MAX / 4.0 {
                 self.window *= 2.0;
             } else if n > 4 * TARGET {
@@ -98,30 +97,33 @@ impl Lookahead {
         self.sort(t);
     }
 
-    /// `hints` into time order: a counting sort into buckets a fraction of the window wide
-    /// (about one entry each), then an insertion sort, which finds them nearly in order
-    /// (a general sort cost 3 % of the run at N = 10⁶).
+    /// The calendar's entries into `hints`, in time order: a counting sort into buckets a
+    /// fraction of the window wide (up to one entry each on average), then an insertion sort,
+    /// which finds them nearly in order (a general sort cost 3 % of the run at N = 10⁶).
     fn sort(&mut self, t: f64) {
-        let n = self.hints.len();
-        let nb = (2 * n).next_power_of_two().max(2);
+        let found = self.scratch.entries();
+        let n = found.len();
+        let nb = n.next_power_of_two().max(2);
         let scale = nb as f64 / self.window;
         let bucket = |h: &(f64, u32)| (((h.0 - t) * scale) as usize).min(nb - 1);
         self.counts.clear();
-        self.counts.resize(nb + 1, 0);
-        for h in &self.hints {
-            self.counts[bucket(h) + 1] += 1;
+        self.counts.resize(nb, 0);
+        for h in found {
+            self.counts[bucket(h)] += 1;
         }
-        for k in 1..=nb {
-            self.counts[k] += self.counts[k - 1];
+        // Each bucket's start, the running sum kept in a register (a sum through memory waits
+        // on a store each step: it was most of the sort).
+        let mut start = 0;
+        for c in &mut self.counts {
+            (*c, start) = (start, start + *c);
         }
-        self.sorted.clear();
-        self.sorted.resize(n, (0.0, 0));
-        for h in &self.hints {
+        self.hints.clear();
+        self.hints.resize(n, (0.0, 0));
+        for h in found {
             let b = bucket(h);
-            self.sorted[self.counts[b] as usize] = *h;
+            self.hints[self.counts[b] as usize] = *h;
             self.counts[b] += 1;
         }
-        std::mem::swap(&mut self.hints, &mut self.sorted);
         let h = &mut self.hints;
         for k in 1..h.len() {
             let x = h[k];
