@@ -890,6 +890,11 @@ impl CellList {
         }
     }
 
+    /// Number of size classes (one grid each).
+    pub fn classes(&self) -> usize {
+        self.k
+    }
+
     /// Fine cell coordinate of particle i.
     #[inline]
     pub fn coord(&self, i: usize) -> [i32; 3] {

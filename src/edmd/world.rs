@@ -217,12 +217,14 @@ const PLANS: usize = 8;
 const RECORDS_AHEAD: usize = 4;
 const CELLS_AHEAD: usize = 2;
 const MEMBERS_AHEAD: usize = 1;
-/// With cells, a collision's partner's records are asked for this many events ahead, its
-/// cells' heads `CELLS_AHEAD` and their first members `MEMBERS_AHEAD` ahead. Its scan after
-/// the collision had waited on three misses in a row (link, heads, members): 1.04–1.07 at
-/// N = 10⁶, φ = 0.1 and 0.2 with the partner's cells planned (its records 2 ahead, members
-/// at the event's start), +0–2 % more with all its records (candidate, calendar path) asked
-/// for, level with the stages one event earlier (docs/PERFORMANCE.md, twenty-sixth session).
+/// With cells of one size, a collision's partner's records are asked for this many events
+/// ahead, its cells' heads `CELLS_AHEAD` and their first members `MEMBERS_AHEAD` ahead. Its
+/// scan after the collision had waited on three misses in a row (link, heads, members):
+/// 1.04–1.07 at N = 10⁶, φ = 0.1 and 0.2 with the partner's cells planned (its records 2
+/// ahead, members at the event's start), +0–2 % more with all its records (candidate,
+/// calendar path) asked for, level with the stages one event earlier. Not for a mixture,
+/// whose big spheres' scans are not planned: level to 0.94 there, and 1.00–1.03 without
+/// (docs/PERFORMANCE.md, twenty-sixth session).
 const PARTNER_AHEAD: usize = 3;
 
 /// Systems from this size on are renumbered in space order as they run (below it their data
@@ -907,8 +909,8 @@ impl<C: Calendar> World<C> {
 
     /// Asking ahead (records beyond 16 MiB), in three stages each a few events ahead of
     /// the next (`RECORDS_AHEAD`, `CELLS_AHEAD`, `MEMBERS_AHEAD`), the events' particles
-    /// from `ahead`: the misses of three later events overlap this one's work. With cells,
-    /// a collision's partner too, whose prediction after the collision scans its own cells:
+    /// from `ahead`: the misses of three later events overlap this one's work. With cells of
+    /// one size, a collision's partner too, whose prediction after the collision scans its own cells:
     /// its records `PARTNER_AHEAD` events ahead, then its cells and their first members with
     /// its event's particle's.
     #[inline(always)]
@@ -917,7 +919,7 @@ impl<C: Calendar> World<C> {
         if let Some(r) = self.ahead.next(RECORDS_AHEAD) {
             self.prefetch_particle::<true>(r);
         }
-        let cells = matches!(self.space, Space::Cells(_));
+        let cells = matches!(&self.space, Space::Cells(c) if c.classes() == 1);
         if cells {
             // r's record and candidate were asked for an event ago.
             if let Some(j) = self.ahead.next(PARTNER_AHEAD).and_then(|r| self.partner_of(r)) {
@@ -932,7 +934,7 @@ impl<C: Calendar> World<C> {
             self.plan_ahead(r, plan);
             // Not for a partner that has changed course since (the event will be stale).
             let live = |j: &usize| self.p.rec[*j].count == self.cands.first(r).count;
-            if let (Space::Cells(c), Some(j)) = (&self.space, self.partner_of(r).filter(live)) {
+            if let (Space::Cells(c), Some(j), true) = (&self.space, self.partner_of(r).filter(live), cells) {
                 let plan = &mut plans[self.plan_count % PLANS];
                 self.plan_count += 1;
                 plan.clear();
