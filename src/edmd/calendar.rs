@@ -333,7 +333,7 @@ impl Calendar for TournamentTree {
         }
         let q0 = parent(self.p0).0;
         at_least(cur, 1);
-        (cur[0], *taken) = (1, 0);
+        cur[0] = 1;
         let mut nodes = 1;
         while nodes > 0 {
             let cur_nodes = &cur[..nodes];

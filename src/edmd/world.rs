@@ -910,17 +910,17 @@ impl<C: Calendar> World<C> {
     /// Asking ahead (records beyond 16 MiB), in three stages each a few events ahead of
     /// the next (`RECORDS_AHEAD`, `CELLS_AHEAD`, `MEMBERS_AHEAD`), the events' particles
     /// from `ahead`: the misses of three later events overlap this one's work. With cells of
-    /// one size, a collision's partner too, whose prediction after the collision scans its own cells:
-    /// its records `PARTNER_AHEAD` events ahead, then its cells and their first members with
-    /// its event's particle's.
+    /// one size, a collision's partner too, whose prediction after the collision scans its
+    /// own cells: its records `PARTNER_AHEAD` events ahead, then its cells and their first
+    /// members with its event's particle's.
     #[inline(always)]
     fn ask_ahead(&mut self, i: usize, t: f64) {
         self.ahead.pass(&self.calendar, i, t, RECORDS_AHEAD);
         if let Some(r) = self.ahead.next(RECORDS_AHEAD) {
             self.prefetch_particle::<true>(r);
         }
-        let cells = matches!(&self.space, Space::Cells(c) if c.classes() == 1);
-        if cells {
+        let partners = matches!(&self.space, Space::Cells(c) if c.classes() == 1);
+        if partners {
             // r's record and candidate were asked for an event ago.
             if let Some(j) = self.ahead.next(PARTNER_AHEAD).and_then(|r| self.partner_of(r)) {
                 self.prefetch_particle::<true>(j);
@@ -932,18 +932,21 @@ impl<C: Calendar> World<C> {
             self.plan_count += 1;
             plan.clear();
             self.plan_ahead(r, plan);
-            // Not for a partner that has changed course since (the event will be stale).
+            // Not for a partner that has changed course since (the event will be stale). Only
+            // with `partners`: otherwise the partner's record is not in cache yet.
             let live = |j: &usize| self.p.rec[*j].count == self.cands.first(r).count;
-            if let (Space::Cells(c), Some(j), true) = (&self.space, self.partner_of(r).filter(live), cells) {
-                let plan = &mut plans[self.plan_count % PLANS];
-                self.plan_count += 1;
-                plan.clear();
-                c.plan_around(j, self.p.rec[j].event, plan);
+            if let (true, Space::Cells(c)) = (partners, &self.space) {
+                if let Some(j) = self.partner_of(r).filter(live) {
+                    let plan = &mut plans[self.plan_count % PLANS];
+                    self.plan_count += 1;
+                    plan.clear();
+                    c.plan_around(j, self.p.rec[j].event, plan);
+                }
             }
         }
         if let Some(r) = self.ahead.next(MEMBERS_AHEAD) {
             self.prefetch_members_ahead(r, &plans);
-            if let Some(j) = self.partner_of(r).filter(|_| cells) {
+            if let Some(j) = self.partner_of(r).filter(|_| partners) {
                 // Found by its plan only if its event is the one planned for.
                 self.prefetch_members_ahead(j, &plans);
             }
