@@ -203,8 +203,9 @@ pub struct World<C: Calendar = TournamentTree> {
     plan_count: usize,
 }
 
-/// Scan plans kept (`World::plans`): more than the two in flight, so that one made for an
-/// event that was put off is still found when it comes.
+/// Scan plans kept (`World::plans`): more than the up to four in flight (an event's and its
+/// partner's, for the next two events), so that one made for an event that was put off is
+/// still found when it comes.
 const PLANS: usize = 8;
 
 /// How far ahead each stage of asking ahead works (`World::step`), in events: the records
@@ -226,6 +227,15 @@ const MEMBERS_AHEAD: usize = 1;
 /// whose big spheres' scans are not planned: level to 0.94 there, and 1.00–1.03 without
 /// (docs/PERFORMANCE.md, twenty-sixth session).
 const PARTNER_AHEAD: usize = 3;
+
+/// The next slot of the plans' ring (`World::plans`), cleared; `count` counts the plans made.
+#[inline(always)]
+fn fresh_plan<'a>(plans: &'a mut [ScanPlan; PLANS], count: &mut usize) -> &'a mut ScanPlan {
+    let plan = &mut plans[*count % PLANS];
+    *count += 1;
+    plan.clear();
+    plan
+}
 
 /// Systems from this size on are renumbered in space order as they run (below it their data
 /// fit in cache and the order does not matter).
@@ -928,25 +938,20 @@ impl<C: Calendar> World<C> {
         }
         let mut plans = self.plans.take().expect("the plans are put back after each event");
         if let Some(r) = self.ahead.next(CELLS_AHEAD) {
-            let plan = &mut plans[self.plan_count % PLANS];
-            self.plan_count += 1;
-            plan.clear();
+            let plan = fresh_plan(&mut plans, &mut self.plan_count);
             self.plan_ahead(r, plan);
             // Not for a partner that has changed course since (the event will be stale). Only
             // with `partners`: otherwise the partner's record is not in cache yet.
             let live = |j: &usize| self.p.rec[*j].count == self.cands.first(r).count;
             if let (true, Space::Cells(c)) = (partners, &self.space) {
                 if let Some(j) = self.partner_of(r).filter(live) {
-                    let plan = &mut plans[self.plan_count % PLANS];
-                    self.plan_count += 1;
-                    plan.clear();
-                    c.plan_around(j, self.p.rec[j].event, plan);
+                    c.plan_around(j, self.p.rec[j].event, fresh_plan(&mut plans, &mut self.plan_count));
                 }
             }
         }
         if let Some(r) = self.ahead.next(MEMBERS_AHEAD) {
             self.prefetch_members_ahead(r, &plans);
-            if let Some(j) = self.partner_of(r).filter(|_| partners) {
+            if let Some(j) = partners.then(|| self.partner_of(r)).flatten() {
                 // Found by its plan only if its event is the one planned for.
                 self.prefetch_members_ahead(j, &plans);
             }
