@@ -104,7 +104,13 @@ impl Lookahead {
         let found = self.scratch.entries();
         let n = found.len();
         let nb = n.next_power_of_two().max(2);
-        let scale = nb as f64 / self.window;
+        // Buckets over the entries' own span, not the window: where the tree has fewer than
+        // `TARGET / 2` blocks (N < 1 024, asking ahead switched on), no window holds enough and
+        // it grows to f64::MAX / 4, and nb / window made the products subnormal, each a
+        // microcode assist (the sort was then 15 % of the run; docs/PERFORMANCE.md,
+        // twenty-seventh session).
+        let span = found.iter().fold(0.0f64, |m, h| m.max(h.0 - t));
+        let scale = if span > 0.0 { nb as f64 / span } else { 0.0 };
         let bucket = |h: &(f64, u32)| (((h.0 - t) * scale) as usize).min(nb - 1);
         self.counts.clear();
         self.counts.resize(nb, 0);
