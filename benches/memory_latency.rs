@@ -15,6 +15,13 @@
 //! at once. Its "in flight" column, the one-chain time over the time per load, is how many
 //! misses one core keeps going on this machine: the most the engine's asking ahead can
 //! overlap.
+//!
+//! A third table, in the same block: lines asked for `AHEAD` steps before they are read (the
+//! way the engine asks ahead, `particles::prefetch_ahead`), one random line a step, an aligned
+//! 128-byte pair a step, or two random lines a step. Where the pair costs much less than two
+//! random lines, the second line of a pair comes nearly free (the L2 cache's adjacent-line
+//! prefetch), so data read together are worth placing in one pair (docs/PERFORMANCE.md,
+//! twenty-seventh session).
 
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -31,6 +38,62 @@ static ALLOC: granmix::huge_pages::HugePageAlloc = granmix::huge_pages::HugePage
 struct Slot {
     next: u64,
     _pad: [u64; 7],
+}
+
+/// Two adjacent lines, aligned to their 128-byte pair.
+#[derive(Clone, Copy)]
+#[repr(C, align(128))]
+struct Pair {
+    lines: [[u64; 8]; 2],
+}
+
+/// Steps between asking for a line and reading it in `asked_ahead_ns`.
+const AHEAD: usize = 32;
+
+/// What each step of `asked_ahead_ns` reads.
+#[derive(Clone, Copy)]
+enum Lines {
+    /// One random line.
+    One,
+    /// Both lines of a random pair.
+    Pair,
+    /// The first line of one random pair and the second of another.
+    TwoRandom,
+}
+
+/// Time per step of reading `what` at random places of `pairs`, every line asked for `AHEAD`
+/// steps before it is read (independent loads: no step waits on another).
+fn asked_ahead_ns(pairs: &[Pair], what: Lines, rng: &mut Xoshiro256PlusPlus) -> f64 {
+    let idx: Vec<u32> = (0..STEPS + AHEAD)
+        .map(|_| rng.gen_range(0..pairs.len() as u32))
+        .collect();
+    let half = STEPS / 2;
+    let at = |k: usize| idx[k] as usize;
+    let other = |k: usize| idx[(k + half) % STEPS] as usize;
+    let mut sum = 0u64;
+    let t = Instant::now();
+    for k in 0..STEPS {
+        let a = k + AHEAD;
+        match what {
+            Lines::One => {
+                granmix::edmd::particles::prefetch_ahead(&pairs[at(a)].lines[0]);
+                sum = sum.wrapping_add(pairs[at(k)].lines[0][0]);
+            }
+            Lines::Pair => {
+                granmix::edmd::particles::prefetch_ahead(&pairs[at(a)].lines[0]);
+                granmix::edmd::particles::prefetch_ahead(&pairs[at(a)].lines[1]);
+                sum = sum.wrapping_add(pairs[at(k)].lines[0][0] ^ pairs[at(k)].lines[1][0]);
+            }
+            Lines::TwoRandom => {
+                granmix::edmd::particles::prefetch_ahead(&pairs[at(a)].lines[0]);
+                granmix::edmd::particles::prefetch_ahead(&pairs[other(a)].lines[1]);
+                sum = sum.wrapping_add(pairs[at(k)].lines[0][0] ^ pairs[other(k)].lines[1][0]);
+            }
+        }
+    }
+    let dt = t.elapsed().as_secs_f64();
+    black_box(sum);
+    dt / STEPS as f64 * 1e9
 }
 
 /// Dependent loads timed per block.
@@ -132,5 +195,23 @@ fn main() {
     ];
     for (k, ns) in times {
         println!("{k:>8}  {ns:>12.1}  {:>10.1}", one / ns);
+    }
+    drop(slots);
+    // Lines asked for ahead, in a block of the same size.
+    let pairs = vec![
+        Pair {
+            lines: [[1; 8], [2; 8]]
+        };
+        (mib as usize) << 20 >> 7
+    ];
+    println!();
+    println!("{mib} MiB, lines asked for {AHEAD} steps ahead");
+    println!("{:>22}  {:>12}", "each step reads", "ns per step");
+    for (name, what) in [
+        ("one random line", Lines::One),
+        ("an aligned pair", Lines::Pair),
+        ("two random lines", Lines::TwoRandom),
+    ] {
+        println!("{name:>22}  {:>12.1}", asked_ahead_ns(&pairs, what, &mut rng));
     }
 }
