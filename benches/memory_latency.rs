@@ -18,10 +18,11 @@
 //!
 //! A third table, in the same block: lines asked for `AHEAD` steps before they are read (the
 //! way the engine asks ahead, `particles::prefetch_ahead`), one random line a step, an aligned
-//! 128-byte pair a step, or two random lines a step. Where the pair costs much less than two
-//! random lines, the second line of a pair comes nearly free (the L2 cache's adjacent-line
-//! prefetch), so data read together are worth placing in one pair (docs/PERFORMANCE.md,
-//! twenty-seventh session).
+//! 128-byte pair a step, or two random lines a step. Where the pair costs less than two
+//! random lines, its second line comes cheaper than a random one (the L2 cache fetches lines
+//! in adjacent pairs): the most that placing data read together in one pair can save. (On
+//! the model-167 CPU, 9.7, 15.8 and 21.3 ns; the calendar's groups so aligned measured no
+//! gain: docs/PERFORMANCE.md, twenty-seventh session.)
 
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
