@@ -12,12 +12,14 @@
 #
 # Build GRANMIX with line tables for the per-function figures:
 #   CARGO_PROFILE_RELEASE_DEBUG=line-tables-only cargo build --release --target-dir /tmp/tddbg
-# At N = 10⁶ it runs ~12 minutes on CPU B (the set-up's equilibration is counted too: it is
-# the same engine in the same state). Prints the events counted and, for the parts that touch
-# the most, instructions and first-touched lines per event.
+# At N = 10⁶ it runs ~12 minutes on CPU B and counts about 10⁶ collisions. Prints the
+# predictions counted (two a collision, one a crossing) and, for the parts that touch the
+# most, instructions and first-touched lines per prediction and per call. The rest of step
+# (the asking ahead's first and third stages, the calendar's minimum) is inlined into it and
+# not listed apart.
 set -euo pipefail
 if [ $# -lt 3 ]; then
-  sed -n '2,17p' "$0" >&2
+  sed -n '2,19p' "$0" >&2
   exit 2
 fi
 bin=$1 n=$2 case=$3
@@ -58,9 +60,10 @@ if step is None:
 events = sum(v[2] for k, v in callees.items() if k.split("::")[-1].startswith("predict"))
 if events == 0:
     sys.exit("no predictions under World::step in the profile")
-print(f"events (predictions made by step): {events}")
-print(f"all of step: {step[0] / events:8.0f} instructions and {step[1] / events:6.2f} lines per event")
+# A collision makes two full predictions (and a stale event one), a crossing one.
+print(f"predictions made by step: {events}")
+print(f"all of step: {step[0] / events:8.0f} instructions and {step[1] / events:6.2f} lines per prediction")
 for name, (ir, lines, calls) in sorted(callees.items(), key=lambda kv: -kv[1][1])[:10]:
-    print(f"  {name.split('::')[-1]:26s} {calls:>10}x {ir / events:7.0f} instr/event "
-          f"{lines / events:6.2f} lines/event ({lines / calls:6.2f} a call)")
+    print(f"  {name.split('::')[-1]:26s} {calls:>10}x {ir / events:7.0f} instr {lines / events:6.2f} lines "
+          f"per prediction ({ir / calls:6.0f} and {lines / calls:6.2f} a call)")
 PY
