@@ -7,11 +7,13 @@
 # whatever --LL says, hence the first level stands in for the L2.)
 #
 #   scripts/lines_per_event.sh GRANMIX N CASE [OUT]
-#   scripts/lines_per_event.sh target/release/granmix 1000000 "mono-elastic phi=0.1"
+#   scripts/lines_per_event.sh /tmp/td_v3/release/granmix 1000000 "mono-elastic phi=0.1"
 #   scripts/lines_per_event.sh --report - - OUT     (the figures of an earlier run's OUT again)
 #
-# Build GRANMIX with line tables for the per-function figures:
-#   CARGO_PROFILE_RELEASE_DEBUG=line-tables-only cargo build --release --target-dir /tmp/tddbg
+# GRANMIX must be built without AVX-512, which valgrind does not run (the project's own
+# build targets the native CPU), and with line tables for the per-function figures:
+#   RUSTFLAGS="-C target-cpu=x86-64-v3" CARGO_PROFILE_RELEASE_DEBUG=line-tables-only \
+#     cargo build --release --target-dir /tmp/td_v3
 # At N = 10⁶ it runs ~12 minutes on CPU B and counts about 10⁶ collisions. Prints the
 # predictions counted (two a collision, one a crossing) and, for the parts that touch the
 # most, instructions and first-touched lines per prediction and per call. The rest of step
@@ -19,7 +21,7 @@
 # not listed apart.
 set -euo pipefail
 if [ $# -lt 3 ]; then
-  sed -n '2,19p' "$0" >&2
+  sed -n '2,21p' "$0" >&2
   exit 2
 fi
 bin=$1 n=$2 case=$3
@@ -28,7 +30,7 @@ if [ "$1" != "--report" ]; then
   valgrind --tool=callgrind --cache-sim=yes --D1=2097152,16,64 --collect-atstart=no \
     --toggle-collect='*World*step*' --callgrind-out-file="$out" \
     "$bin" bench --sizes "$n" --collisions 1 --warmup 0 --repeat 1 --case "$case" > "$out.log" 2>&1
-  grep -E "cells|lists" "$out.log" | tail -n 1
+  grep -E "cells|lists" "$out.log" | tail -n 1 || true
 fi
 callgrind_annotate --tree=calling --inclusive=yes --show=Ir,D1mr,D1mw "$out" 2>/dev/null > "$out.tree"
 python3 - "$out.tree" <<'PY'
