@@ -419,8 +419,8 @@ fn bench_peak_memory_is_the_engines_arrays() {
 }
 
 /// `bench --alternate` times every state and size in turn and reports each (state, size) once,
-/// with equal collisions per segment for all of them, and no per-state peak memory (all are
-/// alive at once).
+/// with equal collisions per segment for all of them, every segment's speed, and no per-state
+/// peak memory (all are alive at once).
 #[test]
 fn bench_alternate_reports_every_state_once() {
     let v = bench_json(&[
@@ -451,6 +451,20 @@ fn bench_alternate_reports_every_state_once() {
         // 2 segments of 1 collision per particle of the largest N, 2000.
         assert_eq!(r["collisions"].as_u64(), Some(4000), "{r}");
         assert!(r["peak_rss_bytes_per_particle"].is_null(), "{r}");
+        // Every segment's speed, in the order they ran: the best is the fastest of them.
+        let segments: Vec<f64> = r["segments"]
+            .as_array()
+            .expect("segments")
+            .iter()
+            .map(|s| s.as_f64().unwrap())
+            .collect();
+        assert_eq!(segments.len(), 2, "{r}");
+        assert!(segments.iter().all(|&s| s > 0.0), "{r}");
+        assert_eq!(
+            r["collisions_per_second_best"].as_f64(),
+            Some(segments[0].max(segments[1])),
+            "{r}"
+        );
     }
 }
 

@@ -31,6 +31,11 @@ pub struct BenchResult {
     pub collisions_per_second: f64,
     /// Best segment.
     pub collisions_per_second_best: f64,
+    /// Collisions per second of every timed segment, in the order they ran. With
+    /// `--alternate`, segment k of every state and size ran in round k, seconds apart: the
+    /// ratio of two of them per round, averaged over the rounds, gives a ratio with an error
+    /// bar while the shared machine's speed drifts (`scripts/round_ratios.py`).
+    pub segments: Vec<f64>,
     pub events_per_collision: f64,
     /// Neighbour-list rebuilds per collision (0 with cell grids).
     pub rebuilds_per_collision: f64,
@@ -340,6 +345,7 @@ impl<'a> State<'a> {
     /// The figures over the segments; the process's memory only if `memory` (this state alone
     /// alive since the peak was reset).
     fn result(mut self, memory: bool) -> BenchResult {
+        let segments = self.rates.clone();
         self.rates.sort_by(f64::total_cmp);
         let rss = if memory { resident_memory() } else { None };
         let n = self.n;
@@ -353,6 +359,7 @@ impl<'a> State<'a> {
             seconds: self.secs,
             collisions_per_second: self.rates[self.rates.len() / 2],
             collisions_per_second_best: self.rates[self.rates.len() - 1],
+            segments,
             events_per_collision: self.de as f64 / self.dc as f64,
             rebuilds_per_collision: self.dr as f64 / self.dc as f64,
             stale_per_collision: self.ds as f64 / self.dc as f64,

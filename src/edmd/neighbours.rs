@@ -73,6 +73,14 @@ const NIL: u32 = u32::MAX;
 /// a bit of occupancy, so this bounds the heads to about 20 bytes per particle.
 const CELLS_PER_MEMBER: usize = 5;
 
+/// How far the fine cells per edge may be rounded down (their cells made wider) to make them
+/// a multiple of the coarsest class's block. Beyond it that block is made finer, and the scans
+/// of its grid become wide: at σ1/σ2 = 4, φ = 0.2, φ1/φ2 = 1 (`granmix bench`'s mixture) a
+/// limit of 10 % gave the big spheres blocks of 2 fine cells at N = 700, 1430 and 4000 (fine
+/// cells per edge 15, 19, 27), and the mixture ran 2.3–3.4 times slower than φ = 0.2 instead
+/// of 1.8–2.0 (docs/PERFORMANCE.md, "Twenty-ninth session").
+const ROUND_DOWN_AT_MOST: f64 = 0.25;
+
 /// Cells per edge of a periodic grid whose cells must be at least `width` wide, with at most
 /// about `per_member` cells per member: the cells are made a hair wider than `width`, so that
 /// rounding in L/nc never makes one too narrow. None below 3 cells per edge (then the 27 cells
@@ -522,9 +530,9 @@ impl CellList {
             })
             .collect();
         // The fine cells per edge a multiple of every class's block: rounding down by up to
-        // 10 %, the coarsest blocks made finer if that is not enough.
+        // 25 % (`ROUND_DOWN_AT_MOST`), the coarsest blocks made finer if that is not enough.
         let mut top = *shifts.iter().max().expect("a class");
-        while top > 0 && (nc - ((nc >> top) << top)) as f64 > 0.1 * nc as f64 {
+        while top > 0 && (nc - ((nc >> top) << top)) as f64 > ROUND_DOWN_AT_MOST * nc as f64 {
             top -= 1;
         }
         let nc = (nc >> top) << top;
@@ -1574,6 +1582,21 @@ mod tests {
             }
         }
         (d, x)
+    }
+
+    /// The fine grid is rounded down to whole blocks of the big spheres (4 fine cells at
+    /// σ1/σ2 = 4) where that takes up to a quarter of its cells per edge, so that their blocks
+    /// stay about one big diameter wide and the small spheres' scans of them narrow
+    /// (`ROUND_DOWN_AT_MOST`). Boxes of `granmix bench`'s mixture at N = 700, 1430 and 4000,
+    /// whose 15, 19 and 27 fine cells per edge had given the big spheres blocks of 2.
+    #[test]
+    fn fine_grids_round_down_to_whole_blocks_of_the_big_spheres() {
+        for (l, small, big, nc) in [(15.39, 689, 11, 12), (19.46, 1408, 22, 16), (27.45, 3938, 62, 24)] {
+            let (d, x) = spheres(l, &[(1.0, small), (4.0, big)], 5);
+            let c = CellList::new(l, &d, |i| x[i], true).expect("grids");
+            assert_eq!((c.nc, c.grids[1].shift), (nc, 2), "L = {l}");
+            assert!(c.width >= 1.0 && c.grids[1].nc >= 3, "L = {l}");
+        }
     }
 
     /// The nested grids' partner relation, checked against all pairs: every pair closer than
