@@ -42,6 +42,8 @@ def main():
     args = ap.parse_args()
     data = json.load(sys.stdin if args.json == "-" else open(args.json))
     results = data["results"]
+    if "--alternate" not in data.get("machine", {}).get("command", ["--alternate"]):
+        print("warning: not an --alternate run: its segments were not timed in rounds", file=sys.stderr)
     if any("segments" not in r for r in results):
         sys.exit("no 'segments' in the results: a granmix older than the twenty-ninth session")
     by_case = {}

@@ -76,9 +76,10 @@ const CELLS_PER_MEMBER: usize = 5;
 /// How far the fine cells per edge may be rounded down (their cells made wider) to make them
 /// a multiple of the coarsest class's block. Beyond it that block is made finer, and the scans
 /// of its grid become wide: at σ1/σ2 = 4, φ = 0.2, φ1/φ2 = 1 (`granmix bench`'s mixture) a
-/// limit of 10 % gave the big spheres blocks of 2 fine cells at N = 700, 1430 and 4000 (fine
-/// cells per edge 15, 19, 27), and the mixture ran 2.3–3.4 times slower than φ = 0.2 instead
-/// of 1.8–2.0 (docs/PERFORMANCE.md, "Twenty-ninth session").
+/// limit of 10 % gave the big spheres blocks of 2 fine cells at N = 700, 1430, 2600 and 4000
+/// (fine cells per edge 15, 19, 23, 27), and the mixture ran 2.3–2.6 times slower than
+/// φ = 0.2 there instead of 1.8–2.0 (means over 5 rounds; docs/PERFORMANCE.md, "Twenty-ninth
+/// session").
 const ROUND_DOWN_AT_MOST: f64 = 0.25;
 
 /// Cells per edge of a periodic grid whose cells must be at least `width` wide, with at most
