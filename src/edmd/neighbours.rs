@@ -73,13 +73,17 @@ const NIL: u32 = u32::MAX;
 /// a bit of occupancy, so this bounds the heads to about 20 bytes per particle.
 const CELLS_PER_MEMBER: usize = 5;
 
-/// How far the fine cells per edge may be rounded down (their cells made wider) to make them
-/// a multiple of the coarsest class's block. Beyond it that block is made finer, and the scans
-/// of its grid become wide: at σ1/σ2 = 4, φ = 0.2, φ1/φ2 = 1 (`granmix bench`'s mixture) a
-/// limit of 10 % gave the big spheres blocks of 2 fine cells at N = 700, 1430, 2600 and 4000
-/// (fine cells per edge 15, 19, 23, 27), and the mixture ran 2.3–2.6 times slower than
-/// φ = 0.2 there instead of 1.8–2.0 (means over 5 rounds; docs/PERFORMANCE.md, "Twenty-ninth
-/// session").
+/// How far the fine cells per edge are rounded down (their cells made wider) to make them a
+/// multiple of the coarsest class's block: by up to `ROUND_DOWN_CHEAP` always, and by up to
+/// `ROUND_DOWN_AT_MOST` where finer blocks would make the fine grid's members' scans of that
+/// grid wide; beyond, the block is made finer. At σ1/σ2 = 4, φ = 0.2, φ1/φ2 = 1 (`granmix
+/// bench`'s mixture) 10 % alone gave the big spheres blocks of 2 fine cells at N = 700, 1430,
+/// 2600 and 4000 (fine cells per edge 15, 19, 23, 27), where each small sphere's scan of them
+/// covers 4 blocks per axis, and the mixture ran 2.3–2.6 times slower than φ = 0.2 there
+/// instead of 1.8–2.0 (means over 5 rounds). At σ1/σ2 = 3 blocks of 2 keep those scans to 3
+/// blocks, and rounding down by 15–20 % instead ran 0.53–1.10 times as fast
+/// (docs/PERFORMANCE.md, "Twenty-ninth session").
+const ROUND_DOWN_CHEAP: f64 = 0.1;
 const ROUND_DOWN_AT_MOST: f64 = 0.25;
 
 /// Cells per edge of a periodic grid whose cells must be at least `width` wide, with at most
@@ -530,10 +534,28 @@ impl CellList {
                 s
             })
             .collect();
-        // The fine cells per edge a multiple of every class's block: rounding down by up to
-        // 25 % (`ROUND_DOWN_AT_MOST`), the coarsest blocks made finer if that is not enough.
+        // Whether blocks of 2^t fine cells (nc_t per edge) for the classes now coarser would
+        // make a scan of their grids by a member of the fine grid wide: its partners more than
+        // 2^t fine cells away, so that its cover takes 4 blocks along an axis.
+        let widens = |t: u32, nc_t: i32| -> bool {
+            let w = l / nc_t as f64;
+            (0..k).filter(|&a| shifts[a] == 0).any(|a| {
+                (0..k).filter(|&b| shifts[b] > t).any(|b| {
+                    let r = (0.5 * (sizes[a] + sizes[b]) * (1.0 + 1e-9) / w).ceil() as i32;
+                    r > 1 << t
+                })
+            })
+        };
+        // The fine cells per edge a multiple of every class's block: rounded down by up to
+        // `ROUND_DOWN_CHEAP`, or by up to `ROUND_DOWN_AT_MOST` where finer blocks would widen
+        // the fine grid's scans; else the coarsest blocks made finer.
         let mut top = *shifts.iter().max().expect("a class");
-        while top > 0 && (nc - ((nc >> top) << top)) as f64 > ROUND_DOWN_AT_MOST * nc as f64 {
+        while top > 0 {
+            let lost = (nc - ((nc >> top) << top)) as f64 / nc as f64;
+            let finer = (nc >> (top - 1)) << (top - 1);
+            if lost <= ROUND_DOWN_CHEAP || (lost <= ROUND_DOWN_AT_MOST && widens(top - 1, finer)) {
+                break;
+            }
             top -= 1;
         }
         let nc = (nc >> top) << top;
@@ -1586,17 +1608,27 @@ mod tests {
     }
 
     /// The fine grid is rounded down to whole blocks of the big spheres (4 fine cells at
-    /// σ1/σ2 = 4) where that takes up to a quarter of its cells per edge, so that their blocks
-    /// stay about one big diameter wide and the small spheres' scans of them narrow
-    /// (`ROUND_DOWN_AT_MOST`). Boxes of `granmix bench`'s mixture at N = 700, 1430 and 4000,
-    /// whose 15, 19 and 27 fine cells per edge had given the big spheres blocks of 2.
+    /// σ1/σ2 = 4) where that takes up to a quarter of its cells per edge and blocks of 2 would
+    /// make the small spheres' scans of them wide (`ROUND_DOWN_AT_MOST`): boxes of
+    /// `granmix bench`'s mixture at N = 700, 1430 and 4000, whose 15, 19 and 27 fine cells
+    /// per edge had given the big spheres blocks of 2. At σ1/σ2 = 3, where blocks of 2 keep
+    /// those scans narrow, the grid is rounded by 10 % at most and the blocks made finer
+    /// (N = 700 and 1400 at φ = 0.2, φ1/φ2 = 1: 15 and 19 fine cells per edge).
     #[test]
-    fn fine_grids_round_down_to_whole_blocks_of_the_big_spheres() {
-        for (l, small, big, nc) in [(15.39, 689, 11, 12), (19.46, 1408, 22, 16), (27.45, 3938, 62, 24)] {
-            let (d, x) = spheres(l, &[(1.0, small), (4.0, big)], 5);
+    fn fine_grids_round_down_to_whole_blocks_where_finer_ones_would_widen_the_scans() {
+        for (l, small, (size, big), (nc, shift)) in [
+            (15.39, 689, (4.0, 11), (12, 2)),
+            (19.46, 1408, (4.0, 22), (16, 2)),
+            (27.45, 3938, (4.0, 62), (24, 2)),
+            (15.23, 675, (3.0, 25), (14, 1)),
+            (19.19, 1350, (3.0, 50), (18, 1)),
+        ] {
+            let (d, x) = spheres(l, &[(1.0, small), (size, big)], 5);
             let c = CellList::new(l, &d, |i| x[i], true).expect("grids");
-            assert_eq!((c.nc, c.grids[1].shift), (nc, 2), "L = {l}");
+            assert_eq!((c.nc, c.grids[1].shift), (nc, shift), "L = {l}, σ1/σ2 = {size}");
             assert!(c.width >= 1.0 && c.grids[1].nc >= 3, "L = {l}");
+            // A small sphere's scan of the big spheres' grid covers at most 3 blocks per axis.
+            assert!(c.reach[1] <= 1 << shift, "L = {l}: reach {:?}", c.reach);
         }
     }
 
