@@ -86,6 +86,13 @@ const CELLS_PER_MEMBER: usize = 5;
 const ROUND_DOWN_CHEAP: f64 = 0.1;
 const ROUND_DOWN_AT_MOST: f64 = 0.25;
 
+/// The contact distance σ_ab = (d_a + d_b)/2 in cells of width w, a hair more for round-off
+/// at the cell walls: partners lie within its ceiling R_ab of cells along each axis
+/// (R_ab w ≥ σ_ab).
+fn contact_in_cells(da: f64, db: f64, w: f64) -> f64 {
+    0.5 * (da + db) * (1.0 + 1e-9) / w
+}
+
 /// Cells per edge of a periodic grid whose cells must be at least `width` wide, with at most
 /// about `per_member` cells per member: the cells are made a hair wider than `width`, so that
 /// rounding in L/nc never makes one too narrow. None below 3 cells per edge (then the 27 cells
@@ -540,10 +547,9 @@ impl CellList {
         let widens = |t: u32, nc_t: i32| -> bool {
             let w = l / nc_t as f64;
             (0..k).filter(|&a| shifts[a] == 0).any(|a| {
-                (0..k).filter(|&b| shifts[b] > t).any(|b| {
-                    let r = (0.5 * (sizes[a] + sizes[b]) * (1.0 + 1e-9) / w).ceil() as i32;
-                    r > 1 << t
-                })
+                (0..k)
+                    .filter(|&b| shifts[b] > t)
+                    .any(|b| contact_in_cells(sizes[a], sizes[b], w).ceil() as i32 > 1 << t)
             })
         };
         // The fine cells per edge a multiple of every class's block: rounded down by up to
@@ -571,8 +577,7 @@ impl CellList {
         let mut shapes = Vec::with_capacity(k * k * SHAPE_KINDS);
         for a in 0..k {
             for b in 0..k {
-                // R w ≥ σ_ab, with a margin for round-off at the cell walls.
-                let sigma = 0.5 * (sizes[a] + sizes[b]) * (1.0 + 1e-9) / width;
+                let sigma = contact_in_cells(sizes[a], sizes[b], width);
                 let r = (sigma.ceil() as i32).max(1);
                 reach[a * k + b] = r;
                 // Σ m² < (σ_ab / w)² (`Shape`): at most the largest integer below it.
