@@ -187,10 +187,11 @@ pub struct World<C: Calendar = TournamentTree> {
     /// The particle records exceed 256 KiB (N > 4096): prefetching an event's data pays. In
     /// smaller systems everything sits in the L2 cache and prefetches only cost instructions.
     prefetch: bool,
-    /// Cells or lists, and records beyond 16 MiB (N > 2¹⁸, past a typical L3 cache): each
-    /// event also asks ahead for what the next four events will read (`step`), their
-    /// particles known from `ahead`. Where the records fit in the L3 cache, finding those
-    /// events costs more than it saves.
+    /// Cells or lists, and records beyond 6 MiB (N > 98 304, the engine's arrays past the
+    /// ~12 MiB of cache this machine kind gives a guest; `PREFETCH_NEXT_ABOVE`): each event
+    /// also asks ahead for what the next four events will read (`step`), their particles
+    /// known from `ahead`. Where the arrays fit in cache, finding those events costs more than
+    /// it saves.
     prefetch_next: bool,
     /// The next events' particles (hints).
     ahead: Lookahead,
@@ -245,8 +246,13 @@ const REORDER_FROM_N: usize = 50_000;
 /// array take well under a second, 20 collisions per particle at N = 10⁶ about two minutes.
 const REORDER_COLLISIONS_PER_PARTICLE: u64 = 20;
 
-/// Records beyond this size (a typical L3 cache) make `World::prefetch_next` pay.
-const PREFETCH_NEXT_ABOVE: usize = 16 << 20;
+/// Records beyond this size make `World::prefetch_next` pay: the engine's arrays (~120 B per
+/// particle with cells) then exceed the ~12 MiB of cache this machine kind gives a guest
+/// (`cargo bench --bench memory_latency`). It was 16 MiB (N > 2¹⁸) until the twenty-ninth
+/// session, which measured, asking ahead against not, in one process in turn (2 rounds
+/// each): N = 1.4 × 10⁵ 1.15–1.87, 2 × 10⁵ 0.98–2.07, 10⁵ 0.86–1.76 (the mixture 0.90–1.10),
+/// 7 × 10⁴ 0.84–1.25 (docs/PERFORMANCE.md, "Twenty-ninth session").
+const PREFETCH_NEXT_ABOVE: usize = 6 << 20;
 
 impl<C: Calendar> World<C> {
     /// A system with the given positions (inside [0, L)³, non-overlapping) and velocities.
@@ -765,7 +771,7 @@ impl<C: Calendar> World<C> {
     }
 
     /// Ask ahead for what the next events will read (`step`), or not. On by default where
-    /// the records exceed 16 MiB (`PREFETCH_NEXT_ABOVE`), with cells or lists. Hints only:
+    /// the records exceed 6 MiB (`PREFETCH_NEXT_ABOVE`), with cells or lists. Hints only:
     /// the dynamics is the same bits either way (tested at small N, where it is off by
     /// default).
     pub fn set_asking_ahead(&mut self, on: bool) {
@@ -917,7 +923,7 @@ impl<C: Calendar> World<C> {
         }
     }
 
-    /// Asking ahead (records beyond 16 MiB), in three stages each a few events ahead of
+    /// Asking ahead (records beyond 6 MiB), in three stages each a few events ahead of
     /// the next (`RECORDS_AHEAD`, `CELLS_AHEAD`, `MEMBERS_AHEAD`), the events' particles
     /// from `ahead`: the misses of three later events overlap this one's work. With cells of
     /// one size, a collision's partner too, whose prediction after the collision scans its
