@@ -113,6 +113,25 @@ const LEAF: usize = 8;
 /// lines (times, particles) instead of one.
 const WAYS: usize = 8;
 
+/// For each mask of `WAYS` lanes, the lanes set in it, in order (the rest 0): `upcoming`'s
+/// walk keeps a group's passing children or entries through it.
+const SET_LANES: [[u8; WAYS]; 1 << WAYS] = {
+    let mut t = [[0u8; WAYS]; 1 << WAYS];
+    let mut m = 0;
+    while m < 1 << WAYS {
+        let (mut k, mut l) = (0, 0);
+        while l < WAYS {
+            if (m >> l) & 1 == 1 {
+                t[m][k] = l as u8;
+                k += 1;
+            }
+            l += 1;
+        }
+        m += 1;
+    }
+    t
+};
+
 /// Levels of a path above its leaf group that `prefetch` asks for: at N = 10⁶ the lower
 /// three are cache misses (their groups span 2 MB to 31 kB).
 const PREFETCH_LEVELS: usize = 3;
@@ -345,10 +364,7 @@ impl Calendar for TournamentTree {
                     prefetch_line_at::<false, _>(&self.kids, p as usize, 1);
                 }
             }
-            // Every lane written, each list's count advanced by the lane's test: no branch
-            // on the times, which one lane in eight or so passes. A group's lanes go to a
-            // window of `WAYS` slots, indexed modulo `WAYS` (a lane is written at its count,
-            // at most `WAYS` − 1), so that no lane needs a bounds check.
+            // Room for every lane of every group, so that no write needs a bounds check.
             let room = WAYS * nodes;
             at_least(next, room);
             at_least(found, *taken + room);
@@ -356,33 +372,34 @@ impl Calendar for TournamentTree {
             for &p in cur_nodes {
                 let g = &self.kids[p as usize];
                 let c0 = WAYS * (p as usize - 1) + 2;
-                let pass: [bool; WAYS] = std::array::from_fn(|l| g.t[l] < bound);
+                // The lanes earlier than the bound as a mask (a vector compare), and their
+                // positions from a table: no branch on the times, which one lane in eight or
+                // so passes, and no write per lane.
+                let m = (0..WAYS).fold(0usize, |m, l| m | ((g.t[l] < bound) as usize) << l);
+                let lanes = &SET_LANES[m];
+                let k = m.count_ones() as usize;
                 if c0 + WAYS <= q0 {
+                    // All eight written (a vector add), `k` of them kept.
                     let dst: &mut [u32; WAYS] = (&mut next[len..len + WAYS]).try_into().expect("room");
-                    let mut k = 0;
-                    for (l, &pass) in pass.iter().enumerate() {
-                        dst[k % WAYS] = (c0 + l) as u32;
-                        k += pass as usize;
+                    for (d, &l) in dst.iter_mut().zip(lanes) {
+                        *d = (c0 + l as usize) as u32;
                     }
                     len += k;
                 } else if c0 >= q0 {
-                    let dst: &mut [(f64, u32); WAYS] = (&mut found[*taken..*taken + WAYS]).try_into().expect("room");
-                    let mut k = 0;
-                    for (l, &pass) in pass.iter().enumerate() {
-                        dst[k % WAYS] = (g.t[l], g.i[l]);
-                        k += pass as usize;
+                    // A visited group has an entry before the bound, rarely two.
+                    for &l in &lanes[..k] {
+                        found[*taken] = (g.t[l as usize], g.i[l as usize]);
+                        *taken += 1;
                     }
-                    *taken += k;
                 } else {
-                    for (l, &pass) in pass.iter().enumerate() {
-                        if pass {
-                            if c0 + l < q0 {
-                                next[len] = (c0 + l) as u32;
-                                len += 1;
-                            } else {
-                                found[*taken] = (g.t[l], g.i[l]);
-                                *taken += 1;
-                            }
+                    for &l in &lanes[..k] {
+                        let c = c0 + l as usize;
+                        if c < q0 {
+                            next[len] = c as u32;
+                            len += 1;
+                        } else {
+                            found[*taken] = (g.t[l as usize], g.i[l as usize]);
+                            *taken += 1;
                         }
                     }
                 }
