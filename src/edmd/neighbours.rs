@@ -912,10 +912,25 @@ impl CellList {
     fn prefetch_planned<const LEN: usize>(&self, plan: &ScanPlan, ahead: impl Fn(usize)) {
         let grid = &self.grids[0];
         let occupied = &grid.occupied[..];
+        let bit = |c: u32| ((occupied[c as usize >> 6] >> (c & 63)) & 1) as u32;
         let mut m = 0u32;
-        for (k, &c) in plan.cells[..LEN].iter().enumerate() {
-            let c = c as usize;
-            m |= (((occupied[c >> 6] >> (c & 63)) & 1) as u32) << k;
+        if LEN == 27 {
+            // Nine rows of three cells along x (`plan_around_one`), adjacent in memory unless
+            // the row wraps around the box: their bits read three at a time (a third of the
+            // instructions of reading them one by one, which were a ninth of an event's at
+            // N = 2.5 × 10⁵; docs/PERFORMANCE.md, thirtieth session).
+            for (r, row) in plan.cells[..27].chunks_exact(3).enumerate() {
+                let bits = if row[2] == row[0] + 2 {
+                    occupancy(occupied, row[0] as usize, 3) as u32
+                } else {
+                    bit(row[0]) | bit(row[1]) << 1 | bit(row[2]) << 2
+                };
+                m |= bits << (3 * r);
+            }
+        } else {
+            for (k, &c) in plan.cells[..LEN].iter().enumerate() {
+                m |= bit(c) << k;
+            }
         }
         while m != 0 {
             let k = m.trailing_zeros() as usize;
