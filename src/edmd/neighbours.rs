@@ -916,9 +916,9 @@ impl CellList {
         let mut m = 0u32;
         if LEN == 27 {
             // Nine rows of three cells along x (`plan_around_one`), adjacent in memory unless
-            // the row wraps around the box: their bits read three at a time (a third of the
-            // instructions of reading them one by one, which were a ninth of an event's at
-            // N = 2.5 × 10⁵; docs/PERFORMANCE.md, thirtieth session).
+            // the row wraps around the box: their bits read three at a time. Read one by one
+            // they were the asking ahead's largest line, ~5 % of an event's instructions at
+            // N = 2.5 × 10⁵, φ = 0.1; this saves 1.9 % (docs/PERFORMANCE.md, thirtieth session).
             for (r, row) in plan.cells[..27].chunks_exact(3).enumerate() {
                 let bits = if row[2] == row[0] + 2 {
                     occupancy(occupied, row[0] as usize, 3) as u32
