@@ -42,23 +42,33 @@ impl Lookahead {
         self.window *= f;
     }
 
-    /// The event of particle i at time t is being processed: step past its entry, and
-    /// refill if fewer than `depth` later entries are left.
+    /// The event of particle i at time t is being processed: step past its entry and, if the
+    /// event is a collision with j (else j = i), past j's at the same place, and refill if
+    /// fewer than `depth` later entries are left.
     #[inline]
-    pub fn pass<C: Calendar>(&mut self, calendar: &C, i: usize, t: f64, depth: usize) {
+    pub fn pass<C: Calendar>(&mut self, calendar: &C, i: usize, j: usize, t: f64, depth: usize) {
         let mut pos = self.pos;
         // Entries before t were events that did not come (their particles predicted again).
         while pos < self.hints.len() && self.hints[pos].0 < t {
             pos += 1;
         }
-        if pos < self.hints.len() && self.hints[pos].1 == i as u32 {
-            pos += 1;
+        for _ in 0..2 {
+            if pos < self.hints.len() && (self.hints[pos].1 == i as u32 || self.hints[pos].1 == j as u32) {
+                pos += 1;
+            }
         }
         if pos + depth > self.hints.len() {
             self.refill(calendar, t);
             pos = usize::from(self.hints.first().is_some_and(|h| h.1 == i as u32));
         }
         self.pos = pos;
+    }
+
+    /// Drop the k-th next entry (a collision's partner's, which the collision puts off). Rare
+    /// enough (about 6 % of the events at N = 10⁶, φ = 0.1) for a move of the entries after it.
+    #[inline(never)]
+    pub fn drop_next(&mut self, k: usize) {
+        self.hints.remove(self.pos + k - 1);
     }
 
     /// The particle of the k-th next event (k ≥ 1), if known.
@@ -150,6 +160,40 @@ mod tests {
     use rand::{Rng, SeedableRng};
 
     #[test]
+    fn a_collisions_partner_entry_is_passed_over_or_dropped() {
+        // A collision held twice, as the entries of both its particles at one time (100 and
+        // 2000, in different 64-particle blocks, so that the walk finds both): the event of
+        // either passes both, and a partner's entry dropped ahead of time is gone.
+        let n = 4096;
+        let mut a = TournamentTree::with_len(n);
+        for k in 0..n {
+            a.set(k, 1.0 + k as f64);
+        }
+        a.set(7, 0.25);
+        a.set(100, 0.5);
+        a.set(2000, 0.5);
+        // The next entries after 7's: 100 and 2000, then block 2's earliest, 128.
+        let pair = |h: &Lookahead| {
+            let mut p = [h.next(1), h.next(2)];
+            p.sort();
+            p
+        };
+        let mut ahead = Lookahead::default();
+        ahead.pass(&a, 7, 7, 0.25, 4);
+        assert_eq!(pair(&ahead), [Some(100), Some(2000)]);
+        assert_eq!(ahead.next(3), Some(128));
+        let mut dropped = ahead.clone();
+        a.set(7, 3000.0);
+        let (i, t) = a.min();
+        let j = 2100 - i;
+        ahead.pass(&a, i, j, t, 4);
+        assert_eq!(ahead.next(1), Some(128));
+        dropped.drop_next(2);
+        assert_eq!(dropped.next(2), Some(128));
+        assert!([Some(100), Some(2000)].contains(&dropped.next(1)));
+    }
+
+    #[test]
     fn hints_follow_the_events_as_the_engine_runs_them() {
         // Events as the engine runs them: the earliest entry moved to a later time. The hints
         // for the next four events are checked against the events that came. An entry is
@@ -166,7 +210,7 @@ mod tests {
         let (mut seq, mut hinted) = (Vec::new(), Vec::new());
         for _ in 0..200_000 {
             let (i, t) = a.min();
-            ahead.pass(&a, i, t, 4);
+            ahead.pass(&a, i, i, t, 4);
             seq.push(i);
             hinted.push([1, 2, 3, 4].map(|k| ahead.next(k)));
             a.set(i, t + rng.gen_range(0.0..2.0));

@@ -439,7 +439,13 @@ impl ScanPlan {
     /// Whether this plan was made for particle i's present event `event` (packed).
     #[inline(always)]
     pub fn is_for(&self, i: usize, event: u16) -> bool {
-        self.particle == i as u32 && self.event == event
+        (self.particle == i as u32) & (self.event == event)
+    }
+
+    /// The particle planned for (`NIL` if none).
+    #[inline(always)]
+    pub fn particle(&self) -> u32 {
+        self.particle
     }
 
     /// No plan (a slot about to be reused).
@@ -906,36 +912,18 @@ impl CellList {
         }
     }
 
-    /// `prefetch_planned_members` of a plan of `LEN` cells: their occupancy bits gathered
-    /// into one mask first (no branch per cell), then the occupied cells' heads read.
+    /// `prefetch_planned_members` of a plan of `LEN` cells, without a branch per cell: each
+    /// cell's head read (the second stage asked for them all), an empty cell's `NIL` replaced
+    /// by the plan's own particle, whose link and record are in cache already, so that its
+    /// prefetches cost no miss. Gathering the occupancy bits first and walking the occupied
+    /// cells' heads cost a mispredicted loop exit a plan (callgrind at N = 2.5 × 10⁵,
+    /// docs/PERFORMANCE.md, thirty-second session).
     #[inline(always)]
     fn prefetch_planned<const LEN: usize>(&self, plan: &ScanPlan, ahead: impl Fn(usize)) {
         let grid = &self.grids[0];
-        let occupied = &grid.occupied[..];
-        let bit = |c: u32| ((occupied[c as usize >> 6] >> (c & 63)) & 1) as u32;
-        let mut m = 0u32;
-        if LEN == 27 {
-            // Nine rows of three cells along x (`plan_around_one`), adjacent in memory unless
-            // the row wraps around the box: their bits read three at a time. Read one by one
-            // they were the asking ahead's largest line, ~5 % of an event's instructions at
-            // N = 2.5 × 10⁵, φ = 0.1; this saves 1.9 % (docs/PERFORMANCE.md, thirtieth session).
-            for (r, row) in plan.cells[..27].chunks_exact(3).enumerate() {
-                let bits = if row[2] == row[0] + 2 {
-                    occupancy(occupied, row[0] as usize, 3) as u32
-                } else {
-                    bit(row[0]) | bit(row[1]) << 1 | bit(row[2]) << 2
-                };
-                m |= bits << (3 * r);
-            }
-        } else {
-            for (k, &c) in plan.cells[..LEN].iter().enumerate() {
-                m |= bit(c) << k;
-            }
-        }
-        while m != 0 {
-            let k = m.trailing_zeros() as usize;
-            m &= m - 1;
-            let j = grid.head[plan.cells[k] as usize] as usize;
+        for &c in &plan.cells[..LEN] {
+            let h = grid.head[c as usize];
+            let j = std::hint::select_unpredictable(h == NIL, plan.particle, h) as usize;
             prefetch_ahead_at(&self.link, j);
             ahead(j);
         }
@@ -1870,6 +1858,10 @@ mod tests {
                 let asked = std::cell::RefCell::new(Vec::new());
                 c.prefetch_planned_members(plan, |j| asked.borrow_mut().push(j));
                 for &j in asked.borrow().iter() {
+                    if j as u32 == plan.particle() {
+                        // What stands in for an empty cell with one grid.
+                        continue;
+                    }
                     let (b, s) = c.slot(j);
                     assert!(
                         cells.contains(&(b, s)) && c.grids[b].head[s] == j as u32,

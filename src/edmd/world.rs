@@ -195,13 +195,15 @@ pub struct World<C: Calendar = TournamentTree> {
     prefetch_next: bool,
     /// The next events' particles (hints).
     ahead: Lookahead,
-    /// With cells: the cells of the events two and one ahead, from the second stage of
+    /// With cells: the cells of the events three to one ahead, from the second stage of
     /// asking ahead to the third (a ring, the older plans kept: a plan is found by its
     /// particle and event kind). Boxed and taken out while a stage fills one, so that the
     /// stage can read the rest of the world without copying it.
     plans: Option<Box<[ScanPlan; PLANS]>>,
     /// Plans made so far (the next goes into slot `plan_count % PLANS`).
     plan_count: usize,
+    /// The second stage of asking ahead is still to run in this event (`ask_ahead_midway`).
+    stage_two_due: bool,
 }
 
 /// Scan plans kept (`World::plans`): more than the up to four in flight (an event's and its
@@ -209,18 +211,26 @@ pub struct World<C: Calendar = TournamentTree> {
 /// still found when it comes.
 const PLANS: usize = 8;
 
-/// How far ahead each stage of asking ahead works (`World::step`), in events: the records
-/// (with candidate, calendar path and cell link) of the fourth next event, the cells' heads
-/// of the second, the cells' first members of the next. Each stage has one or two events'
-/// time for its misses before the next one reads them. Against the lookahead before (records
-/// two events ahead, heads and members of the next event, the events found by a walk of the
-/// tree each event): 1.03–1.08 at N = 10⁶, the σ1/σ2 = 4 mixture 0.98; with the events known
-/// exactly (a replayed run), 1.15–1.30 (docs/PERFORMANCE.md, twenty-fifth session).
+/// How far ahead each stage of asking ahead works (`World::step`), in events: at the event's
+/// start the records (with candidate, calendar path and cell link) of the fourth next event
+/// and the cells' first members of the next; with cells of one size the cells' heads of the
+/// third next midway through the event (`ask_ahead_midway`), otherwise those of the second
+/// next at its start. Each stage has one or two events' time for its misses before the next
+/// one reads them. Against the lookahead before (records two events ahead, heads and members
+/// of the next event, the events found by a walk of the tree each event): 1.03–1.08 at
+/// N = 10⁶, the σ1/σ2 = 4 mixture 0.98; with the events known exactly (a replayed run),
+/// 1.15–1.30 (docs/PERFORMANCE.md, twenty-fifth session). Until the thirty-second session
+/// the heads too were asked for at the start, two events ahead: an event's prefetches came
+/// in one burst, and those beyond the core's miss buffers waited for one to free (about half
+/// of `step`'s samples at N = 10⁶, thirty-first session). Midway, three ahead: 1.02–1.04 at
+/// N = 10⁶, φ = 0.1 (two ahead there: 0.93–0.96; thirty-second session).
 const RECORDS_AHEAD: usize = 4;
-const CELLS_AHEAD: usize = 2;
+const CELLS_AHEAD: usize = 3;
+const CELLS_AHEAD_AT_START: usize = 2;
 const MEMBERS_AHEAD: usize = 1;
 /// With cells of one size, a collision's partner's records are asked for this many events
-/// ahead, its cells' heads `CELLS_AHEAD` and their first members `MEMBERS_AHEAD` ahead. Its
+/// ahead (at the event's start), its cells' heads `CELLS_AHEAD` and their first members
+/// `MEMBERS_AHEAD` ahead. Its
 /// scan after the collision had waited on three misses in a row (link, heads, members):
 /// 1.04–1.07 at N = 10⁶, φ = 0.1 and 0.2 with the partner's cells planned (its records 2
 /// ahead, members at the event's start), +0–2 % more with all its records (candidate,
@@ -352,6 +362,7 @@ impl<C: Calendar> World<C> {
             ahead: Lookahead::default(),
             plans: Some(Box::new([ScanPlan::default(); PLANS])),
             plan_count: 0,
+            stage_two_due: false,
         };
         w.prefetch_next = !matches!(w.space, Space::AllPairs)
             && n * std::mem::size_of::<super::particles::Record>() > PREFETCH_NEXT_ABOVE;
@@ -640,6 +651,10 @@ impl<C: Calendar> World<C> {
     /// kind packed) as i's event.
     #[inline]
     fn schedule(&mut self, i: usize, cands: Candidate, cross: (f64, u16)) {
+        if self.stage_two_due {
+            self.stage_two_due = false;
+            self.ask_ahead_midway();
+        }
         self.cands.set_first(i, cands);
         let coll = if cands.is_some() {
             (cands.t, EventKind::Collision.pack())
@@ -863,10 +878,10 @@ impl<C: Calendar> World<C> {
         self.calendar.min().1
     }
 
-    /// The second stage of asking ahead, for the event `CELLS_AHEAD` ahead, of particle r.
-    /// Its record, candidate and cell link or list were asked for two events ago (the first
-    /// stage); they have arrived, and what r's event will read next (by its kind) is asked
-    /// for now: with cells, the heads and occupancy bits of the cells it scans, which are
+    /// The second stage of asking ahead, for a later event of particle r (`ask_ahead_cells`).
+    /// Its record, candidate and cell link or list were asked for at least an event ago (the
+    /// first stage); they have arrived, and what r's event will read next (by its kind) is
+    /// asked for now: with cells, the heads and occupancy bits of the cells it scans, which are
     /// kept in `plan` for the third stage; with lists, its neighbours' records (and a
     /// collision's partner), or for a rebuild their rows and the anchor cells around it.
     #[inline(always)]
@@ -909,7 +924,11 @@ impl<C: Calendar> World<C> {
         let event = self.p.rec[r].event;
         match (&self.space, EventKind::unpack(event)) {
             (Space::Cells(cells), _) => {
-                if let Some(plan) = plans.iter().find(|p| p.is_for(r, event)) {
+                // The plan's slot without a branch per plan (its position in the ring varies).
+                let k = (0..PLANS).rev().fold(PLANS, |k, s| {
+                    std::hint::select_unpredictable(plans[s].is_for(r, event), s, k)
+                });
+                if let Some(plan) = plans.get(k) {
                     cells.prefetch_planned_members(plan, |j| prefetch_ahead_at(&self.p.rec, j))
                 }
             }
@@ -925,50 +944,90 @@ impl<C: Calendar> World<C> {
 
     /// Asking ahead (records beyond 6 MiB), in three stages each a few events ahead of
     /// the next (`RECORDS_AHEAD`, `CELLS_AHEAD`, `MEMBERS_AHEAD`), the events' particles
-    /// from `ahead`: the misses of three later events overlap this one's work. With cells of
-    /// one size, a collision's partner too, whose prediction after the collision scans its
-    /// own cells: its records `PARTNER_AHEAD` events ahead, then its cells and their first
-    /// members with its event's particle's.
+    /// from `ahead`: the misses of three later events overlap this one's work. This is the
+    /// part at the event's start, stages one and three, and with several sizes or lists stage
+    /// two; with cells of one size `ask_ahead_midway` does stage two. With cells of one size, a collision's partner too, whose prediction after the
+    /// collision scans its own cells: its records `PARTNER_AHEAD` events ahead, then its cells
+    /// and their first members with its event's particle's.
     #[inline(always)]
     fn ask_ahead(&mut self, i: usize, t: f64) {
-        self.ahead.pass(&self.calendar, i, t, RECORDS_AHEAD);
+        // The calendar often holds a collision twice, as the entries of both its particles at
+        // the same time; the collision puts off the partner's. Without this the next event's
+        // hint was right 96.5 % of the time, the fourth next's 87 % (N = 10⁶, φ = 0.1); with
+        // both, 99.8 % and 98.9 % (docs/PERFORMANCE.md, thirty-second session).
+        let partner = self.partner_of(i).unwrap_or(i);
+        self.ahead.pass(&self.calendar, i, partner, t, RECORDS_AHEAD);
+        // The partner's entry dropped as soon as it is seen, right after the collision's: one
+        // event before the collision's own stage one, whose record and candidate have arrived
+        // (asked for an event ago). Every stage then counts the events that will come.
+        if let Some(j) = self.ahead.next(RECORDS_AHEAD - 1).and_then(|r| self.partner_of(r)) {
+            if self.ahead.next(RECORDS_AHEAD) == Some(j) {
+                self.ahead.drop_next(RECORDS_AHEAD);
+            }
+        }
         if let Some(r) = self.ahead.next(RECORDS_AHEAD) {
             self.prefetch_particle::<true>(r);
         }
-        let partners = matches!(&self.space, Space::Cells(c) if c.classes() == 1);
+        let partners = self.plans_partners();
         if partners {
             // r's record and candidate were asked for an event ago.
             if let Some(j) = self.ahead.next(PARTNER_AHEAD).and_then(|r| self.partner_of(r)) {
                 self.prefetch_particle::<true>(j);
             }
         }
-        let mut plans = self.plans.take().expect("the plans are put back after each event");
-        if let Some(r) = self.ahead.next(CELLS_AHEAD) {
-            let plan = fresh_plan(&mut plans, &mut self.plan_count);
-            self.plan_ahead(r, plan);
-            // Not for a partner that has changed course since (the event will be stale). Only
-            // with `partners`: otherwise the partner's record is not in cache yet.
-            let live = |j: &usize| self.p.rec[*j].count == self.cands.first(r).count;
-            if let (true, Space::Cells(c)) = (partners, &self.space) {
-                if let Some(j) = self.partner_of(r).filter(live) {
-                    c.plan_around(j, self.p.rec[j].event, fresh_plan(&mut plans, &mut self.plan_count));
-                }
-            }
+        if !partners {
+            self.ask_ahead_cells(CELLS_AHEAD_AT_START);
         }
         if let Some(r) = self.ahead.next(MEMBERS_AHEAD) {
-            self.prefetch_members_ahead(r, &plans);
+            let plans = self.plans.as_deref().expect("the plans are put back after each event");
+            self.prefetch_members_ahead(r, plans);
             if let Some(j) = partners.then(|| self.partner_of(r)).flatten() {
                 // Found by its plan only if its event is the one planned for.
-                self.prefetch_members_ahead(j, &plans);
+                self.prefetch_members_ahead(j, plans);
+            }
+        }
+    }
+
+    /// The second stage of asking ahead with cells of one size, midway through the event (at
+    /// its first `schedule`, after its first scan): its prefetches then come apart from those
+    /// of stages one and three, issued at the event's start, and the heads they ask for have
+    /// the rest of this event and the next to arrive.
+    #[inline(always)]
+    fn ask_ahead_midway(&mut self) {
+        self.ask_ahead_cells(CELLS_AHEAD);
+    }
+
+    /// The second stage of asking ahead for the `depth`-th next event: the plan of its scans,
+    /// and with `plans_partners` its partner's.
+    #[inline(always)]
+    fn ask_ahead_cells(&mut self, depth: usize) {
+        let Some(r) = self.ahead.next(depth) else {
+            return;
+        };
+        let mut plans = self.plans.take().expect("the plans are put back after each event");
+        let plan = fresh_plan(&mut plans, &mut self.plan_count);
+        self.plan_ahead(r, plan);
+        // Not for a partner that has changed course since (the event will be stale). Only
+        // with `plans_partners`: otherwise the partner's record is not in cache yet.
+        let live = |j: &usize| self.p.rec[*j].count == self.cands.first(r).count;
+        if let (true, Space::Cells(c)) = (self.plans_partners(), &self.space) {
+            if let Some(j) = self.partner_of(r).filter(live) {
+                c.plan_around(j, self.p.rec[j].event, fresh_plan(&mut plans, &mut self.plan_count));
             }
         }
         self.plans = Some(plans);
     }
 
+    /// Whether the asking ahead follows a collision's partner too (cells of one size).
+    #[inline(always)]
+    fn plans_partners(&self) -> bool {
+        matches!(&self.space, Space::Cells(c) if c.classes() == 1)
+    }
+
     /// The partner of particle r's pending event if that is a collision.
     #[inline(always)]
     fn partner_of(&self, r: usize) -> Option<usize> {
-        (EventKind::unpack(self.p.rec[r].event) == EventKind::Collision).then(|| self.cands.first(r).partner as usize)
+        (self.p.rec[r].event == EventKind::Collision.pack()).then(|| self.cands.first(r).partner as usize)
     }
 
     /// Process the next event.
@@ -987,7 +1046,14 @@ impl<C: Calendar> World<C> {
         if self.prefetch_next {
             self.ask_ahead(i, t);
         }
-        self.process(i, t)
+        self.stage_two_due = self.prefetch_next && self.plans_partners();
+        let outcome = self.process(i, t);
+        if self.stage_two_due {
+            // An event that scheduled nothing.
+            self.stage_two_due = false;
+            self.ask_ahead_midway();
+        }
+        outcome
     }
 
     /// Process particle i's event, due at time t.
