@@ -222,21 +222,21 @@ const PLANS: usize = 8;
 /// 1.15–1.30 (docs/PERFORMANCE.md, twenty-fifth session). Until the thirty-second session
 /// the heads too were asked for at the start, two events ahead: an event's prefetches came
 /// in one burst, and those beyond the core's miss buffers waited for one to free (about half
-/// of `step`'s samples at N = 10⁶, thirty-first session). Midway, three ahead: 1.02–1.04 at
-/// N = 10⁶, φ = 0.1 (two ahead there: 0.93–0.96; thirty-second session).
+/// of `step`'s samples at N = 10⁶, thirty-first session). Midway, three ahead, alternated
+/// with the start in one process: 1.00–1.07 at N = 10⁶, φ = 0.1 (two ahead: 0.93;
+/// thirty-second session).
 const RECORDS_AHEAD: usize = 4;
 const CELLS_AHEAD: usize = 3;
 const CELLS_AHEAD_AT_START: usize = 2;
 const MEMBERS_AHEAD: usize = 1;
 /// With cells of one size, a collision's partner's records are asked for this many events
 /// ahead (at the event's start), its cells' heads `CELLS_AHEAD` and their first members
-/// `MEMBERS_AHEAD` ahead. Its
-/// scan after the collision had waited on three misses in a row (link, heads, members):
-/// 1.04–1.07 at N = 10⁶, φ = 0.1 and 0.2 with the partner's cells planned (its records 2
-/// ahead, members at the event's start), +0–2 % more with all its records (candidate,
-/// calendar path) asked for, level with the stages one event earlier. Not for a mixture,
-/// whose big spheres' scans are not planned: level to 0.94 there, and 1.00–1.03 without
-/// (docs/PERFORMANCE.md, twenty-sixth session).
+/// `MEMBERS_AHEAD` ahead. Its scan after the collision had waited on three misses in a row
+/// (link, heads, members): 1.04–1.07 at N = 10⁶, φ = 0.1 and 0.2 with the partner's cells
+/// planned (its records 2 ahead, members at the event's start), +0–2 % more with all its
+/// records (candidate, calendar path) asked for, level with the stages one event earlier.
+/// Not for a mixture, whose big spheres' scans are not planned: level to 0.94 there, and
+/// 1.00–1.03 without (docs/PERFORMANCE.md, twenty-sixth session).
 const PARTNER_AHEAD: usize = 3;
 
 /// The next slot of the plans' ring (`World::plans`), cleared; `count` counts the plans made.
@@ -945,10 +945,11 @@ impl<C: Calendar> World<C> {
     /// Asking ahead (records beyond 6 MiB), in three stages each a few events ahead of
     /// the next (`RECORDS_AHEAD`, `CELLS_AHEAD`, `MEMBERS_AHEAD`), the events' particles
     /// from `ahead`: the misses of three later events overlap this one's work. This is the
-    /// part at the event's start, stages one and three, and with several sizes or lists stage
-    /// two; with cells of one size `ask_ahead_midway` does stage two. With cells of one size, a collision's partner too, whose prediction after the
-    /// collision scans its own cells: its records `PARTNER_AHEAD` events ahead, then its cells
-    /// and their first members with its event's particle's.
+    /// part at the event's start: stages one and three, and stage two with several sizes or
+    /// lists (with cells of one size `ask_ahead_midway` does it). With cells of one size, a
+    /// collision's partner too, whose prediction after the collision scans its own cells: its
+    /// records `PARTNER_AHEAD` events ahead, then its cells and their first members with its
+    /// event's particle's.
     #[inline(always)]
     fn ask_ahead(&mut self, i: usize, t: f64) {
         // The calendar often holds a collision twice, as the entries of both its particles at
