@@ -65,7 +65,8 @@ impl Lookahead {
     }
 
     /// Drop the k-th next entry (a collision's partner's, which the collision puts off). Rare
-    /// enough (about 6 % of the events at N = 10⁶, φ = 0.1) for a move of the entries after it.
+    /// enough for a move of the entries after it: partners' entries put off while among the
+    /// hints were ~6 % of the events at N = 10⁶, φ = 0.1 (a scratch count).
     #[inline(never)]
     pub fn drop_next(&mut self, k: usize) {
         self.hints.remove(self.pos + k - 1);
@@ -185,6 +186,7 @@ mod tests {
         let mut dropped = ahead.clone();
         a.set(7, 3000.0);
         let (i, t) = a.min();
+        // The pair's other particle (100 + 2000 = 2100), whichever the calendar gave first.
         let j = 2100 - i;
         ahead.pass(&a, i, j, t, 4);
         assert_eq!(ahead.next(1), Some(128));

@@ -442,12 +442,6 @@ impl ScanPlan {
         (self.particle == i as u32) & (self.event == event)
     }
 
-    /// The particle planned for (`NIL` if none).
-    #[inline(always)]
-    pub fn particle(&self) -> u32 {
-        self.particle
-    }
-
     /// No plan (a slot about to be reused).
     #[inline(always)]
     pub fn clear(&mut self) {
@@ -1858,7 +1852,7 @@ mod tests {
                 let asked = std::cell::RefCell::new(Vec::new());
                 c.prefetch_planned_members(plan, |j| asked.borrow_mut().push(j));
                 for &j in asked.borrow().iter() {
-                    if j as u32 == plan.particle() {
+                    if j as u32 == plan.particle {
                         // What stands in for an empty cell with one grid.
                         continue;
                     }
