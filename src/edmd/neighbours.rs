@@ -114,8 +114,8 @@ struct Grid {
     inv_nc: f64,
     shift: u32,
     head: Vec<u32>,
-    /// One bit per list head: set when the list is not empty (lets a scan find the occupied
-    /// cells of its 27 without a branch per cell).
+    /// One bit per list head, set when the list is not empty: lets a wide scan find its
+    /// occupied cells without a branch per cell (none with one size: `CellList::bitmaps`).
     occupied: Vec<u64>,
     /// The heads do not fit in the L2 cache: a scan asks for its occupied cells' heads
     /// together before walking them (at N = 10³ that costs more than it saves).
@@ -500,6 +500,14 @@ pub struct CellList {
     link: Vec<Link>,
     /// False with walls in z: no images and no wrap-around along z.
     periodic_z: bool,
+    /// Whether the grids keep occupancy bits (`Grid::occupied`): with several sizes, whose
+    /// wide scans need them. With one size every scan covers 3³ cells, whose heads stage two
+    /// of asking ahead has asked for: a scan reads them for its mask, and no bit is kept or
+    /// asked for. At N = 10⁶ that ran 1.027 (φ = 0.2) and 1.028 ± 0.002 (φ = 0.1) times as
+    /// fast, the lists (their anchor cells) 1.005; at N = 10³ 0.99–1.01 (alternated in one
+    /// process, docs/PERFORMANCE.md, thirty-third session). The mixture's small spheres read
+    /// heads instead of bits only at 0.97–0.99 of the speed.
+    bitmaps: bool,
 }
 
 impl CellList {
@@ -597,6 +605,7 @@ impl CellList {
         }
         // The scans take R = 1 with one size without looking (`for_each_neighbour_ahead`).
         debug_assert!(k > 1 || reach[0] == 1);
+        let bitmaps = k > 1;
         let grids = (0..k)
             .map(|c| {
                 let gc = nc >> shifts[c];
@@ -606,7 +615,11 @@ impl CellList {
                     inv_nc: 1.0 / gc as f64,
                     shift: shifts[c],
                     head: vec![NIL; cells],
-                    occupied: vec![0; cells.div_ceil(64)],
+                    occupied: if bitmaps {
+                        vec![0; cells.div_ceil(64)]
+                    } else {
+                        Vec::new()
+                    },
                     prefetch_heads: 4 * cells > PREFETCH_ABOVE,
                     ranks: match per_class[c] {
                         _ if n < DEEP_PREFETCH_ABOVE => 0,
@@ -645,6 +658,7 @@ impl CellList {
                 n
             ],
             periodic_z,
+            bitmaps,
         };
         for (i, &spare) in spare.iter().enumerate() {
             c.link[i].coord = pack(c.coord_of(position(i))) | spare;
@@ -658,7 +672,7 @@ impl CellList {
     pub fn bytes_one_size(l: f64, n: usize, d: f64) -> usize {
         cells_per_edge(l, d, n, CELLS_PER_MEMBER).map_or(0, |nc| {
             let cells = (nc.min(MAX_CELLS_PER_EDGE) as usize).pow(3);
-            4 * cells + 8 * cells.div_ceil(64) + std::mem::size_of::<Link>() * n
+            4 * cells + std::mem::size_of::<Link>() * n
         })
     }
 
@@ -836,11 +850,15 @@ impl CellList {
         let centre = wp[1] + wq[1];
         for c in [at_old + centre, at_new + centre] {
             prefetch_ahead_at(&grid.head, c);
-            prefetch_ahead_at(&grid.occupied, c >> 6);
+            if self.bitmaps {
+                prefetch_ahead_at(&grid.occupied, c >> 6);
+            }
         }
         for &c in &plan.cells[..9] {
             prefetch_ahead_at(&grid.head, c as usize);
-            prefetch_ahead_at(&grid.occupied, c as usize >> 6);
+            if self.bitmaps {
+                prefetch_ahead_at(&grid.occupied, c as usize >> 6);
+            }
         }
     }
 
@@ -869,7 +887,9 @@ impl CellList {
             // A row's two ends cover it (as in `plan_cells`).
             for x in [xs[0], xs[2]] {
                 prefetch_ahead_at(&grid.head, base + x);
-                prefetch_ahead_at(&grid.occupied, (base + x) >> 6);
+                if self.bitmaps {
+                    prefetch_ahead_at(&grid.occupied, (base + x) >> 6);
+                }
             }
         }
     }
@@ -952,7 +972,9 @@ impl CellList {
     fn insert_at(&mut self, i: usize, g: usize, s: usize) {
         self.link[i].next = self.grids[g].head[s];
         self.grids[g].head[s] = i as u32;
-        self.grids[g].occupied[s >> 6] |= 1 << (s & 63);
+        if self.bitmaps {
+            self.grids[g].occupied[s >> 6] |= 1 << (s & 63);
+        }
     }
 
     /// Unlink particle i from the list of its cell s in grid g (its `slot`) by walking the list
@@ -965,7 +987,7 @@ impl CellList {
         let h = self.grids[g].head[s];
         if h == i as u32 {
             self.grids[g].head[s] = n;
-            if n == NIL {
+            if n == NIL && self.bitmaps {
                 self.grids[g].occupied[s >> 6] &= !(1 << (s & 63));
             }
             return;
@@ -1128,8 +1150,9 @@ impl CellList {
         let ncu = nc as usize;
         let bit = |slot: usize| -> u32 { ((grid.occupied[slot >> 6] >> (slot & 63)) & 1) as u32 };
         // Pass 1, without branches on the data: one bit per visited cell (up to 27) telling
-        // whether its list is occupied; most are not at low density, and testing each head
-        // would cost a mispredicted branch per cell.
+        // whether its list is occupied (from its occupancy bit, or with one size from its
+        // head); most are not at low density, and branching on each would cost a mispredicted
+        // branch per cell.
         let [xr, yr, zr] = cover;
         let (nx, ny) = ((xr[1] - xr[0] + 1) as usize, (yr[1] - yr[0] + 1) as usize);
         // k / d for k < 27 and d = 1, 2, 3 as (k · ⌈256/d⌉) >> 8, without a division (the
@@ -1153,7 +1176,12 @@ impl CellList {
                 let r = iz * ny + iy;
                 let base = (za.wrapped[iz] * ncu + ya.wrapped[iy]) * ncu;
                 row[r] = base;
-                if contiguous {
+                if !self.bitmaps {
+                    for (k, &x) in xw[..nx].iter().enumerate() {
+                        let occ = (grid.head[base + x] != NIL) as u32 & z_ok as u32;
+                        mask |= occ << (bitpos + k);
+                    }
+                } else if contiguous {
                     let occ = occupancy(&grid.occupied, base + xw[0], nx) as u32;
                     mask |= if z_ok { occ } else { 0 } << bitpos;
                 } else {
@@ -1165,8 +1193,9 @@ impl CellList {
                 bitpos += nx;
             }
         }
-        // The occupied cells' list heads, asked for together (each a cache miss at large N).
-        let mut m = if grid.prefetch_heads { mask } else { 0 };
+        // The occupied cells' list heads, asked for together (each a cache miss at large N;
+        // without bitmaps they were read for the mask).
+        let mut m = if grid.prefetch_heads && self.bitmaps { mask } else { 0 };
         while m != 0 {
             let k = m.trailing_zeros() as usize;
             m &= m - 1;
@@ -1779,7 +1808,14 @@ mod tests {
     fn wide_scans_offer_exactly_the_cells_their_shape_admits() {
         let l = 81.5;
         let (d, x) = spheres(l, &[(1.0, 110_000)], 8);
-        let c = CellList::new(l, &d, |i| x[i], true).expect("grid");
+        let mut c = CellList::new(l, &d, |i| x[i], true).expect("grid");
+        // Wide scans happen only with several sizes, which keep occupancy bits: here they are
+        // made from the heads.
+        c.bitmaps = true;
+        for g in &mut c.grids {
+            let bits = |cells: &[u32]| cells.iter().rev().fold(0u64, |m, &h| m << 1 | (h != NIL) as u64);
+            g.occupied = g.head.chunks(64).map(bits).collect();
+        }
         assert_eq!(c.nc, 81);
         let r: i32 = 40;
         // Between (R − 1)² and R²: the corners left out.
