@@ -505,8 +505,9 @@ pub struct CellList {
     /// of asking ahead has asked for: a scan reads them for its mask, and no bit is kept or
     /// asked for. At N = 10⁶ that ran 1.027 (φ = 0.2) and 1.028 ± 0.002 (φ = 0.1) times as
     /// fast, the lists (their anchor cells) 1.005; at N = 10³ 0.99–1.01 (alternated in one
-    /// process, docs/PERFORMANCE.md, thirty-third session). The mixture's small spheres read
-    /// heads instead of bits only at 0.97–0.99 of the speed.
+    /// process, docs/PERFORMANCE.md, thirty-third session). The mixture's small spheres
+    /// reading heads instead of bits ran at 0.97–0.99 of the speed, the mixture without bits
+    /// (its wide scans reading heads too) at 0.96.
     bitmaps: bool,
 }
 
@@ -1407,6 +1408,7 @@ impl CellList {
         at: &mut [i32; 3],
         (cells, offs, homes): (&mut [u32; WIDE], &mut [u32; WIDE], &mut [u32; WIDE]),
     ) -> (usize, bool) {
+        debug_assert!(self.bitmaps, "wide scans (several sizes) read occupancy bits");
         let [xr, yr, zr] = cover;
         let nx = (xr[1] - xr[0] + 1) as usize;
         if nx > 64 {
