@@ -114,8 +114,8 @@ struct Grid {
     inv_nc: f64,
     shift: u32,
     head: Vec<u32>,
-    /// One bit per list head, set when the list is not empty: lets a wide scan find its
-    /// occupied cells without a branch per cell (none with one size: `CellList::bitmaps`).
+    /// One bit per list head, set when the list is not empty: lets a scan find its occupied
+    /// cells without a branch per cell (kept with several sizes only: `CellList::bitmaps`).
     occupied: Vec<u64>,
     /// The heads do not fit in the L2 cache: a scan asks for its occupied cells' heads
     /// together before walking them (at N = 10³ that costs more than it saves).
@@ -738,8 +738,9 @@ impl CellList {
     }
 
     /// The second stage of asking ahead (`World::step`) for a crossing of particle i along
-    /// `axis` (`event` its kind, packed): ask for the heads and occupancy bits of its old and
-    /// new cells in its own grid and of the new layers of cells its scans will visit, and keep
+    /// `axis` (`event` its kind, packed): ask for the heads (and with several sizes the
+    /// occupancy bits) of its old and new cells in its own grid and of the new layers of cells
+    /// its scans will visit, and keep
     /// those layers in `plan` for the third stage (`prefetch_planned_members`): the cell
     /// arithmetic done once for both, and prefetches without bounds checks (the asking ahead
     /// cost ~1 600 instructions an event at N = 3 × 10⁵, φ = 0.1, two thirds of them in these
