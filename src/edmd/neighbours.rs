@@ -740,11 +740,11 @@ impl CellList {
     /// The second stage of asking ahead (`World::step`) for a crossing of particle i along
     /// `axis` (`event` its kind, packed): ask for the heads (and with several sizes the
     /// occupancy bits) of its old and new cells in its own grid and of the new layers of cells
-    /// its scans will visit, and keep
-    /// those layers in `plan` for the third stage (`prefetch_planned_members`): the cell
-    /// arithmetic done once for both, and prefetches without bounds checks (the asking ahead
-    /// cost ~1 600 instructions an event at N = 3 × 10⁵, φ = 0.1, two thirds of them in these
-    /// two stages; ~940 since: docs/PERFORMANCE.md, nineteenth session).
+    /// its scans will visit, and keep those layers in `plan` for the third stage
+    /// (`prefetch_planned_members`): the cell arithmetic done once for both, and prefetches
+    /// without bounds checks (the asking ahead cost ~1 600 instructions an event at
+    /// N = 3 × 10⁵, φ = 0.1, two thirds of them in these two stages; ~940 since:
+    /// docs/PERFORMANCE.md, nineteenth session).
     #[inline]
     pub fn plan_crossing(&self, i: usize, axis: usize, up: bool, event: u16, plan: &mut ScanPlan) {
         if self.k == 1 {
