@@ -415,6 +415,8 @@ pub struct ScanPlan {
     particle: u32,
     event: u16,
     len: u8,
+    /// Whether cells were left out for want of room (with three size classes or more).
+    full: bool,
     /// Cell indices, with the grid's number above `PLAN_GRID_SHIFT` when there are several.
     cells: [u32; PLAN_CELLS],
 }
@@ -430,6 +432,7 @@ impl Default for ScanPlan {
             particle: NIL,
             event: 0,
             len: 0,
+            full: false,
             cells: [0; PLAN_CELLS],
         }
     }
@@ -450,7 +453,7 @@ impl ScanPlan {
 
     #[inline(always)]
     fn start(&mut self, i: usize, event: u16) {
-        (self.particle, self.event, self.len) = (i as u32, event, 0);
+        (self.particle, self.event, self.len, self.full) = (i as u32, event, 0, false);
     }
 
     #[inline(always)]
@@ -458,6 +461,8 @@ impl ScanPlan {
         if (self.len as usize) < PLAN_CELLS {
             self.cells[self.len as usize] = (grid << PLAN_GRID_SHIFT | cell) as u32;
             self.len += 1;
+        } else {
+            self.full = true;
         }
     }
 
@@ -761,14 +766,75 @@ impl CellList {
         let d = if up { 1 } else { -1 };
         let mut v = u;
         v[axis] += d;
-        // The old and the new cell (ranges run low to high): asked for, not planned.
-        let mut r = [[0, 0]; 3];
-        r[axis] = if up { [0, 1] } else { [-1, 0] };
-        self.plan_cells(a, u, r, None);
-        for b in 0..self.k {
-            let layer = self.shape(a, b, Some((axis, up))).range;
-            self.plan_cells(b, v, layer, Some(plan));
+        if !self.fine_for(a, a) {
+            // The old and the new cell (ranges run low to high): asked for, not planned.
+            let mut r = [[0, 0]; 3];
+            r[axis] = if up { [0, 1] } else { [-1, 0] };
+            self.plan_cells(a, u, r, None);
         }
+        for b in 0..self.k {
+            if self.fine_for(a, b) {
+                match axis {
+                    0 => self.plan_layer_fine::<0>(b, u, up, b == a, plan),
+                    1 => self.plan_layer_fine::<1>(b, u, up, b == a, plan),
+                    _ => self.plan_layer_fine::<2>(b, u, up, b == a, plan),
+                }
+            } else {
+                let layer = self.shape(a, b, Some((axis, up))).range;
+                if !self.plan_block(b, v, layer, plan) {
+                    self.plan_cells(b, v, layer, Some(plan));
+                }
+            }
+        }
+    }
+
+    /// As `plan_cells` with two size classes, where the cells of grid b covering the fine
+    /// offsets `range` around u form a block of at most 3 per axis and the plan has room for
+    /// 27 more: the block's 27 cells appended, a smaller block's last row, column or plane
+    /// repeated to fill them, so that the loops and the plan's length do not depend on the
+    /// block's extent (a coin toss where a coarse grid's cells hold several fine ones, each a
+    /// mispredicted branch). Two grids' 27 cells fill a plan; with more grids the padding
+    /// would crowd out the others' cells. Returns whether it did.
+    #[inline(always)]
+    fn plan_block(&self, b: usize, u: [i32; 3], range: [[i32; 2]; 3], plan: &mut ScanPlan) -> bool {
+        let grid = &self.grids[b];
+        let c = grid.cover(u, range);
+        let at = plan.len as usize;
+        if self.k != 2 || c.iter().any(|r| r[1] - r[0] >= 3) || at + 27 > PLAN_CELLS {
+            return false;
+        }
+        let ncu = grid.nc as usize;
+        let three = |r: [i32; 2], stride: usize| {
+            [
+                grid.wrap(r[0]) * stride,
+                grid.wrap((r[0] + 1).min(r[1])) * stride,
+                grid.wrap(r[1]) * stride,
+            ]
+        };
+        let (xs, ys, zs) = (three(c[0], 1), three(c[1], ncu), three(c[2], ncu * ncu));
+        let tag = (b << PLAN_GRID_SHIFT) as u32;
+        let slots = &mut plan.cells[at..at + 27];
+        for r in 0..9 {
+            let base = zs[r / 3] + ys[r % 3];
+            for (e, x) in slots[3 * r..3 * r + 3].iter_mut().zip(xs) {
+                *e = tag | (base + x) as u32;
+            }
+            for x in [xs[0], xs[2]] {
+                prefetch_ahead_at(&grid.head, base + x);
+                if self.bitmaps {
+                    prefetch_ahead_at(&grid.occupied, (base + x) >> 6);
+                }
+            }
+        }
+        plan.len += 27;
+        true
+    }
+
+    /// Whether class a's partners of class b lie within one cell of b's grid, a fine one
+    /// (the scans' and plans' fast path: with one size, and among a mixture's smallest).
+    #[inline(always)]
+    fn fine_for(&self, a: usize, b: usize) -> bool {
+        self.reach[a * self.k + b] == 1 && self.grids[b].shift == 0
     }
 
     /// The second stage for a full scan of particle i (`plan_crossing`): the cells around it
@@ -782,7 +848,14 @@ impl CellList {
         let a = self.class_of(i);
         let u = self.coord(i);
         for b in 0..self.k {
-            self.plan_cells(b, u, self.shape(a, b, None).range, Some(plan));
+            if self.fine_for(a, b) {
+                self.plan_around_fine(b, u, plan);
+            } else {
+                let range = self.shape(a, b, None).range;
+                if !self.plan_block(b, u, range, plan) {
+                    self.plan_cells(b, u, range, Some(plan));
+                }
+            }
         }
     }
 
@@ -824,13 +897,15 @@ impl CellList {
         }
     }
 
-    /// `plan_crossing` with one grid, along `AXIS`: the new layer is the 3 × 3 cells two cells
-    /// from i's (the scan after the crossing reads the layer beyond its new cell).
+    /// The new layer of a crossing along `AXIS` in fine grid b, where i's partners of that
+    /// class lie within one cell (R = 1: with one size, and among a mixture's smallest
+    /// spheres): the 3 × 3 cells two cells from i's old cell u (the scan after the crossing
+    /// reads the layer beyond its new cell), appended to `plan` and their heads (and
+    /// occupancy bits) asked for; with `own` (b is i's own grid) its old and new cells' too.
     #[inline(always)]
-    fn plan_crossing_along<const AXIS: usize>(&self, i: usize, up: bool, event: u16, plan: &mut ScanPlan) {
-        debug_assert!(self.k == 1);
-        let grid = &self.grids[0];
-        let u = self.coord(i);
+    fn plan_layer_fine<const AXIS: usize>(&self, b: usize, u: [i32; 3], up: bool, own: bool, plan: &mut ScanPlan) {
+        let grid = &self.grids[b];
+        debug_assert_eq!(grid.shift, 0);
         let d = if up { 1 } else { -1 };
         let ncu = grid.nc as usize;
         let stride = [1, ncu, ncu * ncu];
@@ -844,32 +919,48 @@ impl CellList {
         );
         let wp = [grid.wrap(u[p] - 1) * sp, grid.wrap(u[p]) * sp, grid.wrap(u[p] + 1) * sp];
         let wq = [grid.wrap(u[q] - 1) * sq, grid.wrap(u[q]) * sq, grid.wrap(u[q] + 1) * sq];
-        for k in 0..9 {
-            plan.cells[k] = (at_layer + wp[k % 3] + wq[k / 3]) as u32;
+        let cells: [usize; 9] = std::array::from_fn(|k| at_layer + wp[k % 3] + wq[k / 3]);
+        let at = plan.len as usize;
+        if let Some(slots) = plan.cells.get_mut(at..at + 9) {
+            let tag = (b << PLAN_GRID_SHIFT) as u32;
+            for (e, &c) in slots.iter_mut().zip(&cells) {
+                *e = tag | c as u32;
+            }
+            plan.len += 9;
+        } else {
+            plan.full = true;
         }
-        plan.start(i, event);
-        plan.len = 9;
-        let centre = wp[1] + wq[1];
-        for c in [at_old + centre, at_new + centre] {
+        if own {
+            let centre = wp[1] + wq[1];
+            for c in [at_old + centre, at_new + centre] {
+                prefetch_ahead_at(&grid.head, c);
+                if self.bitmaps {
+                    prefetch_ahead_at(&grid.occupied, c >> 6);
+                }
+            }
+        }
+        for c in cells {
             prefetch_ahead_at(&grid.head, c);
             if self.bitmaps {
                 prefetch_ahead_at(&grid.occupied, c >> 6);
             }
         }
-        for &c in &plan.cells[..9] {
-            prefetch_ahead_at(&grid.head, c as usize);
-            if self.bitmaps {
-                prefetch_ahead_at(&grid.occupied, c as usize >> 6);
-            }
-        }
     }
 
-    /// `plan_around` with one grid: the 27 cells around i.
+    /// `plan_crossing` with one grid, along `AXIS` (`plan_layer_fine`).
     #[inline(always)]
-    fn plan_around_one(&self, i: usize, event: u16, plan: &mut ScanPlan) {
+    fn plan_crossing_along<const AXIS: usize>(&self, i: usize, up: bool, event: u16, plan: &mut ScanPlan) {
         debug_assert!(self.k == 1);
-        let grid = &self.grids[0];
-        let u = self.coord(i);
+        plan.start(i, event);
+        self.plan_layer_fine::<AXIS>(0, self.coord(i), up, true, plan);
+    }
+
+    /// The 27 cells around fine coordinate u in fine grid b (R = 1, as `plan_layer_fine`),
+    /// appended to `plan`, their heads (and occupancy bits) asked for.
+    #[inline(always)]
+    fn plan_around_fine(&self, b: usize, u: [i32; 3], plan: &mut ScanPlan) {
+        let grid = &self.grids[b];
+        debug_assert_eq!(grid.shift, 0);
         let ncu = grid.nc as usize;
         let around = |x: i32, stride: usize| {
             [
@@ -879,12 +970,15 @@ impl CellList {
             ]
         };
         let (xs, ys, zs) = (around(u[0], 1), around(u[1], ncu), around(u[2], ncu * ncu));
-        plan.start(i, event);
-        plan.len = 27;
-        for (r, row) in plan.cells[..27].chunks_exact_mut(3).enumerate() {
+        let at = plan.len as usize;
+        let tag = (b << PLAN_GRID_SHIFT) as u32;
+        let mut slots = plan.cells.get_mut(at..at + 27);
+        for r in 0..9 {
             let base = zs[r / 3] + ys[r % 3];
-            for (c, x) in row.iter_mut().zip(xs) {
-                *c = (base + x) as u32;
+            if let Some(slots) = slots.as_deref_mut() {
+                for (e, x) in slots[3 * r..3 * r + 3].iter_mut().zip(xs) {
+                    *e = tag | (base + x) as u32;
+                }
             }
             // A row's two ends cover it (as in `plan_cells`).
             for x in [xs[0], xs[2]] {
@@ -894,6 +988,19 @@ impl CellList {
                 }
             }
         }
+        if slots.is_some() {
+            plan.len += 27;
+        } else {
+            plan.full = true;
+        }
+    }
+
+    /// `plan_around` with one grid: the 27 cells around i.
+    #[inline(always)]
+    fn plan_around_one(&self, i: usize, event: u16, plan: &mut ScanPlan) {
+        debug_assert!(self.k == 1);
+        plan.start(i, event);
+        self.plan_around_fine(0, self.coord(i), plan);
     }
 
     /// The third stage from a plan (`plan_crossing`, `plan_around`): the first members of the
@@ -911,8 +1018,21 @@ impl CellList {
     }
 
     /// `prefetch_planned_members` with several grids: each planned cell tagged with its grid.
+    /// With two, as `prefetch_planned`: every planned cell's head read, an empty one standing
+    /// for the plan's own particle, without a branch per cell.
     #[inline]
     fn prefetch_planned_in_grids(&self, plan: &ScanPlan, ahead: impl Fn(usize)) {
+        if self.k == 2 {
+            let heads = [&self.grids[0].head[..], &self.grids[1].head[..]];
+            for &e in &plan.cells[..plan.len as usize] {
+                let (b, c) = ScanPlan::entry(e);
+                let h = heads[b & 1][c];
+                let j = std::hint::select_unpredictable(h == NIL, plan.particle, h) as usize;
+                prefetch_ahead_at(&self.link, j);
+                ahead(j);
+            }
+            return;
+        }
         let mut m = 0u64;
         for (k, &e) in plan.cells[..plan.len as usize].iter().enumerate() {
             let (b, c) = ScanPlan::entry(e);
@@ -1892,7 +2012,7 @@ mod tests {
                 c.prefetch_planned_members(plan, |j| asked.borrow_mut().push(j));
                 for &j in asked.borrow().iter() {
                     if j as u32 == plan.particle {
-                        // What stands in for an empty cell with one grid.
+                        // What stands in for an empty cell with one or two grids.
                         continue;
                     }
                     let (b, s) = c.slot(j);
@@ -1910,7 +2030,7 @@ mod tests {
                 c.plan_around(i, 7, &mut plan);
                 assert!(plan.is_for(i, 7) && !plan.is_for(i, 8));
                 let cells = planned(&plan);
-                let full = plan.len as usize == PLAN_CELLS;
+                let full = plan.full;
                 for (j, _) in offered(&c, i, l) {
                     let (b, s) = c.slot(j);
                     if j != i && planned_grid(&c, i, b) && !full {
@@ -1923,7 +2043,7 @@ mod tests {
                 let (axis, up) = (rng.gen_range(0..3), rng.gen::<bool>());
                 c.plan_crossing(i, axis, up, 9, &mut plan);
                 let cells = planned(&plan);
-                assert!(plan.len as usize != PLAN_CELLS, "a crossing's layers fill a plan");
+                assert!(!plan.full, "a crossing's layers overflow a plan");
                 check_members(&c, &plan, &cells);
                 let mut u = c.coord(i);
                 u[axis] += if up { 1 } else { -1 };
