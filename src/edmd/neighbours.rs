@@ -781,7 +781,12 @@ impl CellList {
                 }
             } else {
                 let layer = self.shape(a, b, Some((axis, up))).range;
-                if !self.plan_block(b, v, layer, plan) {
+                let flat = match axis {
+                    0 => self.plan_block::<0>(b, v, layer, plan),
+                    1 => self.plan_block::<1>(b, v, layer, plan),
+                    _ => self.plan_block::<2>(b, v, layer, plan),
+                };
+                if !flat && !self.plan_block::<3>(b, v, layer, plan) {
                     self.plan_cells(b, v, layer, Some(plan));
                 }
             }
@@ -789,18 +794,24 @@ impl CellList {
     }
 
     /// As `plan_cells` with two size classes, where the cells of grid b covering the fine
-    /// offsets `range` around u form a block of at most 3 per axis and the plan has room for
-    /// 27 more: the block's 27 cells appended, a smaller block's last row, column or plane
-    /// repeated to fill them, so that the loops and the plan's length do not depend on the
-    /// block's extent (a coin toss where a coarse grid's cells hold several fine ones, each a
-    /// mispredicted branch). Two grids' 27 cells fill a plan; with more grids the padding
-    /// would crowd out the others' cells. Returns whether it did.
+    /// offsets `range` around u form a block of at most 3 per axis (with `FLAT` < 3, one
+    /// along axis `FLAT`: a crossing's layer) and the plan has room: the block's 27 (9)
+    /// cells appended, a smaller block's last row, column or plane repeated to fill them, so
+    /// that the loops and the plan's length do not depend on the block's extent (a coin toss
+    /// where a coarse grid's cells hold several fine ones, each a mispredicted branch). Two
+    /// grids' 27 cells fill a plan; with more grids the padding would crowd out the others'
+    /// cells. Returns whether it did.
     #[inline(always)]
-    fn plan_block(&self, b: usize, u: [i32; 3], range: [[i32; 2]; 3], plan: &mut ScanPlan) -> bool {
+    fn plan_block<const FLAT: usize>(&self, b: usize, u: [i32; 3], range: [[i32; 2]; 3], plan: &mut ScanPlan) -> bool {
         let grid = &self.grids[b];
         let c = grid.cover(u, range);
         let at = plan.len as usize;
-        if self.k != 2 || c.iter().any(|r| r[1] - r[0] >= 3) || at + 27 > PLAN_CELLS {
+        let n = if FLAT < 3 { 9 } else { 27 };
+        if self.k != 2
+            || c.iter().any(|r| r[1] - r[0] >= 3)
+            || (FLAT < 3 && c[FLAT % 3][0] != c[FLAT % 3][1])
+            || at + n > PLAN_CELLS
+        {
             return false;
         }
         let ncu = grid.nc as usize;
@@ -811,22 +822,35 @@ impl CellList {
                 grid.wrap(r[1]) * stride,
             ]
         };
-        let (xs, ys, zs) = (three(c[0], 1), three(c[1], ncu), three(c[2], ncu * ncu));
+        let w = [three(c[0], 1), three(c[1], ncu), three(c[2], ncu * ncu)];
         let tag = (b << PLAN_GRID_SHIFT) as u32;
-        let slots = &mut plan.cells[at..at + 27];
-        for r in 0..9 {
-            let base = zs[r / 3] + ys[r % 3];
-            for (e, x) in slots[3 * r..3 * r + 3].iter_mut().zip(xs) {
-                *e = tag | (base + x) as u32;
-            }
-            for x in [xs[0], xs[2]] {
-                prefetch_ahead_at(&grid.head, base + x);
+        let slots = &mut plan.cells[at..at + n];
+        if FLAT < 3 {
+            let (p, q) = ((FLAT + 1) % 3, (FLAT + 2) % 3);
+            for (k, e) in slots.iter_mut().enumerate() {
+                let cell = w[FLAT % 3][0] + w[p][k % 3] + w[q][k / 3];
+                *e = tag | cell as u32;
+                prefetch_ahead_at(&grid.head, cell);
                 if self.bitmaps {
-                    prefetch_ahead_at(&grid.occupied, (base + x) >> 6);
+                    prefetch_ahead_at(&grid.occupied, cell >> 6);
+                }
+            }
+        } else {
+            let [xs, ys, zs] = w;
+            for r in 0..9 {
+                let base = zs[r / 3] + ys[r % 3];
+                for (e, x) in slots[3 * r..3 * r + 3].iter_mut().zip(xs) {
+                    *e = tag | (base + x) as u32;
+                }
+                for x in [xs[0], xs[2]] {
+                    prefetch_ahead_at(&grid.head, base + x);
+                    if self.bitmaps {
+                        prefetch_ahead_at(&grid.occupied, (base + x) >> 6);
+                    }
                 }
             }
         }
-        plan.len += 27;
+        plan.len += n as u8;
         true
     }
 
@@ -852,7 +876,7 @@ impl CellList {
                 self.plan_around_fine(b, u, plan);
             } else {
                 let range = self.shape(a, b, None).range;
-                if !self.plan_block(b, u, range, plan) {
+                if !self.plan_block::<3>(b, u, range, plan) {
                     self.plan_cells(b, u, range, Some(plan));
                 }
             }
