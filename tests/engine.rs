@@ -219,25 +219,35 @@ fn asking_ahead_leaves_the_dynamics_unchanged() {
     // which events come next (`lookahead.rs`). Forced on at small N, where its hints are
     // often wrong (a window of ~47 entries among a few hundred), through renumberings
     // (every 997 collisions) and rescalings: the collisions and the final state must be
-    // the same bits as without it, in every path of `engine_paths`.
+    // the same bits as without it, in every path of `engine_paths`; in a mixture with cells
+    // also with the small spheres' plans left without the big spheres' grid (the setting
+    // `autotune` chooses by timing).
     for (mix, neighbours, opts) in engine_paths() {
         let mut plain: World<TournamentTree> = world(&mix, opts, 19, VelocityInit::Uniform);
-        let mut ahead: World<TournamentTree> = world(&mix, opts, 19, VelocityInit::Uniform);
         plain.set_asking_ahead(false);
-        ahead.set_asking_ahead(true);
         plain.set_reorder_every(997);
-        ahead.set_reorder_every(997);
         let a = sequence(&mut plain, 12_000);
-        let b = sequence(&mut ahead, 12_000);
-        for (k, (x, y)) in a.iter().zip(&b).enumerate() {
-            assert_eq!(x, y, "{neighbours:?}, phi {}: collision {k} differs", mix.phi());
+        for coarse in [None, Some(false)] {
+            let mut ahead: World<TournamentTree> = world(&mix, opts, 19, VelocityInit::Uniform);
+            ahead.set_asking_ahead(true);
+            ahead.set_coarse_plans(coarse);
+            ahead.set_reorder_every(997);
+            let b = sequence(&mut ahead, 12_000);
+            for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+                assert_eq!(
+                    x,
+                    y,
+                    "{neighbours:?}, phi {}, {coarse:?}: collision {k} differs",
+                    mix.phi()
+                );
+            }
+            assert_eq!(plain.time(), ahead.time());
+            assert_eq!(
+                state_multiset(&plain),
+                state_multiset(&ahead),
+                "{neighbours:?}, {coarse:?}: final states differ"
+            );
         }
-        assert_eq!(plain.time(), ahead.time());
-        assert_eq!(
-            state_multiset(&plain),
-            state_multiset(&ahead),
-            "{neighbours:?}: final states differ"
-        );
     }
 }
 

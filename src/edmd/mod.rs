@@ -4,8 +4,10 @@
 //! pairs) and `shell_lists` (neighbour lists with a shell) → `predict` (contact and cell-exit
 //! times) → `candidates` (what a prediction keeps) → `calendar` (one event per particle; `lookahead` reads the next few off it) →
 //! `collide` (the collision rule) → `world` (the event loop) → `observe` (measurements).
-//! `init` makes initial states; `ordering` numbers the particles in space order.
+//! `init` makes initial states; `ordering` numbers the particles in space order; `autotune`
+//! times settings of the asking ahead that pay on some machines only.
 
+pub mod autotune;
 pub mod calendar;
 pub mod candidates;
 pub mod collide;

@@ -514,6 +514,9 @@ pub struct CellList {
     /// reading heads instead of bits ran at 0.97–0.99 of the speed, the mixture without bits
     /// (its wide scans reading heads too) at 0.96.
     bitmaps: bool,
+    /// Whether the plans of a class whose own grid is the fine one (a mixture's small
+    /// spheres) take in the coarser grids too (`set_plan_coarse`).
+    plan_coarse: bool,
 }
 
 impl CellList {
@@ -665,6 +668,7 @@ impl CellList {
             ],
             periodic_z,
             bitmaps,
+            plan_coarse: true,
         };
         for (i, &spare) in spare.iter().enumerate() {
             c.link[i].coord = pack(c.coord_of(position(i))) | spare;
@@ -779,6 +783,8 @@ impl CellList {
                     1 => self.plan_layer_fine::<1>(b, u, up, b == a, plan),
                     _ => self.plan_layer_fine::<2>(b, u, up, b == a, plan),
                 }
+            } else if !self.plan_coarse && self.fine_for(a, a) {
+                // Not this grid (`set_plan_coarse`).
             } else {
                 let layer = self.shape(a, b, Some((axis, up))).range;
                 let flat = match axis {
@@ -874,6 +880,8 @@ impl CellList {
         for b in 0..self.k {
             if self.fine_for(a, b) {
                 self.plan_around_fine(b, u, plan);
+            } else if !self.plan_coarse && self.fine_for(a, a) {
+                // Not this grid (`set_plan_coarse`).
             } else {
                 let range = self.shape(a, b, None).range;
                 if !self.plan_block::<3>(b, u, range, plan) {
@@ -1087,6 +1095,22 @@ impl CellList {
             prefetch_ahead_at(&self.link, j);
             ahead(j);
         }
+    }
+
+    /// Whether the scan plans of a class whose own grid is the fine one (a mixture's small
+    /// spheres, whose partners there lie within one cell) take in the coarser grids too
+    /// (their big partners' cells, whose first members stage three then asks for). Hints
+    /// only: on or off, the dynamics is the same. Which pays depends on the machine
+    /// (`autotune`): the coarse grids' lists and records are few (1.5 % of the records at
+    /// σ1/σ2 = 4 and equal volume fractions) and may stay in the last-level cache.
+    pub fn set_plan_coarse(&mut self, on: bool) {
+        self.plan_coarse = on;
+    }
+
+    /// Whether `set_plan_coarse` has anything to switch: some class's own grid is the fine
+    /// one and there are coarser grids.
+    pub fn plans_coarse_grids(&self) -> bool {
+        self.k > 1 && (0..self.k).any(|a| self.fine_for(a, a)) && self.grids.iter().any(|g| g.shift > 0)
     }
 
     /// Number of size classes (one grid each).

@@ -13,6 +13,7 @@
 //! exactly the same number in the new units: the collision sequence is bit-for-bit unchanged.
 //! Real (unscaled) quantities follow from `scale_exp` K: v_real = v·2^−K, t_real = t·2^K.
 
+use super::autotune::Switch;
 use super::calendar::{Calendar, TournamentTree};
 use super::candidates::{Candidate, CandidateTable, Ranking, TwoCandidates};
 use super::collide::{self, PairTable};
@@ -204,6 +205,10 @@ pub struct World<C: Calendar = TournamentTree> {
     plan_count: usize,
     /// The second stage of asking ahead is still to run in this event (`ask_ahead_midway`).
     stage_two_due: bool,
+    /// With cells of several sizes: whether the small spheres' plans take in the big
+    /// spheres' grid (`CellList::set_plan_coarse`), chosen by timing both as the run goes
+    /// (`autotune`), and the clock it reads.
+    coarse_plans: Option<(Switch, std::time::Instant)>,
 }
 
 /// Scan plans kept (`World::plans`): more than the up to four in flight (an event's and its
@@ -363,7 +368,13 @@ impl<C: Calendar> World<C> {
             plans: Some(Box::new([ScanPlan::default(); PLANS])),
             plan_count: 0,
             stage_two_due: false,
+            coarse_plans: None,
         };
+        if let Space::Cells(c) = &w.space {
+            if c.plans_coarse_grids() {
+                w.coarse_plans = Some((Switch::new(true), std::time::Instant::now()));
+            }
+        }
         w.prefetch_next = !matches!(w.space, Space::AllPairs)
             && n * std::mem::size_of::<super::particles::Record>() > PREFETCH_NEXT_ABOVE;
         if n >= REORDER_FROM_N {
@@ -795,6 +806,21 @@ impl<C: Calendar> World<C> {
         self.prefetch |= on;
     }
 
+    /// With cells of several sizes, whether the small spheres' scan plans take in the big
+    /// spheres' grid (`CellList::set_plan_coarse`): `Some` fixes it, `None` (the default)
+    /// leaves it to timing both as the run goes (`autotune`). Hints only: the dynamics is the
+    /// same bits either way.
+    pub fn set_coarse_plans(&mut self, on: Option<bool>) {
+        let Space::Cells(c) = &mut self.space else {
+            return;
+        };
+        if !c.plans_coarse_grids() {
+            return;
+        }
+        c.set_plan_coarse(on.unwrap_or(true));
+        self.coarse_plans = on.is_none().then(|| (Switch::new(true), std::time::Instant::now()));
+    }
+
     /// Renumber the particles in space order every `collisions` collisions from now on (0:
     /// never). On by default from N = 50 000 on.
     pub fn set_reorder_every(&mut self, collisions: u64) {
@@ -1046,6 +1072,13 @@ impl<C: Calendar> World<C> {
         self.time = t;
         self.prefetch_particle::<false>(i);
         if self.prefetch_next {
+            if let Some((switch, clock)) = &mut self.coarse_plans {
+                if let Some(on) = switch.tick(|| clock.elapsed().as_secs_f64()) {
+                    if let Space::Cells(c) = &mut self.space {
+                        c.set_plan_coarse(on);
+                    }
+                }
+            }
             self.ask_ahead(i, t);
         }
         self.stage_two_due = self.prefetch_next && self.plans_partners();
