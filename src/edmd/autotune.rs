@@ -30,8 +30,8 @@ pub struct Switch {
     epochs: u32,
     /// In a trial (else holding).
     trial: bool,
-    /// A trial's time with the setting off and on, seconds.
-    secs: [f64; 2],
+    /// A trial's epochs' times with the setting off and on, seconds (`TRIAL / 2` each).
+    secs: [[f64; (TRIAL / 2) as usize]; 2],
     /// The clock at the epoch's start (None before the first tick).
     mark: Option<f64>,
 }
@@ -44,7 +44,7 @@ impl Switch {
             left: EPOCH,
             epochs: 0,
             trial: true,
-            secs: [0.0; 2],
+            secs: [[0.0; (TRIAL / 2) as usize]; 2],
             mark: None,
         }
     }
@@ -77,16 +77,24 @@ impl Switch {
         self.epochs += 1;
         if !self.trial {
             if self.epochs == HOLD {
-                (self.trial, self.epochs, self.secs) = (true, 0, [0.0; 2]);
+                (self.trial, self.epochs) = (true, 0);
             }
             return;
         }
-        self.secs[self.on as usize] += t - mark;
+        // Epochs alternate, so the k-th of a trial is the (k / 2)-th of its setting.
+        self.secs[self.on as usize][((self.epochs - 1) / 2) as usize] = t - mark;
         if self.epochs < TRIAL {
             self.on = !self.on;
         } else {
-            // As many epochs of each, of equal events: the shorter total wins (ties: on).
-            self.on = self.secs[1] <= self.secs[0];
+            // The median epoch of each (of equal events) decides, ties to on: an epoch that
+            // took in a pause of the caller's (the benchmark's other states, a protocol's
+            // sampling) is an outlier, which a total would let decide.
+            let median = |v: &mut [f64]| {
+                v.sort_by(f64::total_cmp);
+                0.5 * (v[v.len() / 2 - 1] + v[v.len() / 2])
+            };
+            let [mut off, mut on] = self.secs;
+            self.on = median(&mut on) <= median(&mut off);
             (self.trial, self.epochs) = (false, 0);
         }
     }
@@ -113,6 +121,28 @@ mod tests {
             }
         }
         seen
+    }
+
+    #[test]
+    fn a_pause_in_one_epoch_does_not_decide_a_trial() {
+        // The faster setting's third epoch takes in a pause of 100 epochs' time (the caller
+        // doing something else): the median still sees it as faster.
+        let mut s = Switch::new(true);
+        let (mut t, mut epoch) = (0.0, 0);
+        for _ in 0..=TRIAL {
+            let on = s.on();
+            for k in 0..EPOCH {
+                s.tick(|| {
+                    t += if on { 1.0 } else { 1.05 };
+                    if epoch == 5 && k == EPOCH - 1 {
+                        t += 100.0;
+                    }
+                    t
+                });
+            }
+            epoch += 1;
+        }
+        assert!(s.on(), "the pause decided the trial");
     }
 
     #[test]
