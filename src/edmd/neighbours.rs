@@ -829,35 +829,67 @@ impl CellList {
             ]
         };
         let w = [three(c[0], 1), three(c[1], ncu), three(c[2], ncu * ncu)];
-        let tag = (b << PLAN_GRID_SHIFT) as u32;
-        let slots = &mut plan.cells[at..at + n];
         if FLAT < 3 {
             let (p, q) = ((FLAT + 1) % 3, (FLAT + 2) % 3);
-            for (k, e) in slots.iter_mut().enumerate() {
-                let cell = w[FLAT % 3][0] + w[p][k % 3] + w[q][k / 3];
-                *e = tag | cell as u32;
-                prefetch_ahead_at(&grid.head, cell);
-                if self.bitmaps {
-                    prefetch_ahead_at(&grid.occupied, cell >> 6);
-                }
-            }
+            let cells = std::array::from_fn(|k| w[FLAT % 3][0] + w[p][k % 3] + w[q][k / 3]);
+            self.plan_9(b, cells, plan);
         } else {
-            let [xs, ys, zs] = w;
-            for r in 0..9 {
-                let base = zs[r / 3] + ys[r % 3];
+            self.plan_27(b, w, plan);
+        }
+        true
+    }
+
+    /// Append the 9 cells `cells` of grid b to `plan` (unless it is full) and ask for their
+    /// heads (and occupancy bits).
+    #[inline(always)]
+    fn plan_9(&self, b: usize, cells: [usize; 9], plan: &mut ScanPlan) {
+        let grid = &self.grids[b];
+        let at = plan.len as usize;
+        if let Some(slots) = plan.cells.get_mut(at..at + 9) {
+            let tag = (b << PLAN_GRID_SHIFT) as u32;
+            for (e, &c) in slots.iter_mut().zip(&cells) {
+                *e = tag | c as u32;
+            }
+            plan.len += 9;
+        } else {
+            plan.full = true;
+        }
+        for c in cells {
+            prefetch_ahead_at(&grid.head, c);
+            if self.bitmaps {
+                prefetch_ahead_at(&grid.occupied, c >> 6);
+            }
+        }
+    }
+
+    /// Append the 27 cells of grid b at x + y + z for x, y, z in `xs`, `ys`, `zs` (wrapped
+    /// coordinates times their strides) to `plan` (unless it is full), and ask for the heads
+    /// (and occupancy bits) of each row's two ends, which cover it (as in `plan_cells`).
+    #[inline(always)]
+    fn plan_27(&self, b: usize, [xs, ys, zs]: [[usize; 3]; 3], plan: &mut ScanPlan) {
+        let grid = &self.grids[b];
+        let at = plan.len as usize;
+        let tag = (b << PLAN_GRID_SHIFT) as u32;
+        let mut slots = plan.cells.get_mut(at..at + 27);
+        for r in 0..9 {
+            let base = zs[r / 3] + ys[r % 3];
+            if let Some(slots) = slots.as_deref_mut() {
                 for (e, x) in slots[3 * r..3 * r + 3].iter_mut().zip(xs) {
                     *e = tag | (base + x) as u32;
                 }
-                for x in [xs[0], xs[2]] {
-                    prefetch_ahead_at(&grid.head, base + x);
-                    if self.bitmaps {
-                        prefetch_ahead_at(&grid.occupied, (base + x) >> 6);
-                    }
+            }
+            for x in [xs[0], xs[2]] {
+                prefetch_ahead_at(&grid.head, base + x);
+                if self.bitmaps {
+                    prefetch_ahead_at(&grid.occupied, (base + x) >> 6);
                 }
             }
         }
-        plan.len += n as u8;
-        true
+        if slots.is_some() {
+            plan.len += 27;
+        } else {
+            plan.full = true;
+        }
     }
 
     /// Whether class a's partners of class b lie within one cell of b's grid, a fine one
@@ -951,17 +983,6 @@ impl CellList {
         );
         let wp = [grid.wrap(u[p] - 1) * sp, grid.wrap(u[p]) * sp, grid.wrap(u[p] + 1) * sp];
         let wq = [grid.wrap(u[q] - 1) * sq, grid.wrap(u[q]) * sq, grid.wrap(u[q] + 1) * sq];
-        let cells: [usize; 9] = std::array::from_fn(|k| at_layer + wp[k % 3] + wq[k / 3]);
-        let at = plan.len as usize;
-        if let Some(slots) = plan.cells.get_mut(at..at + 9) {
-            let tag = (b << PLAN_GRID_SHIFT) as u32;
-            for (e, &c) in slots.iter_mut().zip(&cells) {
-                *e = tag | c as u32;
-            }
-            plan.len += 9;
-        } else {
-            plan.full = true;
-        }
         if own {
             let centre = wp[1] + wq[1];
             for c in [at_old + centre, at_new + centre] {
@@ -971,12 +992,7 @@ impl CellList {
                 }
             }
         }
-        for c in cells {
-            prefetch_ahead_at(&grid.head, c);
-            if self.bitmaps {
-                prefetch_ahead_at(&grid.occupied, c >> 6);
-            }
-        }
+        self.plan_9(b, std::array::from_fn(|k| at_layer + wp[k % 3] + wq[k / 3]), plan);
     }
 
     /// `plan_crossing` with one grid, along `AXIS` (`plan_layer_fine`).
@@ -1001,30 +1017,7 @@ impl CellList {
                 grid.wrap(x + 1) * stride,
             ]
         };
-        let (xs, ys, zs) = (around(u[0], 1), around(u[1], ncu), around(u[2], ncu * ncu));
-        let at = plan.len as usize;
-        let tag = (b << PLAN_GRID_SHIFT) as u32;
-        let mut slots = plan.cells.get_mut(at..at + 27);
-        for r in 0..9 {
-            let base = zs[r / 3] + ys[r % 3];
-            if let Some(slots) = slots.as_deref_mut() {
-                for (e, x) in slots[3 * r..3 * r + 3].iter_mut().zip(xs) {
-                    *e = tag | (base + x) as u32;
-                }
-            }
-            // A row's two ends cover it (as in `plan_cells`).
-            for x in [xs[0], xs[2]] {
-                prefetch_ahead_at(&grid.head, base + x);
-                if self.bitmaps {
-                    prefetch_ahead_at(&grid.occupied, (base + x) >> 6);
-                }
-            }
-        }
-        if slots.is_some() {
-            plan.len += 27;
-        } else {
-            plan.full = true;
-        }
+        self.plan_27(b, [around(u[0], 1), around(u[1], ncu), around(u[2], ncu * ncu)], plan);
     }
 
     /// `plan_around` with one grid: the 27 cells around i.
