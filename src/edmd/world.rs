@@ -370,11 +370,7 @@ impl<C: Calendar> World<C> {
             stage_two_due: false,
             coarse_plans: None,
         };
-        if let Space::Cells(c) = &w.space {
-            if c.plans_coarse_grids() {
-                w.coarse_plans = Some((Switch::new(true), std::time::Instant::now()));
-            }
-        }
+        w.set_coarse_plans(None);
         w.prefetch_next = !matches!(w.space, Space::AllPairs)
             && n * std::mem::size_of::<super::particles::Record>() > PREFETCH_NEXT_ABOVE;
         if n >= REORDER_FROM_N {
