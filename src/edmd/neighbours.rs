@@ -801,8 +801,9 @@ impl CellList {
 
     /// As `plan_cells` with two size classes, where the cells of grid b covering the fine
     /// offsets `range` around u form a block of at most 3 per axis (with `FLAT` < 3, one
-    /// along axis `FLAT`: a crossing's layer) and the plan has room: the block's 27 (9)
-    /// cells appended, a smaller block's last row, column or plane repeated to fill them, so
+    /// along axis `FLAT`, as a crossing's layer is when its fine offsets along the axis, 1
+    /// to R, fall in one coarse cell; else it takes the 27) and the plan has room: the
+    /// block's 27 (9) cells appended, a smaller block's last row, column or plane repeated to fill them, so
     /// that the loops and the plan's length do not depend on the block's extent (a coin toss
     /// where a coarse grid's cells hold several fine ones, each a mispredicted branch). Two
     /// grids' 27 cells fill a plan; with more grids the padding would crowd out the others'
