@@ -417,6 +417,10 @@ pub struct ScanPlan {
     len: u8,
     /// Whether cells were left out for want of room (with three size classes or more).
     full: bool,
+    /// A wide cover the scan will read (a big sphere's small partners), as its grid and its
+    /// shape's kind (`Shape::kind`): too many cells to list, so stage three finds its
+    /// occupied cells again from the bits and heads stage two asked for.
+    wide: Option<(u8, u8)>,
     /// Cell indices, with the grid's number above `PLAN_GRID_SHIFT` when there are several.
     cells: [u32; PLAN_CELLS],
 }
@@ -433,6 +437,7 @@ impl Default for ScanPlan {
             event: 0,
             len: 0,
             full: false,
+            wide: None,
             cells: [0; PLAN_CELLS],
         }
     }
@@ -453,7 +458,7 @@ impl ScanPlan {
 
     #[inline(always)]
     fn start(&mut self, i: usize, event: u16) {
-        (self.particle, self.event, self.len, self.full) = (i as u32, event, 0, false);
+        (self.particle, self.event, self.len, self.full, self.wide) = (i as u32, event, 0, false, None);
     }
 
     #[inline(always)]
@@ -792,8 +797,8 @@ impl CellList {
                     1 => self.plan_block::<1>(b, v, layer, plan),
                     _ => self.plan_block::<2>(b, v, layer, plan),
                 };
-                if !flat && !self.plan_block::<3>(b, v, layer, plan) {
-                    self.plan_cells(b, v, layer, Some(plan));
+                if !flat && !self.plan_block::<3>(b, v, layer, plan) && self.plan_cells(b, v, layer, Some(plan)) {
+                    plan.wide = plan.wide.or(Some((b as u8, Shape::kind(Some((axis, up))) as u8)));
                 }
             }
         }
@@ -917,8 +922,8 @@ impl CellList {
                 // Not this grid (`set_plan_coarse`).
             } else {
                 let range = self.shape(a, b, None).range;
-                if !self.plan_block::<3>(b, u, range, plan) {
-                    self.plan_cells(b, u, range, Some(plan));
+                if !self.plan_block::<3>(b, u, range, plan) && self.plan_cells(b, u, range, Some(plan)) {
+                    plan.wide = plan.wide.or(Some((b as u8, Shape::kind(None) as u8)));
                 }
             }
         }
@@ -927,13 +932,15 @@ impl CellList {
     /// Ask for the list heads and occupancy bits of the cells of grid b covering the fine
     /// offsets `range` around fine coordinate `u` (each row of cells along x is contiguous, so
     /// its two ends cover it), and add the cells to `plan` if they form a block of at most
-    /// 3 × 3 × 3 (a big sphere's small partners, in 7³ fine cells at σ1/σ2 = 4, are left to
-    /// their scan). Addresses only: nothing is read.
+    /// 3 × 3 × 3. Addresses only: nothing is read. Returns whether the cover was wider (a big
+    /// sphere's small partners, in 7³ fine cells at σ1/σ2 = 4): the caller then keeps it as
+    /// the plan's wide cover (`ScanPlan::wide`), too many cells to list.
     #[inline]
-    fn plan_cells(&self, b: usize, u: [i32; 3], range: [[i32; 2]; 3], mut plan: Option<&mut ScanPlan>) {
+    fn plan_cells(&self, b: usize, u: [i32; 3], range: [[i32; 2]; 3], mut plan: Option<&mut ScanPlan>) -> bool {
         let grid = &self.grids[b];
         let [xr, yr, zr] = grid.cover(u, range);
-        if [xr, yr, zr].iter().any(|r| r[1] - r[0] >= 3) {
+        let wide = [xr, yr, zr].iter().any(|r| r[1] - r[0] >= 3);
+        if wide {
             plan = None;
         }
         let ncu = grid.nc as usize;
@@ -960,6 +967,7 @@ impl CellList {
                 }
             }
         }
+        wide
     }
 
     /// The new layer of a crossing along `AXIS` in fine grid b, where i's partners of that
@@ -1057,6 +1065,9 @@ impl CellList {
                 prefetch_ahead_at(&self.link, j);
                 ahead(j);
             }
+            if let Some((b, kind)) = plan.wide {
+                self.prefetch_wide_members(plan.particle as usize, b as usize, kind as usize, &ahead);
+            }
             return;
         }
         let mut m = 0u64;
@@ -1071,6 +1082,42 @@ impl CellList {
             let j = self.grids[b].head[c] as usize;
             prefetch_ahead_at(&self.link, j);
             ahead(j);
+        }
+    }
+
+    /// Stage three for a wide cover (`ScanPlan::wide`) of particle i's scan of grid b, of
+    /// shape kind `kind`: its occupied cells listed again (`occupied_wide`, from the bits
+    /// and heads stage two asked for), and their first members' links and (through `ahead`)
+    /// data asked for, as the scan itself would (`scan_wide`). A big sphere's full scan
+    /// after a collision had cost ~4 300 cycles more at N = 10⁶ than at N = 10³ (its small
+    /// partners' links and records from DRAM); with this the σ1/σ2 = 4 mixture ran 1.025
+    /// times as fast there (in-process alternation, docs/PERFORMANCE.md, thirty-sixth
+    /// session).
+    #[inline(never)]
+    fn prefetch_wide_members(&self, i: usize, b: usize, kind: usize, ahead: &impl Fn(usize)) {
+        let grid = &self.grids[b];
+        let crossing = (kind > 0).then(|| ((kind - 1) / 2, (kind - 1) % 2 == 1));
+        let shape = self.shape(self.class_of(i), b, crossing);
+        let mut u = self.coord(i);
+        if let Some((axis, up)) = crossing {
+            // The scan after the crossing, from the new cell.
+            u[axis] += if up { 1 } else { -1 };
+        }
+        let cover = grid.cover(u, shape.range);
+        let mut cells = [0u32; WIDE];
+        let mut offs = [0u32; WIDE];
+        let mut homes = [0u32; WIDE];
+        let mut at = [cover[2][0], cover[1][0], cover[0][0]];
+        loop {
+            let (n, more) = self.occupied_wide(grid, cover, shape, &mut at, (&mut cells, &mut offs, &mut homes));
+            for &c in &cells[..n] {
+                let j = grid.head[c as usize] as usize;
+                prefetch_ahead_at(&self.link, j);
+                ahead(j);
+            }
+            if !more {
+                break;
+            }
         }
     }
 
@@ -2049,23 +2096,45 @@ mod tests {
                     .map(|&e| ScanPlan::entry(e))
                     .collect()
             };
-            let check_members = |c: &CellList, plan: &ScanPlan, cells: &HashSet<(usize, usize)>| {
-                let asked = std::cell::RefCell::new(Vec::new());
-                c.prefetch_planned_members(plan, |j| asked.borrow_mut().push(j));
-                for &j in asked.borrow().iter() {
-                    if j as u32 == plan.particle {
-                        // What stands in for an empty cell with one or two grids.
-                        continue;
+            // Stage three asks for the planned cells' first members and, with a wide cover
+            // (`ScanPlan::wide`), for the first member of each of its cells that holds a
+            // partner: `wide` are the partners the scan offers from that grid (after the
+            // crossing, for a crossing's plan).
+            let check_members =
+                |c: &CellList, plan: &ScanPlan, cells: &HashSet<(usize, usize)>, wide: &HashSet<usize>| {
+                    let asked = std::cell::RefCell::new(HashSet::new());
+                    c.prefetch_planned_members(plan, |j| {
+                        asked.borrow_mut().insert(j);
+                    });
+                    let asked = asked.into_inner();
+                    for &j in &asked {
+                        if j as u32 == plan.particle {
+                            // What stands in for an empty cell with one or two grids.
+                            continue;
+                        }
+                        let (b, s) = c.slot(j);
+                        assert!(c.grids[b].head[s] == j as u32, "{j} not a head");
+                        assert!(
+                            cells.contains(&(b, s))
+                                || plan.wide.is_some_and(|w| w.0 as usize == b) && wide.contains(&j),
+                            "{j} neither a planned head nor a partner in a wide cover"
+                        );
                     }
-                    let (b, s) = c.slot(j);
-                    assert!(
-                        cells.contains(&(b, s)) && c.grids[b].head[s] == j as u32,
-                        "{j} not a planned head"
-                    );
-                }
-            };
+                    if let Some((b, _)) = plan.wide {
+                        for &j in wide {
+                            let (g, s) = c.slot(j);
+                            if g == b as usize && c.grids[g].head[s] == j as u32 {
+                                assert!(
+                                    asked.contains(&j),
+                                    "the first member {j} of a wide cover's cell not asked for"
+                                );
+                            }
+                        }
+                    }
+                    plan.wide.is_some() as usize
+                };
             let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed + 20);
-            let (mut tested, mut crossings) = (0, 0);
+            let (mut tested, mut crossings, mut wide_plans) = (0, 0, 0);
             for _ in 0..300 {
                 let i = rng.gen_range(0..x.len());
                 let mut plan = ScanPlan::default();
@@ -2073,34 +2142,50 @@ mod tests {
                 assert!(plan.is_for(i, 7) && !plan.is_for(i, 8));
                 let cells = planned(&plan);
                 let full = plan.full;
+                let mut wide = HashSet::new();
                 for (j, _) in offered(&c, i, l) {
                     let (b, s) = c.slot(j);
                     if j != i && planned_grid(&c, i, b) && !full {
                         assert!(cells.contains(&(b, s)), "partner {j} of {i} outside the plan");
                         tested += 1;
                     }
+                    if !planned_grid(&c, i, b) {
+                        wide.insert(j);
+                    }
                 }
-                check_members(&c, &plan, &cells);
+                wide_plans += check_members(&c, &plan, &cells, &wide);
                 // A crossing, planned before i moves, scanned after.
                 let (axis, up) = (rng.gen_range(0..3), rng.gen::<bool>());
                 c.plan_crossing(i, axis, up, 9, &mut plan);
                 let cells = planned(&plan);
                 assert!(!plan.full, "a crossing's layers overflow a plan");
-                check_members(&c, &plan, &cells);
-                let mut u = c.coord(i);
+                let (old_plan, old_coord) = (plan, c.coord(i));
+                let mut u = old_coord;
                 u[axis] += if up { 1 } else { -1 };
                 c.set_coord(i, u);
+                let mut wide = HashSet::new();
                 c.for_each_in_new_layer(i, (axis, up), l, |_| {}, &mut |j, _: Vec3| {
                     let (b, s) = c.slot(j);
                     if planned_grid(&c, i, b) {
                         assert!(cells.contains(&(b, s)), "new partner {j} of {i} outside the plan");
                         crossings += 1;
+                    } else {
+                        wide.insert(j);
                     }
                 });
+                // Stage three comes before the crossing.
+                c.set_coord(i, old_coord);
+                wide_plans += check_members(&c, &old_plan, &cells, &wide);
+                c.set_coord(i, u);
             }
             assert!(
                 tested > 300 && crossings > 100,
                 "only {tested} and {crossings} partners checked"
+            );
+            // The big spheres' scans of the small ones' grid are wide.
+            assert!(
+                kinds.iter().all(|k| k.0 < 4.0) || wide_plans > 0,
+                "no wide cover checked"
             );
         }
     }
