@@ -1629,6 +1629,12 @@ impl CellList {
         debug_assert!(!fine || shape.rows.len() == ny * (zr[1] - zr[0] + 1) as usize);
         let nc = grid.nc;
         let ncu = nc as usize;
+        let nz = (zr[1] - zr[0] + 1) as usize;
+        let w0 = grid.wrap(xr[0]);
+        if fine && nx <= 16 && ny <= 16 && nz <= 16 && w0 + nx <= ncu && (self.periodic_z || (zr[0] >= 0 && zr[1] < nc))
+        {
+            return Self::occupied_wide_fine(grid, cover, shape, at, (cells, offs, homes), w0);
+        }
         let wrap = |x: i32| grid.wrap(x);
         // The cover's columns, the same in every row: each one's wrapped x, and the runs of
         // columns adjacent in memory (one, or two where the rows wrap around the box).
@@ -1705,6 +1711,88 @@ impl CellList {
             let done = cz > zr[1];
             if done || n >= BATCH {
                 *at = [cz, cy, xr[0]];
+                return (n, !done);
+            }
+        }
+    }
+
+    /// `occupied_wide` in a fine grid (`shape`'s rows the cells to list) where the cover's
+    /// rows do not wrap around the box along x and it spans at most 16 cells per axis (the
+    /// common case): the same cells in the same order, with the rows' wrapped coordinates
+    /// worked out once per axis instead of once per row. callgrind (`bench --sizes 100000
+    /// --collisions 2 --warmup 0 --case binary`): `occupied_wide` −25 % instructions, the
+    /// mixture's events −3.5 %; at N = 10⁶ 1.015–1.02 times as fast (in-process alternation,
+    /// docs/PERFORMANCE.md, thirty-sixth session).
+    #[inline(always)]
+    #[allow(clippy::type_complexity)]
+    fn occupied_wide_fine(
+        grid: &Grid,
+        cover: [[i32; 2]; 3],
+        shape: &Shape,
+        at: &mut [i32; 3],
+        (cells, offs, homes): (&mut [u32; WIDE], &mut [u32; WIDE], &mut [u32; WIDE]),
+        w0: usize,
+    ) -> (usize, bool) {
+        let [xr, yr, zr] = cover;
+        let (nx, ny, nz) = (
+            (xr[1] - xr[0] + 1) as usize,
+            (yr[1] - yr[0] + 1) as usize,
+            (zr[1] - zr[0] + 1) as usize,
+        );
+        let ncu = grid.nc as usize;
+        let mut wy = [0usize; 16];
+        let mut wz = [0usize; 16];
+        let mut py = [0u32; 16];
+        let mut pz = [0u32; 16];
+        for k in 0..ny {
+            wy[k] = grid.wrap(yr[0] + k as i32);
+            py[k] = pack_axis(wy[k] as i32) << COORD_BITS;
+        }
+        for k in 0..nz {
+            let w = grid.wrap(zr[0] + k as i32);
+            wz[k] = w * ncu;
+            pz[k] = pack_axis(w as i32) << (2 * COORD_BITS);
+        }
+        let per_word = 64 / nx;
+        // k / nx as (k · ⌈2¹⁶/nx⌉) >> 16, exact for k < 64.
+        let magic = 65536usize.div_ceil(nx);
+        let mut base = [0usize; 64];
+        let mut home = [0u32; 64];
+        let mut oyz = [0u32; 64];
+        let mut n = 0;
+        let (mut iy, mut iz) = ((at[1] - yr[0]) as usize, (at[0] - zr[0]) as usize);
+        loop {
+            let mut word = 0u64;
+            let mut rows = 0;
+            while rows < per_word && iz < nz {
+                let keep = shape.rows[iy + iz * ny];
+                if keep != 0 {
+                    let b = (wz[iz] + wy[iy]) * ncu + w0;
+                    word |= (occupancy(&grid.occupied, b, nx) & keep) << (rows * nx);
+                    base[rows] = b;
+                    home[rows] = py[iy] | pz[iz];
+                    oyz[rows] = pack_offsets(0, iy, iz);
+                    rows += 1;
+                }
+                iy += 1;
+                if iy == ny {
+                    (iy, iz) = (0, iz + 1);
+                }
+            }
+            while word != 0 {
+                let k = word.trailing_zeros() as usize;
+                word &= word - 1;
+                let q = (k * magic) >> 16;
+                debug_assert_eq!(q, k / nx);
+                let col = k - q * nx;
+                cells[n] = (base[q] + col) as u32;
+                homes[n] = home[q] | pack_axis((w0 + col) as i32);
+                offs[n] = oyz[q] | col as u32;
+                n += 1;
+            }
+            let done = iz >= nz;
+            if done || n >= BATCH {
+                *at = [zr[0] + iz as i32, yr[0] + iy as i32, xr[0]];
                 return (n, !done);
             }
         }
