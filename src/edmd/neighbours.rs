@@ -317,6 +317,35 @@ fn unpack(c: u32) -> [i32; 3] {
     [q(0), q(COORD_BITS), q(2 * COORD_BITS)]
 }
 
+/// The cells of a word of occupancy bits gathered by `occupied_wide` (bit k: row k / nx of
+/// the word, column k % nx; `magic` = ⌈2¹⁶/nx⌉) appended to `cells`, `offs` and `homes` from
+/// `n` on, from each row's base index, packed wrapped (y, z) and (y, z) offsets and each
+/// column's wrapped x (`wx`); returns the new count.
+#[inline(always)]
+#[allow(clippy::type_complexity)]
+fn list_word(
+    mut word: u64,
+    (nx, magic): (usize, usize),
+    wx: &[u32],
+    (base, home, oyz): (&[usize; 64], &[u32; 64], &[u32; 64]),
+    (cells, offs, homes): (&mut [u32; WIDE], &mut [u32; WIDE], &mut [u32; WIDE]),
+    mut n: usize,
+) -> usize {
+    while word != 0 {
+        let k = word.trailing_zeros() as usize;
+        word &= word - 1;
+        let q = (k * magic) >> 16;
+        debug_assert_eq!(q, k / nx);
+        let col = k - q * nx;
+        let x = wx[col];
+        cells[n] = (base[q] + x as usize) as u32;
+        homes[n] = home[q] | pack_axis(x as i32);
+        offs[n] = oyz[q] | col as u32;
+        n += 1;
+    }
+    n
+}
+
 /// The `len` (1 to 64) occupancy bits from bit `start` on, as the low bits of a word.
 #[inline(always)]
 fn occupancy(occupied: &[u64], start: usize, len: usize) -> u64 {
@@ -1652,7 +1681,7 @@ impl CellList {
             w = 0;
         }
         let per_word = 64 / nx;
-        // k / nx as (k · ⌈2¹⁶/nx⌉) >> 16, exact for k < 64.
+        // k / nx as (k · ⌈2¹⁶/nx⌉) >> 16, exact for k < 64 (`list_word`).
         let magic = 65536usize.div_ceil(nx);
         // Per row of the word: its cells' base index, wrapped (y, z) packed, and (y, z) offsets.
         let mut base = [0usize; 64];
@@ -1696,18 +1725,7 @@ impl CellList {
                     (cy, cz) = (yr[0], cz + 1);
                 }
             }
-            while word != 0 {
-                let k = word.trailing_zeros() as usize;
-                word &= word - 1;
-                let q = (k * magic) >> 16;
-                debug_assert_eq!(q, k / nx);
-                let col = k - q * nx;
-                let x = wx[col];
-                cells[n] = (base[q] + x as usize) as u32;
-                homes[n] = home[q] | pack_axis(x as i32);
-                offs[n] = oyz[q] | col as u32;
-                n += 1;
-            }
+            n = list_word(word, (nx, magic), &wx, (&base, &home, &oyz), (cells, offs, homes), n);
             let done = cz > zr[1];
             if done || n >= BATCH {
                 *at = [cz, cy, xr[0]];
@@ -1740,10 +1758,14 @@ impl CellList {
             (zr[1] - zr[0] + 1) as usize,
         );
         let ncu = grid.nc as usize;
+        let mut wx = [0u32; 16];
         let mut wy = [0usize; 16];
         let mut wz = [0usize; 16];
         let mut py = [0u32; 16];
         let mut pz = [0u32; 16];
+        for (k, x) in wx.iter_mut().enumerate().take(nx) {
+            *x = (w0 + k) as u32;
+        }
         for k in 0..ny {
             wy[k] = grid.wrap(yr[0] + k as i32);
             py[k] = pack_axis(wy[k] as i32) << COORD_BITS;
@@ -1754,7 +1776,6 @@ impl CellList {
             pz[k] = pack_axis(w as i32) << (2 * COORD_BITS);
         }
         let per_word = 64 / nx;
-        // k / nx as (k · ⌈2¹⁶/nx⌉) >> 16, exact for k < 64.
         let magic = 65536usize.div_ceil(nx);
         let mut base = [0usize; 64];
         let mut home = [0u32; 64];
@@ -1767,8 +1788,8 @@ impl CellList {
             while rows < per_word && iz < nz {
                 let keep = shape.rows[iy + iz * ny];
                 if keep != 0 {
-                    let b = (wz[iz] + wy[iy]) * ncu + w0;
-                    word |= (occupancy(&grid.occupied, b, nx) & keep) << (rows * nx);
+                    let b = (wz[iz] + wy[iy]) * ncu;
+                    word |= (occupancy(&grid.occupied, b + w0, nx) & keep) << (rows * nx);
                     base[rows] = b;
                     home[rows] = py[iy] | pz[iz];
                     oyz[rows] = pack_offsets(0, iy, iz);
@@ -1779,17 +1800,7 @@ impl CellList {
                     (iy, iz) = (0, iz + 1);
                 }
             }
-            while word != 0 {
-                let k = word.trailing_zeros() as usize;
-                word &= word - 1;
-                let q = (k * magic) >> 16;
-                debug_assert_eq!(q, k / nx);
-                let col = k - q * nx;
-                cells[n] = (base[q] + col) as u32;
-                homes[n] = home[q] | pack_axis((w0 + col) as i32);
-                offs[n] = oyz[q] | col as u32;
-                n += 1;
-            }
+            n = list_word(word, (nx, magic), &wx, (&base, &home, &oyz), (cells, offs, homes), n);
             let done = iz >= nz;
             if done || n >= BATCH {
                 *at = [zr[0] + iz as i32, yr[0] + iy as i32, xr[0]];
