@@ -1132,18 +1132,33 @@ impl CellList {
             // The scan after the crossing, from the new cell.
             u[axis] += if up { 1 } else { -1 };
         }
-        let cover = grid.cover(u, shape.range);
-        let mut cells = [0u32; WIDE];
-        let mut offs = [0u32; WIDE];
-        let mut homes = [0u32; WIDE];
-        let mut at = [cover[2][0], cover[1][0], cover[0][0]];
-        loop {
-            let (n, more) = self.occupied_wide(grid, cover, shape, &mut at, (&mut cells, &mut offs, &mut homes));
-            for &c in &cells[..n] {
+        self.for_each_wide_batch(grid, grid.cover(u, shape.range), shape, |cells, _, _| {
+            for &c in cells {
                 let j = grid.head[c as usize] as usize;
                 prefetch_ahead_at(&self.link, j);
                 ahead(j);
             }
+        });
+    }
+
+    /// The occupied cells of a wide `cover` (`occupied_wide`), handed to `batch` as slices of
+    /// their indices, offsets in the cover and packed homes, some `BATCH` at a time.
+    #[inline(always)]
+    fn for_each_wide_batch(
+        &self,
+        grid: &Grid,
+        cover: [[i32; 2]; 3],
+        shape: &Shape,
+        mut batch: impl FnMut(&[u32], &[u32], &[u32]),
+    ) {
+        let mut cells = [0u32; WIDE];
+        let mut offs = [0u32; WIDE];
+        let mut homes = [0u32; WIDE];
+        // Where the listing resumes: the next cell of `cover`, as (z, y, x).
+        let mut at = [cover[2][0], cover[1][0], cover[0][0]];
+        loop {
+            let (n, more) = self.occupied_wide(grid, cover, shape, &mut at, (&mut cells, &mut offs, &mut homes));
+            batch(&cells[..n], &offs[..n], &homes[..n]);
             if !more {
                 break;
             }
@@ -1546,16 +1561,10 @@ impl CellList {
         ahead: &impl Fn(usize),
         f: &mut impl Visit,
     ) {
-        let lo = [cover[0][0], cover[1][0], cover[2][0]];
         // Cell indices and their coordinates, packed as offsets from `lo` (`pack_offsets`).
-        let mut cells = [0u32; WIDE];
-        let mut offs = [0u32; WIDE];
-        let mut homes = [0u32; WIDE];
-        // Where a wide scan resumes: the next cell of `cover`, as (z, y, x).
-        let mut at = [cover[2][0], cover[1][0], cover[0][0]];
-        loop {
-            let (n, more) = self.occupied_wide(grid, cover, shape, &mut at, (&mut cells, &mut offs, &mut homes));
-            let (cells, offs, homes) = (&cells[..n], &offs[..n], &homes[..n]);
+        let lo = [cover[0][0], cover[1][0], cover[2][0]];
+        self.for_each_wide_batch(grid, cover, shape, |cells, offs, homes| {
+            let n = cells.len();
             if grid.prefetch_heads {
                 // The occupied cells' list heads, asked for together (each a cache miss at
                 // large N).
@@ -1594,10 +1603,7 @@ impl CellList {
                     self.walk(grid, head, cu, ui, shape, l, f);
                 }
             }
-            if !more {
-                break;
-            }
-        }
+        });
     }
 
     /// Offer the members of list `j` (visited as the cell of unwrapped coordinate `cu` in
