@@ -1361,7 +1361,10 @@ impl CellList {
         let ui = self.coord(i);
         let cover = grid.cover(ui, shape.range);
         if cover.iter().all(|r| r[1] - r[0] < 3) {
-            self.scan(grid, ui, Some(shape), cover, l, ahead, f);
+            // A fine grid's shapes (R_ab ≥ 2 where `for_each_in_fine` does not apply) cover
+            // 5 cells or more along each axis: the wide scan's.
+            debug_assert!(grid.shift > 0);
+            self.scan::<true>(grid, ui, Some(shape), cover, l, ahead, f);
         } else {
             self.scan_wide(grid, ui, shape, cover, l, ahead, f);
         }
@@ -1383,15 +1386,18 @@ impl CellList {
         debug_assert_eq!(self.grids[b].shift, 0);
         let ui = self.coord(i);
         let cover = [0, 1, 2].map(|k| [ui[k] + range[k][0], ui[k] + range[k][1]]);
-        self.scan(&self.grids[b], ui, None, cover, l, ahead, f);
+        self.scan::<false>(&self.grids[b], ui, None, cover, l, ahead, f);
     }
 
     /// Scan of at most 3 × 3 × 3 cells of `grid` (`cover`). In a grid coarser than the fine
-    /// one, its members are filtered by `shape`; a fine grid's 3³ cells are all partners'
-    /// (R = 1: a `Shape` of R_ab ≥ 2 covers 5 cells or more along an axis, a wide scan).
+    /// one (`COARSE`), its members are filtered by `shape`; a fine grid's 3³ cells are all
+    /// partners' (R = 1: a `Shape` of R_ab ≥ 2 covers 5 cells or more along an axis, a wide
+    /// scan). `COARSE` is a constant so that a coarse scan leaves out the fine one's per-cell
+    /// image shifts and packed coordinates (its walk works out each member's own): a third of
+    /// a small sphere's scan of the big spheres' grid was that set-up (callgrind).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn scan(
+    fn scan<const COARSE: bool>(
         &self,
         grid: &Grid,
         ui: [i32; 3],
@@ -1401,6 +1407,7 @@ impl CellList {
         ahead: &impl Fn(usize),
         f: &mut impl Visit,
     ) {
+        debug_assert!(!COARSE || self.bitmaps);
         let nc = grid.nc;
         let ncu = nc as usize;
         let bit = |slot: usize| -> u32 { ((grid.occupied[slot >> 6] >> (slot & 63)) & 1) as u32 };
@@ -1431,7 +1438,8 @@ impl CellList {
                 let r = iz * ny + iy;
                 let base = (za.wrapped[iz] * ncu + ya.wrapped[iy]) * ncu;
                 row[r] = base;
-                if !self.bitmaps {
+                // Coarse grids exist with several sizes only, which keep the bits.
+                if !COARSE && !self.bitmaps {
                     for (k, &x) in xw[..nx].iter().enumerate() {
                         let occ = (grid.head[base + x] != NIL) as u32 & z_ok as u32;
                         mask |= occ << (bitpos + k);
@@ -1485,9 +1493,9 @@ impl CellList {
             let cu = [xr[0] + ix as i32, yr[0] + iy as i32, zr[0] + iz as i32];
             let head = grid.head[row[r] + xw[ix]];
             match shape {
-                Some(shape) if grid.shift > 0 => self.walk(grid, head, cu, ui, shape, l, f),
+                Some(shape) if COARSE => self.walk(grid, head, cu, ui, shape, l, f),
                 _ => {
-                    debug_assert!(grid.shift == 0 && shape.is_none_or(|s| s.range.iter().all(|r| r[1] - r[0] < 3)));
+                    debug_assert!(!COARSE && grid.shift == 0 && shape.is_none());
                     let home = xa.packed[ix] | ya.packed[iy] << COORD_BITS | za.packed[iz] << (2 * COORD_BITS);
                     let shift = [xa.shift[ix], ya.shift[iy], za.shift[iz]];
                     self.walk_fine(head, cu, (home, shift), grid, l, f);
