@@ -117,6 +117,11 @@ struct Grid {
     /// One bit per list head, set when the list is not empty: lets a scan find its occupied
     /// cells without a branch per cell (kept with several sizes only: `CellList::bitmaps`).
     occupied: Vec<u64>,
+    /// In a grid coarser than the fine one (with several sizes): per cell, which of the 27
+    /// cells around it are occupied, bit `around(e)` for the cell at offset e ∈ {−1, 0, 1}³
+    /// (wrapped; none beyond walls in z). A narrow scan of the grid (a small sphere's of the
+    /// big spheres') finds its occupied cells from one word (`CellList::scan_around`).
+    around: Vec<u32>,
     /// The heads do not fit in the L2 cache: a scan asks for its occupied cells' heads
     /// together before walking them (at N = 10³ that costs more than it saves).
     prefetch_heads: bool,
@@ -225,7 +230,59 @@ const DEEP_PREFETCH_ABOVE: usize = 1 << 18;
 /// 0.25–2 MiB); below it the prefetches cost more than they save.
 pub const PREFETCH_ABOVE: usize = 256 * 1024;
 
+/// The bit of `Grid::around` for the cell at offset e ∈ {−1, 0, 1}³: 9(e_z + 1) + 3(e_y + 1) +
+/// (e_x + 1), so that ascending bits go along x, then y, then z, as the scans' cells do.
+#[inline(always)]
+const fn around(e: [i32; 3]) -> u32 {
+    (9 * (e[2] + 1) + 3 * (e[1] + 1) + (e[0] + 1)) as u32
+}
+
+/// `AROUND_BOX[x | y << 3 | z << 6]`: the bits of `Grid::around` of the cells whose offsets
+/// along x, y and z are in the 3-bit sets x, y and z (bit e + 1 for offset e).
+const AROUND_BOX: [u32; 512] = {
+    let mut t = [0u32; 512];
+    let mut m = 0;
+    while m < 512 {
+        let mut k = 0;
+        while k < 27 {
+            let (x, y, z) = (k % 3, k / 3 % 3, k / 9);
+            if (m >> x) & 1 != 0 && (m >> (3 + y)) & 1 != 0 && (m >> (6 + z)) & 1 != 0 {
+                t[m] |= 1 << k;
+            }
+            k += 1;
+        }
+        m += 1;
+    }
+    t
+};
+
 impl Grid {
+    /// Record in `around` that cell s became occupied (`on`) or empty: in the words of its
+    /// 27 neighbours. Only when a list changes between empty and not (a big sphere's move to
+    /// another block of fine cells).
+    #[inline(never)]
+    fn mark_around(&mut self, s: usize, on: bool, periodic_z: bool) {
+        let (nc, ncu) = (self.nc, self.nc as usize);
+        let u = [(s % ncu) as i32, (s / ncu % ncu) as i32, (s / (ncu * ncu)) as i32];
+        for ez in -1..=1 {
+            // The neighbour n = u − e, which has s at offset e.
+            if !periodic_z && !(0..nc).contains(&(u[2] - ez)) {
+                continue;
+            }
+            for ey in -1..=1 {
+                for ex in -1..=1 {
+                    let n = self.cell_index([u[0] - ex, u[1] - ey, u[2] - ez]);
+                    let bit = 1 << around([ex, ey, ez]);
+                    if on {
+                        self.around[n] |= bit;
+                    } else {
+                        self.around[n] &= !bit;
+                    }
+                }
+            }
+        }
+    }
+
     /// Index of the cell with (unwrapped) coordinate c in this grid's units.
     #[inline(always)]
     fn cell_index(&self, c: [i32; 3]) -> usize {
@@ -663,6 +720,11 @@ impl CellList {
                     } else {
                         Vec::new()
                     },
+                    around: if bitmaps && shifts[c] > 0 {
+                        vec![0; cells]
+                    } else {
+                        Vec::new()
+                    },
                     prefetch_heads: 4 * cells > PREFETCH_ABOVE,
                     ranks: match per_class[c] {
                         _ if n < DEEP_PREFETCH_ABOVE => 0,
@@ -723,7 +785,7 @@ impl CellList {
     pub fn memory_bytes(&self) -> usize {
         self.grids
             .iter()
-            .map(|g| 4 * g.head.len() + 8 * g.occupied.len())
+            .map(|g| 4 * g.head.len() + 8 * g.occupied.len() + 4 * g.around.len())
             .sum::<usize>()
             + std::mem::size_of::<Link>() * self.link.len()
             + self.class.len()
@@ -818,8 +880,10 @@ impl CellList {
                     _ => self.plan_layer_fine::<2>(b, u, up, b == a, plan),
                 }
             } else if !self.plan_coarse && self.fine_for(a, a) {
-                // Not this grid (`set_plan_coarse`).
+                // Not this grid (`set_plan_coarse`), but the word its scan starts from.
+                self.prefetch_around(b, v);
             } else {
+                self.prefetch_around(b, v);
                 let layer = self.shape(a, b, Some((axis, up))).range;
                 let flat = match axis {
                     0 => self.plan_block::<0>(b, v, layer, plan),
@@ -948,13 +1012,25 @@ impl CellList {
             if self.fine_for(a, b) {
                 self.plan_around_fine(b, u, plan);
             } else if !self.plan_coarse && self.fine_for(a, a) {
-                // Not this grid (`set_plan_coarse`).
+                // Not this grid (`set_plan_coarse`), but the word its scan starts from.
+                self.prefetch_around(b, u);
             } else {
+                self.prefetch_around(b, u);
                 let range = self.shape(a, b, None).range;
                 if !self.plan_block::<3>(b, u, range, plan) && self.plan_cells(b, u, range, Some(plan)) {
                     plan.wide = plan.wide.or(Some((b as u8, Shape::kind(None) as u8)));
                 }
             }
+        }
+    }
+
+    /// Ask for the word of `Grid::around` (if kept) of the cell of grid b holding fine
+    /// coordinate u: a narrow scan of the grid from there reads it first (`scan_around`).
+    #[inline(always)]
+    fn prefetch_around(&self, b: usize, u: [i32; 3]) {
+        let grid = &self.grids[b];
+        if !grid.around.is_empty() {
+            prefetch_ahead_at(&grid.around, grid.cell_index(grid.cell_of(u)));
         }
     }
 
@@ -1225,10 +1301,15 @@ impl CellList {
     /// Insert i into the list of cell s of grid g (its slot).
     #[inline(always)]
     fn insert_at(&mut self, i: usize, g: usize, s: usize) {
-        self.link[i].next = self.grids[g].head[s];
-        self.grids[g].head[s] = i as u32;
+        let grid = &mut self.grids[g];
+        let was = grid.head[s];
+        self.link[i].next = was;
+        grid.head[s] = i as u32;
         if self.bitmaps {
-            self.grids[g].occupied[s >> 6] |= 1 << (s & 63);
+            grid.occupied[s >> 6] |= 1 << (s & 63);
+            if was == NIL && !grid.around.is_empty() {
+                grid.mark_around(s, true, self.periodic_z);
+            }
         }
     }
 
@@ -1241,9 +1322,13 @@ impl CellList {
         let n = self.link[i].next;
         let h = self.grids[g].head[s];
         if h == i as u32 {
-            self.grids[g].head[s] = n;
+            let grid = &mut self.grids[g];
+            grid.head[s] = n;
             if n == NIL && self.bitmaps {
-                self.grids[g].occupied[s >> 6] &= !(1 << (s & 63));
+                grid.occupied[s >> 6] &= !(1 << (s & 63));
+                if !grid.around.is_empty() {
+                    grid.mark_around(s, false, self.periodic_z);
+                }
             }
             return;
         }
@@ -1352,9 +1437,10 @@ impl CellList {
         }
     }
 
-    /// Offer f the class-b partners of i that `shape` admits: through `scan` when they lie in
-    /// at most 3 × 3 × 3 cells of b's grid (the common case), else `scan_wide` (a big sphere's
-    /// small partners lie in 7³ fine cells at σ1/σ2 = 4).
+    /// Offer f the class-b partners of i that `shape` admits: when they lie in at most
+    /// 3 × 3 × 3 cells of b's grid (the common case), through `scan_around` if those are
+    /// within one cell of i's there (at σ1/σ2 = 4 always), else `scan`; else `scan_wide` (a
+    /// big sphere's small partners lie in 7³ fine cells at σ1/σ2 = 4).
     #[inline(always)]
     fn for_each_in(&self, i: usize, b: usize, l: f64, shape: &Shape, ahead: &impl Fn(usize), f: &mut impl Visit) {
         let grid = &self.grids[b];
@@ -1364,7 +1450,12 @@ impl CellList {
             // A fine grid's shapes (R_ab ≥ 2 where `for_each_in_fine` does not apply) cover
             // 5 cells or more along each axis: the wide scan's.
             debug_assert!(grid.shift > 0);
-            self.scan::<true>(grid, ui, Some(shape), cover, l, ahead, f);
+            let c = grid.cell_of(ui);
+            if !grid.around.is_empty() && (0..3).all(|k| cover[k][0] >= c[k] - 1 && cover[k][1] <= c[k] + 1) {
+                self.scan_around(grid, ui, shape, cover, l, ahead, f);
+            } else {
+                self.scan::<true>(grid, ui, Some(shape), cover, l, ahead, f);
+            }
         } else {
             self.scan_wide(grid, ui, shape, cover, l, ahead, f);
         }
@@ -1501,6 +1592,80 @@ impl CellList {
                     self.walk_fine(head, cu, (home, shift), grid, l, f);
                 }
             }
+        }
+    }
+
+    /// Scan of the cells `cover` of a coarse `grid` (at most 3 × 3 × 3) within one cell of i's
+    /// cell there (a small sphere's partners among the big spheres at σ1/σ2 = 4): the occupied
+    /// ones from `Grid::around` of i's cell in one word, then as `scan`. The same cells in the
+    /// same order as `scan`, without its rows of occupancy bits (4–9 a scan): −5.3 % of the
+    /// σ1/σ2 = 4 mixture's instructions (callgrind, N = 10⁵), 1.08 and 1.11 times as fast at
+    /// N = 10³ and 3.2 × 10⁴, 1.01–1.03 at N = 10⁶ with the word asked for in the plans
+    /// (`prefetch_around`; without, 0.98–0.99: the words, 4 bytes a cell, leave the L2 cache
+    /// there; docs/PERFORMANCE.md, thirty-seventh session).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn scan_around(
+        &self,
+        grid: &Grid,
+        ui: [i32; 3],
+        shape: &Shape,
+        cover: [[i32; 2]; 3],
+        l: f64,
+        ahead: &impl Fn(usize),
+        f: &mut impl Visit,
+    ) {
+        let c = grid.cell_of(ui);
+        let ncu = grid.nc as usize;
+        // Per axis, the wrapped coordinates of the cells at offsets −1, 0 and 1 (nc ≥ 3).
+        let w3 = |x: i32| {
+            let w = grid.wrap(x);
+            [
+                if w == 0 { ncu - 1 } else { w - 1 },
+                w,
+                if w + 1 == ncu { 0 } else { w + 1 },
+            ]
+        };
+        let (xw, yw, zw) = (w3(c[0]), w3(c[1]), w3(c[2]));
+        // The cover's offsets along each axis as a 3-bit set (bit e + 1 for offset e).
+        let axis = |k: usize| ((1u32 << (cover[k][1] - cover[k][0] + 1)) - 1) << (cover[k][0] - c[k] + 1);
+        let index = |b: u32| {
+            let b = b as usize;
+            (zw[b / 9] * ncu + yw[b / 3 % 3]) * ncu + xw[b % 3]
+        };
+        let mut mask = grid.around[(zw[1] * ncu + yw[1]) * ncu + xw[1]]
+            & AROUND_BOX[(axis(0) | axis(1) << 3 | axis(2) << 6) as usize];
+        if grid.prefetch_heads {
+            // The occupied cells' list heads, asked for together (each a cache miss at large
+            // N), then their first members' links and data.
+            let mut m = mask;
+            while m != 0 {
+                super::particles::prefetch(&grid.head[index(m.trailing_zeros())]);
+                m &= m - 1;
+            }
+            let mut m = mask;
+            let mut firsts = [0u32; 27];
+            let mut nf = 0;
+            while m != 0 {
+                let j = grid.head[index(m.trailing_zeros())];
+                m &= m - 1;
+                debug_assert!(j != NIL);
+                super::particles::prefetch(&self.link[j as usize]);
+                ahead(j as usize);
+                firsts[nf] = j;
+                nf += 1;
+            }
+            self.prefetch_ranks(grid, &mut firsts[..nf], ahead);
+        }
+        while mask != 0 {
+            let b = mask.trailing_zeros();
+            mask &= mask - 1;
+            let cu = [
+                c[0] + (b % 3) as i32 - 1,
+                c[1] + (b / 3 % 3) as i32 - 1,
+                c[2] + (b / 9) as i32 - 1,
+            ];
+            self.walk(grid, grid.head[index(b)], cu, ui, shape, l, f);
         }
     }
 
@@ -1961,6 +2126,77 @@ mod tests {
             }
         }
         (d, x)
+    }
+
+    /// A coarse grid's `around` words say which of each cell's 27 neighbours are occupied,
+    /// after big spheres' moves of one fine cell and jumps anywhere, with periodic images and
+    /// with walls in z; and `scan_around`, which reads them, offers the same partners in the
+    /// same order as `scan` does from the occupancy bits, for full scans and after crossings.
+    #[test]
+    fn around_words_follow_the_occupied_cells_and_scans_from_them_match() {
+        let l = 24.0;
+        for (periodic_z, seed) in [(true, 21), (false, 22)] {
+            let (d, x) = spheres(l, &[(1.0, 1000), (4.0, 40)], seed);
+            let mut c = CellList::new(l, &d, |i| x[i], periodic_z).expect("grids");
+            assert_eq!(c.grids[1].shift, 2);
+            assert!(c.grids[0].around.is_empty() && !c.grids[1].around.is_empty());
+            let check = |c: &CellList| {
+                let g = &c.grids[1];
+                let nc = g.nc;
+                for z in 0..nc {
+                    for y in 0..nc {
+                        for xx in 0..nc {
+                            let n = g.cell_index([xx, y, z]);
+                            for e in 0..27 {
+                                let e3 = [e % 3 - 1, e / 3 % 3 - 1, e / 9 - 1];
+                                let zz = z + e3[2];
+                                let occupied = (periodic_z || (0..nc).contains(&zz))
+                                    && g.head[g.cell_index([xx + e3[0], y + e3[1], zz])] != NIL;
+                                let bit = g.around[n] >> around(e3) & 1 != 0;
+                                assert_eq!(bit, occupied, "cell {:?}, offset {e3:?}", [xx, y, z]);
+                            }
+                        }
+                    }
+                }
+            };
+            check(&c);
+            let big: Vec<usize> = (0..d.len()).filter(|&i| d[i] == 4.0).collect();
+            let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed);
+            let nc = c.nc;
+            for round in 0..20 {
+                for _ in 0..40 {
+                    let i = big[rng.gen_range(0..big.len())];
+                    let mut u = c.coord(i);
+                    if rng.gen::<f64>() < 0.8 {
+                        let axis = rng.gen_range(0..3);
+                        u[axis] += if rng.gen::<bool>() { 1 } else { -1 };
+                        if !periodic_z {
+                            u[2] = u[2].clamp(0, nc - 1);
+                        }
+                    } else {
+                        u = [0, 1, 2].map(|_| rng.gen_range(0..nc));
+                    }
+                    c.set_coord(i, u);
+                }
+                check(&c);
+                // Every small sphere's scans of the big spheres' grid, both ways.
+                for i in (0..d.len()).filter(|&i| d[i] == 1.0).skip(round).step_by(7) {
+                    let ui = c.coord(i);
+                    for kind in [None, Some((0, true)), Some((1, false)), Some((2, true))] {
+                        let shape = c.shape(0, 1, kind);
+                        let grid = &c.grids[1];
+                        let cover = grid.cover(ui, shape.range);
+                        let mut old = Vec::new();
+                        c.scan::<true>(grid, ui, Some(shape), cover, l, &|_| {}, &mut |j, s: Vec3| {
+                            old.push((j, s))
+                        });
+                        let mut new = Vec::new();
+                        c.scan_around(grid, ui, shape, cover, l, &|_| {}, &mut |j, s: Vec3| new.push((j, s)));
+                        assert_eq!(old, new, "particle {i} at {ui:?}, scan {kind:?}");
+                    }
+                }
+            }
+        }
     }
 
     /// The fine grid is rounded down to whole blocks of the big spheres (4 fine cells at
