@@ -218,9 +218,9 @@ const PLANS: usize = 8;
 
 /// How far ahead each stage of asking ahead works (`World::step`), in events: at the event's
 /// start the records (with candidate, calendar path and cell link) of the fourth next event
-/// and the cells' first members of the next; with cells of one size the cells' heads of the
-/// third next midway through the event (`ask_ahead_midway`), otherwise those of the second
-/// next at its start. Each stage has one or two events' time for its misses before the next
+/// and the cells' first members of the next; with cells the cells' heads of the third next
+/// midway through the event (`ask_ahead_midway`), with lists those of the second next at its
+/// start. Each stage has one or two events' time for its misses before the next
 /// one reads them. Against the lookahead before (records two events ahead, heads and members
 /// of the next event, the events found by a walk of the tree each event): 1.03–1.08 at
 /// N = 10⁶, the σ1/σ2 = 4 mixture 0.98; with the events known exactly (a replayed run),
@@ -234,14 +234,17 @@ const RECORDS_AHEAD: usize = 4;
 const CELLS_AHEAD: usize = 3;
 const CELLS_AHEAD_AT_START: usize = 2;
 const MEMBERS_AHEAD: usize = 1;
-/// With cells of one size, a collision's partner's records are asked for this many events
-/// ahead (at the event's start), its cells' heads `CELLS_AHEAD` and their first members
-/// `MEMBERS_AHEAD` ahead. Its scan after the collision had waited on three misses in a row
-/// (link, heads, members): 1.04–1.07 at N = 10⁶, φ = 0.1 and 0.2 with the partner's cells
-/// planned (its records 2 ahead, members at the event's start), +0–2 % more with all its
-/// records (candidate, calendar path) asked for, level with the stages one event earlier.
-/// Not for a mixture, whose big spheres' scans are not planned: level to 0.94 there, and
-/// 1.00–1.03 without (docs/PERFORMANCE.md, twenty-sixth session).
+/// With cells, a collision's partner's records are asked for this many events ahead (at the
+/// event's start), its cells' heads `CELLS_AHEAD` and their first members `MEMBERS_AHEAD`
+/// ahead. Its scan after the collision had waited on three misses in a row (link, heads,
+/// members): 1.04–1.07 at N = 10⁶, φ = 0.1 and 0.2 with the partner's cells planned (its
+/// records 2 ahead, members at the event's start), +0–2 % more with all its records
+/// (candidate, calendar path) asked for, level with the stages one event earlier. For the
+/// σ1/σ2 = 4 mixture level to 0.94 while its big spheres' scans were not planned (twenty-sixth
+/// session), 1.00–1.015 with them (thirty-sixth); since its small spheres' scans of the big
+/// spheres' grid start from a word the plan asks for (`CellList::scan_around`), 1.027 in both
+/// orders of an in-process alternation at N = 10⁶ (docs/PERFORMANCE.md, thirty-seventh
+/// session).
 const PARTNER_AHEAD: usize = 3;
 
 /// The next slot of the plans' ring (`World::plans`), cleared; `count` counts the plans made.
@@ -968,9 +971,8 @@ impl<C: Calendar> World<C> {
     /// Asking ahead (records beyond 6 MiB), in three stages each a few events ahead of
     /// the next (`RECORDS_AHEAD`, `CELLS_AHEAD`, `MEMBERS_AHEAD`), the events' particles
     /// from `ahead`: the misses of three later events overlap this one's work. This is the
-    /// part at the event's start: stages one and three, and stage two with several sizes or
-    /// lists (with cells of one size `ask_ahead_midway` does it). With cells of one size, a
-    /// collision's partner too, whose prediction after the collision scans its own cells: its
+    /// part at the event's start: stages one and three, and stage two with lists (with cells
+    /// `ask_ahead_midway` does it). With cells, a collision's partner too, whose prediction after the collision scans its own cells: its
     /// records `PARTNER_AHEAD` events ahead, then its cells and their first members with its
     /// event's particle's.
     #[inline(always)]
@@ -1012,7 +1014,7 @@ impl<C: Calendar> World<C> {
         }
     }
 
-    /// The second stage of asking ahead with cells of one size, midway through the event (at
+    /// The second stage of asking ahead with cells, midway through the event (at
     /// its first `schedule`, after its first scan): its prefetches then come apart from those
     /// of stages one and three, issued at the event's start, and the heads they ask for have
     /// the rest of this event and the next to arrive.
@@ -1042,10 +1044,10 @@ impl<C: Calendar> World<C> {
         self.plans = Some(plans);
     }
 
-    /// Whether the asking ahead follows a collision's partner too (cells of one size).
+    /// Whether the asking ahead follows a collision's partner too (with cells).
     #[inline(always)]
     fn plans_partners(&self) -> bool {
-        matches!(&self.space, Space::Cells(c) if c.classes() == 1)
+        matches!(&self.space, Space::Cells(_))
     }
 
     /// The partner of particle r's pending event if that is a collision.
