@@ -403,6 +403,18 @@ fn list_word(
     n
 }
 
+/// The positions of the set bits of m, lowest first.
+#[inline(always)]
+fn set_bits(mut m: u32) -> impl Iterator<Item = u32> + Clone {
+    std::iter::from_fn(move || {
+        (m != 0).then(|| {
+            let b = m.trailing_zeros();
+            m &= m - 1;
+            b
+        })
+    })
+}
+
 /// The `len` (1 to 64) occupancy bits from bit `start` on, as the low bits of a word.
 #[inline(always)]
 fn occupancy(occupied: &[u64], start: usize, len: usize) -> u64 {
@@ -1636,26 +1648,7 @@ impl CellList {
         let mut mask = grid.around[(zw[1] * ncu + yw[1]) * ncu + xw[1]]
             & AROUND_BOX[(axis(0) | axis(1) << 3 | axis(2) << 6) as usize];
         if grid.prefetch_heads {
-            // The occupied cells' list heads, asked for together (each a cache miss at large
-            // N), then their first members' links and data.
-            let mut m = mask;
-            while m != 0 {
-                super::particles::prefetch(&grid.head[index(m.trailing_zeros())]);
-                m &= m - 1;
-            }
-            let mut m = mask;
-            let mut firsts = [0u32; 27];
-            let mut nf = 0;
-            while m != 0 {
-                let j = grid.head[index(m.trailing_zeros())];
-                m &= m - 1;
-                debug_assert!(j != NIL);
-                super::particles::prefetch(&self.link[j as usize]);
-                ahead(j as usize);
-                firsts[nf] = j;
-                nf += 1;
-            }
-            self.prefetch_ranks(grid, &mut firsts[..nf], ahead);
+            self.prefetch_lists::<27>(grid, set_bits(mask).map(index), ahead);
         }
         while mask != 0 {
             let b = mask.trailing_zeros();
@@ -1692,6 +1685,34 @@ impl CellList {
             f.visit(j as usize, shift);
             j = next;
         }
+    }
+
+    /// Ask for the heads of the occupied cells `cells` of `grid` together (each a cache miss at
+    /// large N), then their first members' links and (through `ahead`) data together (each
+    /// behind its head's miss), then the further members as far as `prefetch_ranks` goes. At
+    /// most N cells.
+    #[inline(always)]
+    fn prefetch_lists<const N: usize>(
+        &self,
+        grid: &Grid,
+        cells: impl Iterator<Item = usize> + Clone,
+        ahead: &impl Fn(usize),
+    ) {
+        for c in cells.clone() {
+            super::particles::prefetch(&grid.head[c]);
+        }
+        let mut firsts = [0u32; N];
+        let mut nf = 0;
+        for c in cells {
+            let j = grid.head[c];
+            // An occupied bit means a non-empty list.
+            debug_assert!(j != NIL);
+            super::particles::prefetch(&self.link[j as usize]);
+            ahead(j as usize);
+            firsts[nf] = j;
+            nf += 1;
+        }
+        self.prefetch_ranks(grid, &mut firsts[..nf], ahead);
     }
 
     /// Ask for the further members of the lists whose first members are `firsts` (their links
@@ -1737,25 +1758,8 @@ impl CellList {
         // Cell indices and their coordinates, packed as offsets from `lo` (`pack_offsets`).
         let lo = [cover[0][0], cover[1][0], cover[2][0]];
         self.for_each_wide_batch(grid, cover, shape, |cells, offs, homes| {
-            let n = cells.len();
             if grid.prefetch_heads {
-                // The occupied cells' list heads, asked for together (each a cache miss at
-                // large N).
-                for &c in cells {
-                    super::particles::prefetch(&grid.head[c as usize]);
-                }
-                // Then the first members' links and data, together (each behind its head's
-                // miss).
-                let mut firsts = [0u32; WIDE];
-                for (q, &c) in cells.iter().enumerate() {
-                    let j = grid.head[c as usize];
-                    // An occupied bit means a non-empty list.
-                    debug_assert!(j != NIL);
-                    super::particles::prefetch(&self.link[j as usize]);
-                    ahead(j as usize);
-                    firsts[q] = j;
-                }
-                self.prefetch_ranks(grid, &mut firsts[..n], ahead);
+                self.prefetch_lists::<WIDE>(grid, cells.iter().map(|&c| c as usize), ahead);
             }
             for ((&c, &o), &home) in cells.iter().zip(offs).zip(homes) {
                 let cu = [
