@@ -891,11 +891,13 @@ impl CellList {
                     1 => self.plan_layer_fine::<1>(b, u, up, b == a, plan),
                     _ => self.plan_layer_fine::<2>(b, u, up, b == a, plan),
                 }
-            } else if !self.plan_coarse && self.fine_for(a, a) {
-                // Not this grid (`set_plan_coarse`), but the word its scan starts from.
-                self.prefetch_around(b, v);
             } else {
+                // The word its scan starts from, whether or not the grid is planned.
                 self.prefetch_around(b, v);
+                if !self.plan_coarse && self.fine_for(a, a) {
+                    // Not this grid (`set_plan_coarse`).
+                    continue;
+                }
                 let layer = self.shape(a, b, Some((axis, up))).range;
                 let flat = match axis {
                     0 => self.plan_block::<0>(b, v, layer, plan),
@@ -1023,11 +1025,13 @@ impl CellList {
         for b in 0..self.k {
             if self.fine_for(a, b) {
                 self.plan_around_fine(b, u, plan);
-            } else if !self.plan_coarse && self.fine_for(a, a) {
-                // Not this grid (`set_plan_coarse`), but the word its scan starts from.
-                self.prefetch_around(b, u);
             } else {
+                // The word its scan starts from, whether or not the grid is planned.
                 self.prefetch_around(b, u);
+                if !self.plan_coarse && self.fine_for(a, a) {
+                    // Not this grid (`set_plan_coarse`).
+                    continue;
+                }
                 let range = self.shape(a, b, None).range;
                 if !self.plan_block::<3>(b, u, range, plan) && self.plan_cells(b, u, range, Some(plan)) {
                     plan.wide = plan.wide.or(Some((b as u8, Shape::kind(None) as u8)));
@@ -1496,8 +1500,10 @@ impl CellList {
     /// one (`COARSE`), its members are filtered by `shape`; a fine grid's 3³ cells are all
     /// partners' (R = 1: a `Shape` of R_ab ≥ 2 covers 5 cells or more along an axis, a wide
     /// scan). `COARSE` is a constant so that a coarse scan leaves out the fine one's per-cell
-    /// image shifts and packed coordinates (its walk works out each member's own): a third of
-    /// a small sphere's scan of the big spheres' grid was that set-up (callgrind).
+    /// image shifts and packed coordinates (its walk works out each member's own): ~120 of
+    /// the ~900–1 200 instructions of a small sphere's scan of the big spheres' grid, −2.3 %
+    /// of the σ1/σ2 = 4 mixture's (callgrind). Since `scan_around` that scan comes here only
+    /// when its cover reaches beyond one cell of i's.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn scan<const COARSE: bool>(
