@@ -215,7 +215,7 @@ fn engine_paths() -> Vec<(Mixture, NeighbourMethod, EngineOptions)> {
 
 #[test]
 fn asking_ahead_leaves_the_dynamics_unchanged() {
-    // The engine asks ahead for the next events' data from N ≈ 2.6 × 10⁵ on, from hints of
+    // The engine asks ahead for the next events' data from N ≈ 10⁵ on, from hints of
     // which events come next (`lookahead.rs`). Forced on at small N, where its hints are
     // often wrong (a window of ~47 entries among a few hundred), through renumberings
     // (every 997 collisions) and rescalings: the collisions and the final state must be

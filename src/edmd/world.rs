@@ -217,11 +217,11 @@ pub struct World<C: Calendar = TournamentTree> {
 const PLANS: usize = 8;
 
 /// How far ahead each stage of asking ahead works (`World::step`), in events: at the event's
-/// start the records (with candidate, calendar path and cell link) of the fourth next event
-/// and the cells' first members of the next; with cells the cells' heads of the third next
-/// midway through the event (`ask_ahead_midway`), with lists those of the second next at its
-/// start. Each stage has one or two events' time for its misses before the next
-/// one reads them. Against the lookahead before (records two events ahead, heads and members
+/// start the records (with candidate, calendar path and cell link or list) of the fourth
+/// next event and the cells' first members (with lists a collision's partner's neighbours)
+/// of the next; midway through the event (`ask_ahead_midway`) the cells' heads (with lists
+/// the neighbours' records) of the third next. Each stage has one or two events' time for
+/// its misses before the next one reads them. Against the lookahead before (records two events ahead, heads and members
 /// of the next event, the events found by a walk of the tree each event): 1.03–1.08 at
 /// N = 10⁶, the σ1/σ2 = 4 mixture 0.98; with the events known exactly (a replayed run),
 /// 1.15–1.30 (docs/PERFORMANCE.md, twenty-fifth session). Until the thirty-second session
@@ -229,10 +229,12 @@ const PLANS: usize = 8;
 /// in one burst, and those beyond the core's miss buffers waited for one to free (about half
 /// of `step`'s samples at N = 10⁶, thirty-first session). Midway, three ahead, alternated
 /// with the start in one process: 1.00–1.07 at N = 10⁶, φ = 0.1 (two ahead: 0.93;
-/// thirty-second session).
+/// thirty-second session). The lists' stage two stayed at the start, two ahead, until the
+/// thirty-eighth session; midway, three ahead: 1.064 and 1.058 at N = 10⁶ (φ = 0.45), 1.026
+/// and 1.041 at 2 × 10⁵, in both orders of an in-process alternation (two ahead midway
+/// level with three, four ahead 0.98–0.99).
 const RECORDS_AHEAD: usize = 4;
 const CELLS_AHEAD: usize = 3;
-const CELLS_AHEAD_AT_START: usize = 2;
 const MEMBERS_AHEAD: usize = 1;
 /// With cells, a collision's partner's records are asked for this many events ahead (at the
 /// event's start), its cells' heads `CELLS_AHEAD` and their first members `MEMBERS_AHEAD`
@@ -971,10 +973,10 @@ impl<C: Calendar> World<C> {
     /// Asking ahead (records beyond 6 MiB), in three stages each a few events ahead of
     /// the next (`RECORDS_AHEAD`, `CELLS_AHEAD`, `MEMBERS_AHEAD`), the events' particles
     /// from `ahead`: the misses of three later events overlap this one's work. This is the
-    /// part at the event's start: stages one and three, and stage two with lists (with cells
-    /// `ask_ahead_midway` does it). With cells, a collision's partner too, whose prediction after the collision scans its own cells: its
-    /// records `PARTNER_AHEAD` events ahead, then its cells and their first members with its
-    /// event's particle's.
+    /// part at the event's start: stages one and three (`ask_ahead_midway` does stage two).
+    /// With cells, a collision's partner too, whose prediction after the collision scans its
+    /// own cells: its records `PARTNER_AHEAD` events ahead, then its cells and their first
+    /// members with its event's particle's.
     #[inline(always)]
     fn ask_ahead(&mut self, i: usize, t: f64) {
         // The calendar often holds a collision twice, as the entries of both its particles at
@@ -1001,9 +1003,6 @@ impl<C: Calendar> World<C> {
                 self.prefetch_particle::<true>(j);
             }
         }
-        if !partners {
-            self.ask_ahead_cells(CELLS_AHEAD_AT_START);
-        }
         if let Some(r) = self.ahead.next(MEMBERS_AHEAD) {
             let plans = self.plans.as_deref().expect("the plans are put back after each event");
             self.prefetch_members_ahead(r, plans);
@@ -1014,10 +1013,10 @@ impl<C: Calendar> World<C> {
         }
     }
 
-    /// The second stage of asking ahead with cells, midway through the event (at
-    /// its first `schedule`, after its first scan): its prefetches then come apart from those
-    /// of stages one and three, issued at the event's start, and the heads they ask for have
-    /// the rest of this event and the next to arrive.
+    /// The second stage of asking ahead, midway through the event (at its first `schedule`,
+    /// after its first scan or list): its prefetches then come apart from those of stages one
+    /// and three, issued at the event's start, and the heads or records they ask for have the
+    /// rest of this event and the next to arrive.
     #[inline(always)]
     fn ask_ahead_midway(&mut self) {
         self.ask_ahead_cells(CELLS_AHEAD);
@@ -1079,7 +1078,7 @@ impl<C: Calendar> World<C> {
             }
             self.ask_ahead(i, t);
         }
-        self.stage_two_due = self.prefetch_next && self.plans_partners();
+        self.stage_two_due = self.prefetch_next;
         let outcome = self.process(i, t);
         if self.stage_two_due {
             // An event that scheduled nothing.
