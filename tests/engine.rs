@@ -215,9 +215,9 @@ fn engine_paths() -> Vec<(Mixture, NeighbourMethod, EngineOptions)> {
 
 #[test]
 fn asking_ahead_leaves_the_dynamics_unchanged() {
-    // The engine asks ahead for the next events' data from N ≈ 10⁵ on, from hints of
-    // which events come next (`lookahead.rs`). Forced on at small N, where its hints are
-    // often wrong (a window of ~47 entries among a few hundred), through renumberings
+    // The engine asks ahead for the next events' data from N ≈ 10⁵ on (with lists from
+    // 2.5 × 10⁴), from hints of which events come next (`lookahead.rs`). Forced on at small
+    // N, where its hints are often wrong (a window of ~47 entries among a few hundred), through renumberings
     // (every 997 collisions) and rescalings: the collisions and the final state must be
     // the same bits as without it, in every path of `engine_paths`; in a mixture with cells
     // also with the small spheres' plans left without the big spheres' grid (the setting

@@ -188,8 +188,9 @@ pub struct World<C: Calendar = TournamentTree> {
     /// The particle records exceed 256 KiB (N > 4096): prefetching an event's data pays. In
     /// smaller systems everything sits in the L2 cache and prefetches only cost instructions.
     prefetch: bool,
-    /// Cells or lists, and records beyond 6 MiB (N > 98 304, the engine's arrays past the
-    /// ~12 MiB of cache this machine kind gives a guest; `PREFETCH_NEXT_ABOVE`): each event
+    /// Cells and records beyond 6 MiB (N > 98 304, the engine's arrays past the ~12 MiB of
+    /// cache this machine kind gives a guest; `PREFETCH_NEXT_ABOVE`), or lists and records
+    /// beyond 1.5 MiB (N > 24 576; `LISTS_PREFETCH_NEXT_ABOVE`): each event
     /// also asks ahead for what the next four events will read (`step`), their particles
     /// known from `ahead`. Where the arrays fit in cache, finding those events costs more than
     /// it saves.
@@ -273,6 +274,12 @@ const REORDER_COLLISIONS_PER_PARTICLE: u64 = 20;
 /// each): N = 1.4 × 10⁵ 1.15–1.87, 2 × 10⁵ 0.98–2.07, 10⁵ 0.86–1.76 (the mixture 0.90–1.10),
 /// 7 × 10⁴ 0.84–1.25 (docs/PERFORMANCE.md, "Twenty-ninth session").
 const PREFETCH_NEXT_ABOVE: usize = 6 << 20;
+/// With neighbour lists (~265 B per particle, and an event that reads ~16 neighbours' records
+/// and rows) asking ahead pays from smaller N: from 1.5 MiB of records (N > 24 576). The
+/// thirty-eighth session measured, asking ahead against not at φ = 0.45 in both orders of an
+/// in-process alternation (CPU C, 32 MiB L3): N = 8 000 0.88, 0.89; 16 000 0.92, 0.89;
+/// 24 000 0.98, 0.97; 32 000 1.05, 1.10; 64 000 1.09, 1.12.
+const LISTS_PREFETCH_NEXT_ABOVE: usize = 3 << 19;
 
 impl<C: Calendar> World<C> {
     /// A system with the given positions (inside [0, L)³, non-overlapping) and velocities.
@@ -376,8 +383,12 @@ impl<C: Calendar> World<C> {
             coarse_plans: None,
         };
         w.set_coarse_plans(None);
-        w.prefetch_next = !matches!(w.space, Space::AllPairs)
-            && n * std::mem::size_of::<super::particles::Record>() > PREFETCH_NEXT_ABOVE;
+        let records = n * std::mem::size_of::<super::particles::Record>();
+        w.prefetch_next = match w.space {
+            Space::Cells(_) => records > PREFETCH_NEXT_ABOVE,
+            Space::Lists(_) => records > LISTS_PREFETCH_NEXT_ABOVE,
+            Space::AllPairs => false,
+        };
         if n >= REORDER_FROM_N {
             w.set_reorder_every(REORDER_COLLISIONS_PER_PARTICLE * n as u64);
         }
@@ -798,7 +809,8 @@ impl<C: Calendar> World<C> {
     }
 
     /// Ask ahead for what the next events will read (`step`), or not. On by default where
-    /// the records exceed 6 MiB (`PREFETCH_NEXT_ABOVE`), with cells or lists. Hints only:
+    /// the records exceed 6 MiB with cells (`PREFETCH_NEXT_ABOVE`), 1.5 MiB with lists
+    /// (`LISTS_PREFETCH_NEXT_ABOVE`). Hints only:
     /// the dynamics is the same bits either way (tested at small N, where it is off by
     /// default).
     pub fn set_asking_ahead(&mut self, on: bool) {
@@ -970,7 +982,7 @@ impl<C: Calendar> World<C> {
         }
     }
 
-    /// Asking ahead (records beyond 6 MiB), in three stages each a few events ahead of
+    /// Asking ahead (`prefetch_next`), in three stages each a few events ahead of
     /// the next (`RECORDS_AHEAD`, `CELLS_AHEAD`, `MEMBERS_AHEAD`), the events' particles
     /// from `ahead`: the misses of three later events overlap this one's work. This is the
     /// part at the event's start: stages one and three (`ask_ahead_midway` does stage two).
