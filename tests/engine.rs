@@ -217,11 +217,11 @@ fn engine_paths() -> Vec<(Mixture, NeighbourMethod, EngineOptions)> {
 fn asking_ahead_leaves_the_dynamics_unchanged() {
     // The engine asks ahead for the next events' data from N ≈ 10⁵ on (with lists from
     // 2.5 × 10⁴), from hints of which events come next (`lookahead.rs`). Forced on at small
-    // N, where its hints are often wrong (a window of ~47 entries among a few hundred), through renumberings
-    // (every 997 collisions) and rescalings: the collisions and the final state must be
-    // the same bits as without it, in every path of `engine_paths`; in a mixture with cells
-    // also with the small spheres' plans left without the big spheres' grid (the setting
-    // `autotune` chooses by timing).
+    // N, where its hints are often wrong (a window of ~47 entries among a few hundred),
+    // through renumberings (every 997 collisions) and rescalings: the collisions and the
+    // final state must be the same bits as without it, in every path of `engine_paths`; in a
+    // mixture with cells also with the small spheres' plans left without the big spheres'
+    // grid (the setting `autotune` chooses by timing).
     for (mix, neighbours, opts) in engine_paths() {
         let mut plain: World<TournamentTree> = world(&mix, opts, 19, VelocityInit::Uniform);
         plain.set_asking_ahead(false);

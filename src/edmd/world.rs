@@ -222,9 +222,9 @@ const PLANS: usize = 8;
 /// next event and the cells' first members (with lists a collision's partner's neighbours)
 /// of the next; midway through the event (`ask_ahead_midway`) the cells' heads (with lists
 /// the neighbours' records) of the third next. Each stage has one or two events' time for
-/// its misses before the next one reads them. Against the lookahead before (records two events ahead, heads and members
-/// of the next event, the events found by a walk of the tree each event): 1.03–1.08 at
-/// N = 10⁶, the σ1/σ2 = 4 mixture 0.98; with the events known exactly (a replayed run),
+/// its misses before the next one reads them. Against the lookahead before (records two
+/// events ahead, heads and members of the next event, the events found by a walk of the tree
+/// each event): 1.03–1.08 at N = 10⁶, the σ1/σ2 = 4 mixture 0.98; with the events known exactly (a replayed run),
 /// 1.15–1.30 (docs/PERFORMANCE.md, twenty-fifth session). Until the thirty-second session
 /// the heads too were asked for at the start, two events ahead: an event's prefetches came
 /// in one burst, and those beyond the core's miss buffers waited for one to free (about half
@@ -917,7 +917,7 @@ impl<C: Calendar> World<C> {
         self.calendar.min().1
     }
 
-    /// The second stage of asking ahead, for a later event of particle r (`ask_ahead_cells`).
+    /// The second stage of asking ahead, for a later event of particle r (`ask_ahead_midway`).
     /// Its record, candidate and cell link or list were asked for at least an event ago (the
     /// first stage); they have arrived, and what r's event will read next (by its kind) is
     /// asked for now: with cells, the heads (and with several sizes the occupancy bits) of the
@@ -1025,20 +1025,14 @@ impl<C: Calendar> World<C> {
         }
     }
 
-    /// The second stage of asking ahead, midway through the event (at its first `schedule`,
-    /// after its first scan or list): its prefetches then come apart from those of stages one
-    /// and three, issued at the event's start, and the heads or records they ask for have the
-    /// rest of this event and the next to arrive.
+    /// The second stage of asking ahead, for the `CELLS_AHEAD`-th next event: the plan of its
+    /// scans, and with `plans_partners` its partner's. Midway through the event (at its first
+    /// `schedule`, after its first scan or list): its prefetches then come apart from those of
+    /// stages one and three, issued at the event's start, and the heads or records they ask
+    /// for have the rest of this event and the next to arrive.
     #[inline(always)]
     fn ask_ahead_midway(&mut self) {
-        self.ask_ahead_cells(CELLS_AHEAD);
-    }
-
-    /// The second stage of asking ahead for the `depth`-th next event: the plan of its scans,
-    /// and with `plans_partners` its partner's.
-    #[inline(always)]
-    fn ask_ahead_cells(&mut self, depth: usize) {
-        let Some(r) = self.ahead.next(depth) else {
+        let Some(r) = self.ahead.next(CELLS_AHEAD) else {
             return;
         };
         let mut plans = self.plans.take().expect("the plans are put back after each event");
