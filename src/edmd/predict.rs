@@ -73,8 +73,17 @@ impl Partners {
         let rows: [&Record; LANES] = std::array::from_fn(|k| &rec[js[k] as usize]);
         let mut count = [0u32; LANES];
         self.load_states(&rows, &mut count);
-        for k in 0..LANES {
-            self.sigma2[k] = sigma2[rows[k].species as usize];
+        match sigma2 {
+            // Every species at the same contact distance from i's (spheres of one size, set up
+            // as two identical species): no lookup per lane. Lists at φ = 0.45, N = 10³:
+            // 1.017 and 1.024 in both orders of an in-process alternation (thirty-eighth
+            // session).
+            [s, rest @ ..] if rest.iter().all(|x| x == s) => self.sigma2 = [*s; LANES],
+            _ => {
+                for k in 0..LANES {
+                    self.sigma2[k] = sigma2[rows[k].species as usize];
+                }
+            }
         }
         count
     }
