@@ -54,33 +54,50 @@ pub fn contact_time(
 /// Partners per batch of `contact_times_nearest`: one AVX-512 register of f64, two of AVX2.
 pub const LANES: usize = 8;
 
-/// The stored states of up to `LANES` partners in structure-of-arrays form, so that the
+/// Partners in the last batch of a list when at most this many remain: a list of 9–12 (four
+/// in five at φ = 0.45 with the default shell) is then tested in 12 lanes, not 16. Lists at
+/// φ = 0.45, N = 10³: 1.08 times as fast as batches of 8 only, 1.02 times as batches of 4
+/// only (thirty-ninth session, docs/PERFORMANCE.md); the results are the same bits.
+pub const TAIL_LANES: usize = 4;
+
+/// The stored states of up to `L` partners in structure-of-arrays form, so that the
 /// arithmetic of `contact_times_nearest` runs on all of them at once.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct Partners {
-    pub pos: [[f64; LANES]; 3],
-    pub vel: [[f64; LANES]; 3],
-    pub time: [f64; LANES],
-    pub sigma2: [f64; LANES],
+#[derive(Clone, Copy, Debug)]
+pub struct Partners<const L: usize = LANES> {
+    pub pos: [[f64; L]; 3],
+    pub vel: [[f64; L]; 3],
+    pub time: [f64; L],
+    pub sigma2: [f64; L],
 }
 
-impl Partners {
-    /// Fill the batch with the stored states of the particles `js` (`LANES` of them, all
+impl<const L: usize> Default for Partners<L> {
+    fn default() -> Self {
+        Partners {
+            pos: [[0.0; L]; 3],
+            vel: [[0.0; L]; 3],
+            time: [0.0; L],
+            sigma2: [0.0; L],
+        }
+    }
+}
+
+impl<const L: usize> Partners<L> {
+    /// Fill the batch with the stored states of the particles `js` (`L` of them, all
     /// particle numbers) and their contact distances² from `sigma2` (indexed by species), and
     /// return their event counters.
     #[inline(always)]
-    pub fn load(&mut self, rec: &[Record], js: &[u32], sigma2: &[f64]) -> [u32; LANES] {
-        let rows: [&Record; LANES] = std::array::from_fn(|k| &rec[js[k] as usize]);
-        let mut count = [0u32; LANES];
+    pub fn load(&mut self, rec: &[Record], js: &[u32], sigma2: &[f64]) -> [u32; L] {
+        let rows: [&Record; L] = std::array::from_fn(|k| &rec[js[k] as usize]);
+        let mut count = [0u32; L];
         self.load_states(&rows, &mut count);
         match sigma2 {
             // Every species at the same contact distance from i's (spheres of one size, set up
             // as two identical species): no lookup per lane. Lists at φ = 0.45, N = 10³:
             // 1.017 and 1.024 in both orders of an in-process alternation (thirty-eighth
             // session).
-            [s, rest @ ..] if rest.iter().all(|x| x == s) => self.sigma2 = [*s; LANES],
+            [s, rest @ ..] if rest.iter().all(|x| x == s) => self.sigma2 = [*s; L],
             _ => {
-                for k in 0..LANES {
+                for k in 0..L {
                     self.sigma2[k] = sigma2[rows[k].species as usize];
                 }
             }
@@ -88,22 +105,24 @@ impl Partners {
         count
     }
 
-    /// The eight records' states (one 64-byte line each, eight 8-byte fields), field by
-    /// field: 4 × 4 transposes in registers (32 shuffles) instead of 56 scalar loads and
-    /// inserts. (Not 8 × 8 in AVX-512 registers: their stores, read back in halves, made
-    /// predictions 11 % slower.)
+    /// The `L` records' states (one 64-byte line each, eight 8-byte fields), field by
+    /// field: 4 × 4 transposes in registers (16 shuffles per four records) instead of 7
+    /// scalar loads and inserts per record. (Not 8 × 8 in AVX-512 registers: their stores,
+    /// read back in halves, made predictions 11 % slower.)
     #[cfg(all(target_arch = "x86_64", target_feature = "avx"))]
     #[inline(always)]
-    fn load_states(&mut self, rows: &[&Record; LANES], count: &mut [u32; LANES]) {
+    fn load_states(&mut self, rows: &[&Record; L], count: &mut [u32; L]) {
         use std::arch::x86_64::*;
-        const _: () = assert!(std::mem::size_of::<Record>() == 64 && LANES == 8);
-        let mut meta = [0u64; LANES];
-        for (quad, k0) in [0usize, 4].into_iter().enumerate() {
+        const _: () = assert!(std::mem::size_of::<Record>() == 64);
+        const { assert!(L.is_multiple_of(4)) };
+        let mut meta = [0u64; L];
+        for quad in 0..L / 4 {
+            let k0 = 4 * quad;
             for f0 in [0usize, 4] {
                 // SAFETY: each load reads 32 bytes, four of the eight 8-byte fields of a
                 // `repr(C)` record without padding, behind a valid reference; each store
-                // writes four f64 or u64 into an array of eight from index 0 or 4. The build
-                // enables AVX (this function's cfg).
+                // writes four f64 or u64 into an array of `L` (a multiple of 4, asserted
+                // above) from index `k0` ≤ L − 4. The build enables AVX (this function's cfg).
                 unsafe {
                     let load = |k: usize| _mm256_loadu_pd((rows[k0 + k] as *const Record).cast::<f64>().add(f0));
                     let (a, b, c, d) = (load(0), load(1), load(2), load(3));
@@ -115,30 +134,29 @@ impl Partners {
                         _mm256_permute2f128_pd::<0x31>(t0, t2),
                         _mm256_permute2f128_pd::<0x31>(t1, t3),
                     ];
-                    let at = 4 * quad;
                     if f0 == 0 {
-                        _mm256_storeu_pd(self.pos[0][at..].as_mut_ptr(), f[0]);
-                        _mm256_storeu_pd(self.pos[1][at..].as_mut_ptr(), f[1]);
-                        _mm256_storeu_pd(self.pos[2][at..].as_mut_ptr(), f[2]);
-                        _mm256_storeu_pd(self.vel[0][at..].as_mut_ptr(), f[3]);
+                        _mm256_storeu_pd(self.pos[0][k0..].as_mut_ptr(), f[0]);
+                        _mm256_storeu_pd(self.pos[1][k0..].as_mut_ptr(), f[1]);
+                        _mm256_storeu_pd(self.pos[2][k0..].as_mut_ptr(), f[2]);
+                        _mm256_storeu_pd(self.vel[0][k0..].as_mut_ptr(), f[3]);
                     } else {
-                        _mm256_storeu_pd(self.vel[1][at..].as_mut_ptr(), f[0]);
-                        _mm256_storeu_pd(self.vel[2][at..].as_mut_ptr(), f[1]);
-                        _mm256_storeu_pd(self.time[at..].as_mut_ptr(), f[2]);
-                        _mm256_storeu_pd(meta[at..].as_mut_ptr().cast(), f[3]);
+                        _mm256_storeu_pd(self.vel[1][k0..].as_mut_ptr(), f[0]);
+                        _mm256_storeu_pd(self.vel[2][k0..].as_mut_ptr(), f[1]);
+                        _mm256_storeu_pd(self.time[k0..].as_mut_ptr(), f[2]);
+                        _mm256_storeu_pd(meta[k0..].as_mut_ptr().cast(), f[3]);
                     }
                 }
             }
         }
         // The last field: the counter in its low 32 bits.
-        for k in 0..LANES {
+        for k in 0..L {
             count[k] = meta[k] as u32;
         }
     }
 
     #[cfg(not(all(target_arch = "x86_64", target_feature = "avx")))]
     #[inline(always)]
-    fn load_states(&mut self, rows: &[&Record; LANES], count: &mut [u32; LANES]) {
+    fn load_states(&mut self, rows: &[&Record; L], count: &mut [u32; L]) {
         for (k, r) in rows.iter().enumerate() {
             for d in 0..3 {
                 self.pos[d][k] = r.pos[d];
@@ -159,19 +177,19 @@ impl Partners {
 /// scalar path.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-pub fn contact_times_nearest(
+pub fn contact_times_nearest<const L: usize>(
     pi: Vec3,
     vi: Vec3,
     ti: f64,
     xi: Vec3,
-    b: &Partners,
+    b: &Partners<L>,
     n: usize,
     l: f64,
     periodic: usize,
     t_now: f64,
-) -> Option<[f64; LANES]> {
+) -> Option<[f64; L]> {
     let h = 0.5 * l;
-    let mut out = [f64::INFINITY; LANES];
+    let mut out = [f64::INFINITY; L];
     let mut far = false;
     for (k, out_k) in out.iter_mut().enumerate() {
         let pj = [b.pos[0][k], b.pos[1][k], b.pos[2][k]];
@@ -207,10 +225,10 @@ pub fn crossing_time(x: f64, v: f64, t0: f64, lo: f64, w: f64, t_now: f64) -> (f
 mod tests {
     use super::*;
 
-    #[test]
-    fn a_batch_holds_each_listed_record_in_its_lane() {
-        // Records with distinct fields, listed out of order and one twice: lane k must hold
-        // record js[k], whichever path (transposes or scalar) the build takes.
+    /// Lane k of a batch of `L` must hold record js[k], whichever path (transposes or
+    /// scalar) the build takes: records with distinct fields, listed out of order and one
+    /// twice.
+    fn check_batch_lanes<const L: usize>(js: [u32; L]) {
         let rec: Vec<Record> = (0..12u32)
             .map(|i| {
                 let x = i as f64;
@@ -224,9 +242,8 @@ mod tests {
                 }
             })
             .collect();
-        let js = [11u32, 0, 5, 5, 3, 9, 1, 7];
         let sigma2 = [1.0, 2.0, 3.0];
-        let mut b = Partners::default();
+        let mut b = Partners::<L>::default();
         let count = b.load(&rec, &js, &sigma2);
         for (k, &j) in js.iter().enumerate() {
             let r = &rec[j as usize];
@@ -238,6 +255,12 @@ mod tests {
             assert_eq!(b.sigma2[k], sigma2[r.species as usize]);
             assert_eq!(count[k], r.count);
         }
+    }
+
+    #[test]
+    fn a_batch_holds_each_listed_record_in_its_lane() {
+        check_batch_lanes::<LANES>([11, 0, 5, 5, 3, 9, 1, 7]);
+        check_batch_lanes::<TAIL_LANES>([6, 10, 2, 10]);
     }
 
     #[test]
@@ -327,14 +350,16 @@ mod tests {
         assert_eq!(c.to_bits(), d.to_bits());
     }
 
-    #[test]
-    fn batched_contact_times_are_the_scalar_ones_bit_for_bit() {
+    /// `contact_times_nearest` in batches of `L` against `contact_time` with `image_shift`,
+    /// over random batches of 1 to `L` partners: the number of lanes that hit.
+    fn check_batched_times<const L: usize>() -> usize {
         use crate::edmd::particles::image_shift;
         use rand::{Rng, SeedableRng};
         let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(5);
         let l = 6.0;
         let mut hits = 0;
-        for round in 0..2000 {
+        // ~9 000 lanes for L = 8, ~10 000 for L = 4.
+        for round in 0..16_000 / L {
             let periodic = if round % 2 == 0 { 3 } else { 2 };
             let mut v3 = |s: f64| {
                 [
@@ -344,19 +369,19 @@ mod tests {
                 ]
             };
             let (pi, vi) = (v3(l), v3(2.0));
-            let mut b = Partners::default();
-            for k in 0..LANES {
+            let mut b = Partners::<L>::default();
+            for k in 0..L {
                 let (p, v) = (v3(l), v3(2.0));
                 for a in 0..3 {
                     b.pos[a][k] = pi[a] + 0.4 * p[a];
                     b.vel[a][k] = v[a];
                 }
-                b.time[k] = 0.3 * (k as f64 / LANES as f64);
+                b.time[k] = 0.3 * (k as f64 / L as f64);
                 b.sigma2[k] = 0.5 + 0.1 * k as f64;
             }
             let (ti, t_now) = (0.1, 0.35);
             let xi = axpy(t_now - ti, vi, pi);
-            let n = 1 + round % LANES;
+            let n = 1 + round % L;
             let t = contact_times_nearest(pi, vi, ti, xi, &b, n, l, periodic, t_now).expect("all near");
             for (k, &tk) in t.iter().enumerate().take(n) {
                 let pj = [b.pos[0][k], b.pos[1][k], b.pos[2][k]];
@@ -367,19 +392,26 @@ mod tests {
                     shift[a] = image_shift(xj[a] - xi[a], l);
                 }
                 let s = contact_time(pi, vi, ti, pj, vj, b.time[k], shift, b.sigma2[k], t_now);
-                assert_eq!(tk.to_bits(), s.to_bits(), "round {round}, lane {k}");
+                assert_eq!(tk.to_bits(), s.to_bits(), "batch of {L}, round {round}, lane {k}");
                 hits += s.is_finite() as usize;
             }
         }
-        // (523 of ~9000 lanes hit with this seed.)
-        assert!(hits > 200, "the test must exercise hits, not only misses ({hits})");
         // A partner more than 1.5 L away along a periodic axis: the batch declines.
-        let mut b = Partners::default();
+        let mut b = Partners::<L>::default();
         b.pos[0][0] = 2.0 * l;
         let none = contact_times_nearest([0.0; 3], [0.0; 3], 0.0, [0.0; 3], &b, 1, l, 3, 0.0);
         assert!(none.is_none());
         // The same partner past the lanes in use is ignored.
         assert!(contact_times_nearest([0.0; 3], [0.0; 3], 0.0, [0.0; 3], &b, 0, l, 3, 0.0).is_some());
+        hits
+    }
+
+    #[test]
+    fn batched_contact_times_are_the_scalar_ones_bit_for_bit() {
+        // (523 and 479 of the lanes hit with this seed.) The test must exercise hits, not only
+        // misses.
+        let (full, tail) = (check_batched_times::<LANES>(), check_batched_times::<TAIL_LANES>());
+        assert!(full > 200 && tail > 200, "too few hits: {full}, {tail}");
     }
 
     #[test]

@@ -23,7 +23,7 @@ use super::neighbours::{default_shell, CellList, NeighbourMethod, ScanPlan, Spac
 use super::particles::{
     axpy, dot, image_shift, prefetch, prefetch_ahead, prefetch_ahead_at, prefetch_at, sub, Particles, Vec3,
 };
-use super::predict::{contact_time, contact_times_nearest, crossing_time, Partners, LANES};
+use super::predict::{contact_time, contact_times_nearest, crossing_time, Partners, LANES, TAIL_LANES};
 use super::shell_lists::ShellLists;
 use crate::mixture::Mixture;
 use rand::{Rng, SeedableRng};
@@ -1335,48 +1335,70 @@ impl<'a, R: Ranking> Earliest<'a, R> {
 
     /// Offer the first `n` of the listed neighbours `js` of i (now at `xi`), their records
     /// prefetched first (if `prefetch_records`: the system is large) so that their cache
-    /// misses overlap. `js` holds whole batches of `LANES`
-    /// entries, all particle numbers (those past `n` are read and ignored): they are tested a
-    /// batch at a time (`contact_times_nearest`, in SIMD registers), and offered in list order,
-    /// so that the outcome is that of offering them one by one.
+    /// misses overlap. `js` holds whole batches of `LANES` entries, all particle numbers
+    /// (those past `n` are read and ignored): they are tested a batch at a time
+    /// (`contact_times_nearest`, in SIMD registers), the last in `TAIL_LANES` if no more
+    /// remain, and offered in list order, so that the outcome is that of offering them one by
+    /// one.
     #[inline(always)]
     fn consider_listed(&mut self, nl: &ShellLists, xi: Vec3, js: &[u32], n: usize, prefetch_records: bool) {
-        let js = &js[..n.div_ceil(LANES) * LANES];
         if prefetch_records {
             for &j in &js[..n] {
                 prefetch(&self.p.rec[j as usize]);
             }
         }
+        let sigma2 = &self.pairs.sigma2[self.row..self.row + self.pairs.s];
+        let mut full = Partners::<LANES>::default();
+        let mut tail = Partners::<TAIL_LANES>::default();
+        let mut at = 0;
+        while at < n {
+            if n - at > TAIL_LANES {
+                self.consider_batch(nl, xi, &mut full, &js[at..at + LANES], n - at, sigma2);
+                at += LANES;
+            } else {
+                self.consider_batch(nl, xi, &mut tail, &js[at..at + TAIL_LANES], n - at, sigma2);
+                at += TAIL_LANES;
+            }
+        }
+    }
+
+    /// Offer the first `valid` of the `L` listed neighbours `chunk` (`consider_listed`), their
+    /// states loaded into `b`; `sigma2` holds the contact distances² of i's row.
+    #[inline(always)]
+    fn consider_batch<const L: usize>(
+        &mut self,
+        nl: &ShellLists,
+        xi: Vec3,
+        b: &mut Partners<L>,
+        chunk: &[u32],
+        valid: usize,
+        sigma2: &[f64],
+    ) {
         let a = &self.p.rec[self.i];
         let (l, periodic) = (nl.box_length(), nl.periodic_axes());
-        let mut b = Partners::default();
-        let sigma2 = &self.pairs.sigma2[self.row..self.row + self.pairs.s];
-        for (c, chunk) in js.chunks_exact(LANES).enumerate() {
-            let count = b.load(&self.p.rec, chunk, sigma2);
-            let valid = n - c * LANES;
-            match contact_times_nearest(a.pos, a.vel, a.time, xi, &b, valid, l, periodic, self.t_now) {
-                Some(t) => {
-                    // Only a lane earlier than the ranking's bar changes anything (and a lane
-                    // past the end never does): offer those, in order.
-                    let bar = self.c.bar();
-                    let live = if valid >= LANES { u32::MAX } else { (1u32 << valid) - 1 };
-                    let mut hits = t
-                        .iter()
-                        .enumerate()
-                        .fold(0u32, |m, (k, &tk)| m | ((tk < bar) as u32) << k)
-                        & live;
-                    while hits != 0 {
-                        let k = hits.trailing_zeros() as usize;
-                        hits &= hits - 1;
-                        self.c.offer(t[k], chunk[k], count[k]);
-                    }
+        let count = b.load(&self.p.rec, chunk, sigma2);
+        match contact_times_nearest(a.pos, a.vel, a.time, xi, b, valid, l, periodic, self.t_now) {
+            Some(t) => {
+                // Only a lane earlier than the ranking's bar changes anything (and a lane past
+                // the end never does): offer those, in order.
+                let bar = self.c.bar();
+                let live = if valid >= L { u32::MAX } else { (1u32 << valid) - 1 };
+                let mut hits = t
+                    .iter()
+                    .enumerate()
+                    .fold(0u32, |m, (k, &tk)| m | ((tk < bar) as u32) << k)
+                    & live;
+                while hits != 0 {
+                    let k = hits.trailing_zeros() as usize;
+                    hits &= hits - 1;
+                    self.c.offer(t[k], chunk[k], count[k]);
                 }
-                None => {
-                    for &j in &chunk[..valid.min(LANES)] {
-                        debug_assert_ne!(j as usize, self.i, "a list never holds its own particle");
-                        let j = j as usize;
-                        self.consider(j, nl.image(xi, self.p.position_at(j, self.t_now)));
-                    }
+            }
+            None => {
+                for &j in &chunk[..valid.min(L)] {
+                    debug_assert_ne!(j as usize, self.i, "a list never holds its own particle");
+                    let j = j as usize;
+                    self.consider(j, nl.image(xi, self.p.position_at(j, self.t_now)));
                 }
             }
         }
