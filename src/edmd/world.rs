@@ -1455,15 +1455,44 @@ fn wrap_far(x: f64, l: f64) -> f64 {
     }
 }
 
-/// 2^k exactly.
+/// 2^k, exactly where it is a double (down to the subnormal 2^−1074; 0 below, +∞ above
+/// 2^1023). Its bits are written, not computed: `powi` is a library call (`__powidf2`), which
+/// the compiler made on every collision even where a branch led around it (~0.5 % of the
+/// instructions with lists at N = 10³, callgrind).
 #[inline]
 pub fn pow2(k: i32) -> f64 {
-    2f64.powi(k)
+    let normal = |k: i32| f64::from_bits(((k + 1023) as u64) << 52);
+    if (-1022..=1023).contains(&k) {
+        normal(k)
+    } else {
+        // The product of two normal powers, rounded once (to a subnormal, 0 or +∞).
+        let k = k.clamp(-2044, 2046);
+        normal(k / 2) * normal(k - k / 2)
+    }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::EventKind;
+    use super::{pow2, EventKind};
+
+    /// The written powers of two are `powi`'s in the normal range (where it is exact), and
+    /// beyond it the subnormal powers, 0 and +∞.
+    #[test]
+    fn powers_of_two_are_exact() {
+        for k in -1022..=1023 {
+            assert_eq!(pow2(k).to_bits(), 2f64.powi(k).to_bits(), "2^{k}");
+        }
+        assert_eq!(pow2(0), 1.0);
+        assert_eq!(pow2(-3), 0.125);
+        assert_eq!(pow2(1023), f64::MAX / (2.0 - f64::EPSILON));
+        for k in -1074..-1022 {
+            assert_eq!(pow2(k).to_bits(), 1u64 << (k + 1074), "2^{k}");
+        }
+        assert_eq!(pow2(-1075), 0.0);
+        assert_eq!(pow2(i32::MIN), 0.0);
+        assert_eq!(pow2(1024), f64::INFINITY);
+        assert_eq!(pow2(i32::MAX), f64::INFINITY);
+    }
 
     /// Every event kind survives packing into a record's 16 bits, and distinct kinds pack to
     /// distinct codes.
