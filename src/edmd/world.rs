@@ -195,6 +195,10 @@ pub struct World<C: Calendar = TournamentTree> {
     /// known from `ahead`. Where the arrays fit in cache, finding those events costs more than
     /// it saves.
     prefetch_next: bool,
+    /// With lists and records beyond 16 MiB (N > 262 144; `LISTS_REBUILD_CELLS_AGAIN_ABOVE`):
+    /// stage three asks again for the anchor cells of the next event's rebuild, which stage
+    /// two asked for two events earlier.
+    rebuild_cells_again: bool,
     /// The next events' particles (hints).
     ahead: Lookahead,
     /// With cells: the cells of the events three to one ahead, from the second stage of
@@ -280,6 +284,13 @@ const PREFETCH_NEXT_ABOVE: usize = 6 << 20;
 /// in-process alternation (CPU C, 32 MiB L3): N = 8 000 0.88, 0.89; 16 000 0.92, 0.89;
 /// 24 000 0.98, 0.97; 32 000 1.05, 1.10; 64 000 1.09, 1.12.
 const LISTS_PREFETCH_NEXT_ABOVE: usize = 3 << 19;
+/// With lists, stage three asks again for a rebuild's anchor cells (27 blocks of slots, 54
+/// lines) from 16 MiB of records (N > 262 144). In both orders of an in-process alternation
+/// (φ = 0.45, CPU C, thirty-ninth session): N = 10⁶ 1.045 and 1.043, 4 × 10⁵ 1.036 and
+/// 1.032, 2 × 10⁵ 1.002 and 1.020, 32 000 0.977 and 0.978. (Without stage two's request
+/// N = 10⁶ ran 0.956 and 0.955 times as fast, without the rebuild's own 0.966 and 0.972: each
+/// of the three pays.)
+const LISTS_REBUILD_CELLS_AGAIN_ABOVE: usize = 16 << 20;
 
 impl<C: Calendar> World<C> {
     /// A system with the given positions (inside [0, L)³, non-overlapping) and velocities.
@@ -376,6 +387,7 @@ impl<C: Calendar> World<C> {
             next_reorder: 0,
             prefetch: n * std::mem::size_of::<super::particles::Record>() > PREFETCH_ABOVE,
             prefetch_next: false,
+            rebuild_cells_again: false,
             ahead: Lookahead::default(),
             plans: Some(Box::new([ScanPlan::default(); PLANS])),
             plan_count: 0,
@@ -389,6 +401,7 @@ impl<C: Calendar> World<C> {
             Space::Lists(_) => records > LISTS_PREFETCH_NEXT_ABOVE,
             Space::AllPairs => false,
         };
+        w.rebuild_cells_again = matches!(w.space, Space::Lists(_)) && records > LISTS_REBUILD_CELLS_AGAIN_ABOVE;
         if n >= REORDER_FROM_N {
             w.set_reorder_every(REORDER_COLLISIONS_PER_PARTICLE * n as u64);
         }
@@ -810,13 +823,14 @@ impl<C: Calendar> World<C> {
 
     /// Ask ahead for what the next events will read (`step`), or not. On by default where
     /// the records exceed 6 MiB with cells (`PREFETCH_NEXT_ABOVE`), 1.5 MiB with lists
-    /// (`LISTS_PREFETCH_NEXT_ABOVE`). Hints only:
-    /// the dynamics is the same bits either way (tested at small N, where it is off by
-    /// default).
+    /// (`LISTS_PREFETCH_NEXT_ABOVE`); set here, every stage with it (with lists the rebuilds'
+    /// anchor cells asked for again, by default from 16 MiB). Hints only: the dynamics is the
+    /// same bits either way (tested at small N, where it is off by default).
     pub fn set_asking_ahead(&mut self, on: bool) {
         let on = on && !matches!(self.space, Space::AllPairs);
         self.prefetch_next = on;
         self.prefetch |= on;
+        self.rebuild_cells_again = on && matches!(self.space, Space::Lists(_));
     }
 
     /// With cells of several sizes, whether the small spheres' scan plans take in the big
@@ -943,13 +957,7 @@ impl<C: Calendar> World<C> {
                     prefetch_ahead(&self.p.rec[k as usize]);
                 }
             }
-            (Space::Lists(nl), EventKind::Rebuild) => {
-                let mut x = self.p.position_at(r, self.calendar.time(r));
-                for xk in &mut x[..self.periodic_axes()] {
-                    *xk = wrap(*xk, self.box_length);
-                }
-                nl.prefetch_rebuild::<true>(x);
-            }
+            (Space::Lists(nl), EventKind::Rebuild) => nl.prefetch_rebuild::<true>(self.rebuild_anchor(r)),
             _ => {}
         }
     }
@@ -958,7 +966,8 @@ impl<C: Calendar> World<C> {
     /// arrived, and with cells the first members of the occupied cells it planned, links
     /// and records, are asked for, so that r's scan finds them in cache (unless r's event
     /// has changed since: then no plan matches and nothing is asked for); with lists, a
-    /// collision's partner's neighbours.
+    /// collision's partner's neighbours, or with `rebuild_cells_again` a rebuild's anchor
+    /// cells.
     #[inline(always)]
     fn prefetch_members_ahead(&self, r: usize, plans: &[ScanPlan; PLANS]) {
         let event = self.p.rec[r].event;
@@ -978,8 +987,22 @@ impl<C: Calendar> World<C> {
                     prefetch_ahead(&self.p.rec[k as usize]);
                 }
             }
+            (Space::Lists(nl), EventKind::Rebuild) if self.rebuild_cells_again => {
+                nl.prefetch_rebuild::<true>(self.rebuild_anchor(r))
+            }
             _ => {}
         }
+    }
+
+    /// Where particle r's pending rebuild will put its anchor: its position at the event's
+    /// time, wrapped into the box.
+    #[inline(always)]
+    fn rebuild_anchor(&self, r: usize) -> Vec3 {
+        let mut x = self.p.position_at(r, self.calendar.time(r));
+        for xk in &mut x[..self.periodic_axes()] {
+            *xk = wrap(*xk, self.box_length);
+        }
+        x
     }
 
     /// Asking ahead (`prefetch_next`), in three stages each a few events ahead of
