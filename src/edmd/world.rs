@@ -532,7 +532,14 @@ impl<C: Calendar> World<C> {
 
     /// Wrapped position of particle i now.
     pub fn position(&self, i: usize) -> Vec3 {
-        let mut x = self.p.position_at(i, self.time);
+        self.wrapped_position_at(i, self.time)
+    }
+
+    /// Particle i's position at time t (scaled units), wrapped into the box along its
+    /// periodic axes.
+    #[inline(always)]
+    fn wrapped_position_at(&self, i: usize, t: f64) -> Vec3 {
+        let mut x = self.p.position_at(i, t);
         for xk in &mut x[..self.periodic_axes()] {
             *xk = wrap(*xk, self.box_length);
         }
@@ -914,11 +921,7 @@ impl<C: Calendar> World<C> {
     /// Move particle i's stored state to time t (wrapped into the box) and reset its cell.
     #[inline(always)]
     fn advance(&mut self, i: usize, t: f64) {
-        let l = self.box_length;
-        let mut x = self.p.position_at(i, t);
-        for xk in &mut x[..self.periodic_axes()] {
-            *xk = wrap(*xk, l);
-        }
+        let x = self.wrapped_position_at(i, t);
         self.p.rec[i].pos = x;
         self.p.rec[i].time = t;
         if let Space::Cells(cells) = &mut self.space {
@@ -998,11 +1001,7 @@ impl<C: Calendar> World<C> {
     /// time, wrapped into the box.
     #[inline(always)]
     fn rebuild_anchor(&self, r: usize) -> Vec3 {
-        let mut x = self.p.position_at(r, self.calendar.time(r));
-        for xk in &mut x[..self.periodic_axes()] {
-            *xk = wrap(*xk, self.box_length);
-        }
-        x
+        self.wrapped_position_at(r, self.calendar.time(r))
     }
 
     /// Asking ahead (`prefetch_next`), in three stages each a few events ahead of
@@ -1141,11 +1140,7 @@ impl<C: Calendar> World<C> {
                 Outcome::Internal
             }
             EventKind::Rebuild => {
-                let mut x = self.p.position_at(i, t);
-                let l = self.box_length;
-                for xk in &mut x[..self.periodic_axes()] {
-                    *xk = wrap(*xk, l);
-                }
+                let x = self.wrapped_position_at(i, t);
                 if let Space::Lists(nl) = &mut self.space {
                     nl.rebuild(i, x);
                 }
