@@ -223,13 +223,14 @@ const PLANS: usize = 8;
 
 /// How far ahead each stage of asking ahead works (`World::step`), in events: at the event's
 /// start the records (with candidate, calendar path and cell link or list) of the fourth
-/// next event and the cells' first members (with lists a collision's partner's neighbours)
-/// of the next; midway through the event (`ask_ahead_midway`) the cells' heads (with lists
-/// the neighbours' records) of the third next. Each stage has one or two events' time for
-/// its misses before the next one reads them. Against the lookahead before (records two
-/// events ahead, heads and members of the next event, the events found by a walk of the tree
-/// each event): 1.03–1.08 at N = 10⁶, the σ1/σ2 = 4 mixture 0.98; with the events known exactly (a replayed run),
-/// 1.15–1.30 (docs/PERFORMANCE.md, twenty-fifth session). Until the thirty-second session
+/// next event and the cells' first members (with lists a collision's partner's neighbours,
+/// or a rebuild's anchor cells again: `rebuild_cells_again`) of the next; midway through the
+/// event (`ask_ahead_midway`) the cells' heads (with lists the neighbours' records, or a
+/// rebuild's anchor cells) of the third next. Each stage has one or two events' time for its
+/// misses before the next one reads them. Against the lookahead before (records two events
+/// ahead, heads and members of the next event, the events found by a walk of the tree each
+/// event): 1.03–1.08 at N = 10⁶, the σ1/σ2 = 4 mixture 0.98; with the events known exactly
+/// (a replayed run), 1.15–1.30 (docs/PERFORMANCE.md, twenty-fifth session). Until the thirty-second session
 /// the heads too were asked for at the start, two events ahead: an event's prefetches came
 /// in one burst, and those beyond the core's miss buffers waited for one to free (about half
 /// of `step`'s samples at N = 10⁶, thirty-first session). Midway, three ahead, alternated
