@@ -85,6 +85,19 @@ pub fn morton_order(n: usize, pos: impl Fn(usize) -> Vec3, l: f64, width: f64) -
     keyed.into_iter().map(|x| (x & mask) as u32).collect()
 }
 
+/// `order` regrouped by size class, the largest diameter first, each class keeping the
+/// relative order `order` gives it (a stable sort), so that equal sizes stay interleaved.
+/// With cell grids every size class lists its members in a grid of its own, which its scans
+/// walk apart from the others'. Spread through the per-particle arrays, a mixture's rarer
+/// large spheres took a line of their own in each (a cell link is 4 B, among fifteen small
+/// spheres' at σ1/σ2 = 4); grouped, their links (60 kB at N = 10⁶) share lines and stay in
+/// cache, and their records lie together. At N = 10⁶, σ1/σ2 = 4,
+/// φ = 0.2, in both orders of an in-process alternation: 1.042 and 1.058 times as fast
+/// (docs/PERFORMANCE.md, fortieth session).
+pub fn group_by_size(order: &mut [u32], diameter: impl Fn(usize) -> f64) {
+    order.sort_by(|&a, &b| diameter(b as usize).total_cmp(&diameter(a as usize)));
+}
+
 /// One step of a permutation carried out in place, cycle by cycle (`cycle_moves`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Move {
@@ -165,6 +178,18 @@ mod tests {
         ];
         let order = spatial_order(&labels, &pos, 4.0, 1.0);
         assert_eq!(order, vec![1, 2, 0, 4, 3]);
+    }
+
+    #[test]
+    fn grouping_by_size_keeps_each_class_in_order() {
+        let diameter = [1.0, 4.0, 1.0, 2.0, 4.0, 1.0, 2.0];
+        let mut order = vec![6, 5, 4, 3, 2, 1, 0];
+        group_by_size(&mut order, |k| diameter[k]);
+        assert_eq!(order, vec![4, 1, 6, 3, 5, 2, 0]);
+        // One size: the order is left as it was.
+        let mut order = vec![2, 0, 1];
+        group_by_size(&mut order, |_| 1.0);
+        assert_eq!(order, vec![2, 0, 1]);
     }
 
     #[test]

@@ -255,6 +255,11 @@ const MEMBERS_AHEAD: usize = 1;
 /// session).
 const PARTNER_AHEAD: usize = 3;
 
+/// Whether the species have more than one size.
+fn several_sizes(size: &[f64]) -> bool {
+    size.iter().any(|&d| d != size[0])
+}
+
 /// The next slot of the plans' ring (`World::plans`), cleared; `count` counts the plans made.
 #[inline(always)]
 fn fresh_plan<'a>(plans: &'a mut [ScanPlan; PLANS], count: &mut usize) -> &'a mut ScanPlan {
@@ -313,8 +318,13 @@ impl<C: Calendar> World<C> {
         assert_eq!(species.len(), n);
         let l = mix.box_length;
         if n >= REORDER_FROM_N {
-            use super::ordering::{morton_order, permute_in_place};
-            let order = morton_order(n, |i| pos[i], l, mix.max_diameter());
+            use super::ordering::{group_by_size, morton_order, permute_in_place};
+            let mut order = morton_order(n, |i| pos[i], l, mix.max_diameter());
+            // As `sort_spatially` with cells (lists fall back to them only in small boxes).
+            let diameters: Vec<f64> = mix.species.iter().map(|sp| sp.diameter).collect();
+            if several_sizes(&diameters) && opts.neighbours.resolve(mix.phi()) != NeighbourMethod::Lists {
+                group_by_size(&mut order, |k| diameters[species[k] as usize]);
+            }
             permute_in_place(&mut pos, &order, 1);
             permute_in_place(&mut vel, &order, 1);
             permute_in_place(&mut species, &order, 1);
@@ -864,13 +874,18 @@ impl<C: Calendar> World<C> {
     }
 
     /// Renumber the particles along the Morton curve of their stored positions
-    /// (`ordering.rs`): as they diffuse, the order given at the start decays. The dynamics is
-    /// unchanged: every structure is renumbered in place, keeping its order, and the calendar
-    /// keeps every time (only exact ties between events, which break by particle number, could
-    /// come out in another order).
+    /// (`ordering.rs`): as they diffuse, the order given at the start decays. With cells and
+    /// several sizes, each size class in a block of its own (`ordering::group_by_size`). The
+    /// dynamics is unchanged: every structure is renumbered in place, keeping its order, and
+    /// the calendar keeps every time (only exact ties between events, which break by particle
+    /// number, could come out in another order).
     pub fn sort_spatially(&mut self) {
         let rec = &self.p.rec;
-        let order = super::ordering::morton_order(rec.len(), |i| rec[i].pos, self.box_length, self.max_diameter());
+        let mut order = super::ordering::morton_order(rec.len(), |i| rec[i].pos, self.box_length, self.max_diameter());
+        if matches!(self.space, Space::Cells(_)) && several_sizes(&self.radius) {
+            let radius = &self.radius;
+            super::ordering::group_by_size(&mut order, |k| radius[rec[k].species as usize]);
+        }
         self.renumber(&order);
     }
 
