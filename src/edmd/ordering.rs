@@ -89,8 +89,8 @@ pub fn morton_order(n: usize, pos: impl Fn(usize) -> Vec3, l: f64, width: f64) -
 /// relative order `order` gives it (a stable sort), so that equal sizes stay interleaved.
 /// With cell grids every size class lists its members in a grid of its own, which its scans
 /// walk apart from the others'. Spread through the per-particle arrays, a mixture's rarer
-/// large spheres took a line of their own in each (a cell link is 4 B, among fifteen small
-/// spheres' at σ1/σ2 = 4); grouped, their links (60 kB at N = 10⁶) share lines and stay in
+/// large spheres took a line of their own in each (a cell link is 8 B, among seven small
+/// spheres' at σ1/σ2 = 4); grouped, their links (123 kB at N = 10⁶) share lines and stay in
 /// cache, and their records lie together. At N = 10⁶, σ1/σ2 = 4,
 /// φ = 0.2, in both orders of an in-process alternation: 1.042 and 1.058 times as fast
 /// (docs/PERFORMANCE.md, fortieth session).
