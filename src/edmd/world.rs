@@ -302,10 +302,11 @@ impl<C: Calendar> World<C> {
     /// A system with the given positions (inside [0, L)³, non-overlapping) and velocities.
     ///
     /// From `REORDER_FROM_N` particles on they are numbered along the Morton curve of their
-    /// positions, every species together (`ordering::morton_order`), whatever the order given:
-    /// neighbours of any species then lie close in memory (a set-up orders each species
+    /// positions, species of one size together (`ordering::morton_order`), whatever the order
+    /// given: neighbours of any species then lie close in memory (a set-up orders each species
     /// apart; interleaved, the Fig. 1 case ran 1.00–1.015 times as fast at N = 10⁶:
-    /// docs/PERFORMANCE.md, twentieth session).
+    /// docs/PERFORMANCE.md, twentieth session). With cells, each size class takes a block of
+    /// its own (`ordering::group_by_size`); with lists every species is interleaved.
     pub fn new(
         mix: &Mixture,
         mut species: Vec<u32>,
