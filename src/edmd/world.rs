@@ -302,11 +302,11 @@ impl<C: Calendar> World<C> {
     /// A system with the given positions (inside [0, L)³, non-overlapping) and velocities.
     ///
     /// From `REORDER_FROM_N` particles on they are numbered along the Morton curve of their
-    /// positions, species of one size together (`ordering::morton_order`), whatever the order
-    /// given: neighbours of any species then lie close in memory (a set-up orders each species
-    /// apart; interleaved, the Fig. 1 case ran 1.00–1.015 times as fast at N = 10⁶:
-    /// docs/PERFORMANCE.md, twentieth session). With cells, each size class takes a block of
-    /// its own (`ordering::group_by_size`); with lists every species is interleaved.
+    /// positions (`ordering::morton_order`), whatever the order given, the species interleaved:
+    /// neighbours of any species then lie close in memory (a set-up orders each species apart;
+    /// interleaved, the Fig. 1 case ran 1.00–1.015 times as fast at N = 10⁶:
+    /// docs/PERFORMANCE.md, twentieth session). With cells and several sizes, each size class
+    /// then takes a block of its own (`ordering::group_by_size`).
     pub fn new(
         mix: &Mixture,
         mut species: Vec<u32>,
@@ -885,7 +885,7 @@ impl<C: Calendar> World<C> {
         let mut order = super::ordering::morton_order(rec.len(), |i| rec[i].pos, self.box_length, self.max_diameter());
         if matches!(self.space, Space::Cells(_)) && several_sizes(&self.radius) {
             let radius = &self.radius;
-            super::ordering::group_by_size(&mut order, |k| radius[rec[k].species as usize]);
+            super::ordering::group_by_size(&mut order, |k| 2.0 * radius[rec[k].species as usize]);
         }
         self.renumber(&order);
     }
