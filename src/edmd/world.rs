@@ -255,11 +255,6 @@ const MEMBERS_AHEAD: usize = 1;
 /// session).
 const PARTNER_AHEAD: usize = 3;
 
-/// Whether the species have more than one size.
-fn several_sizes(size: &[f64]) -> bool {
-    size.iter().any(|&d| d != size[0])
-}
-
 /// The next slot of the plans' ring (`World::plans`), cleared; `count` counts the plans made.
 #[inline(always)]
 fn fresh_plan<'a>(plans: &'a mut [ScanPlan; PLANS], count: &mut usize) -> &'a mut ScanPlan {
@@ -323,7 +318,8 @@ impl<C: Calendar> World<C> {
             let mut order = morton_order(n, |i| pos[i], l, mix.max_diameter());
             // As `sort_spatially` with cells (lists fall back to them only in small boxes).
             let diameters: Vec<f64> = mix.species.iter().map(|sp| sp.diameter).collect();
-            if several_sizes(&diameters) && opts.neighbours.resolve(mix.phi()) != NeighbourMethod::Lists {
+            let several_sizes = diameters.iter().any(|&d| d != diameters[0]);
+            if several_sizes && opts.neighbours.resolve(mix.phi()) != NeighbourMethod::Lists {
                 group_by_size(&mut order, |k| diameters[species[k] as usize]);
             }
             permute_in_place(&mut pos, &order, 1);
@@ -883,7 +879,7 @@ impl<C: Calendar> World<C> {
     pub fn sort_spatially(&mut self) {
         let rec = &self.p.rec;
         let mut order = super::ordering::morton_order(rec.len(), |i| rec[i].pos, self.box_length, self.max_diameter());
-        if matches!(self.space, Space::Cells(_)) && several_sizes(&self.radius) {
+        if matches!(&self.space, Space::Cells(c) if c.classes() > 1) {
             let radius = &self.radius;
             super::ordering::group_by_size(&mut order, |k| 2.0 * radius[rec[k].species as usize]);
         }
