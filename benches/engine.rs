@@ -20,6 +20,7 @@ fn main() {
         shell: None,
         json: false,
         alternate: false,
+        no_memory_probe: false,
     };
     let command = ["cargo", "bench", "--bench", "engine"].map(String::from).to_vec();
     print!("{}", bench::execute(&args, command).expect("benchmark runs"));

@@ -8,7 +8,8 @@
 //! memory hierarchy those arrays live on the machine at hand (docs/PERFORMANCE.md, "Eighteenth
 //! session"). The block is a chain of 64-byte slots in one random cycle (Sattolo's shuffle),
 //! each holding the index of the next, so every load waits for the one before and neither the
-//! hardware prefetchers nor overlapping misses hide its latency.
+//! hardware prefetchers nor overlapping misses hide its latency (`granmix::memory::LoadChain`,
+//! which `granmix bench` also times before and after its run).
 //!
 //! A second table, for the largest block: k chains through the same cycle walked side by
 //! side, whose loads are independent of each other, so that up to k misses can be in flight
@@ -24,6 +25,7 @@
 //! the model-167 CPU, 9.7, 15.8 and 21.3 ns; the calendar's groups so aligned measured no
 //! gain: docs/PERFORMANCE.md, twenty-seventh session.)
 
+use granmix::memory::LoadChain;
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use std::hint::black_box;
@@ -32,14 +34,6 @@ use std::time::Instant;
 /// As in the binary: large arrays on huge pages.
 #[global_allocator]
 static ALLOC: granmix::huge_pages::HugePageAlloc = granmix::huge_pages::HugePageAlloc;
-
-/// One cache line.
-#[derive(Clone, Copy)]
-#[repr(C, align(64))]
-struct Slot {
-    next: u64,
-    _pad: [u64; 7],
-}
 
 /// Two adjacent lines, aligned to their 128-byte pair.
 #[derive(Clone, Copy)]
@@ -100,59 +94,6 @@ fn asked_ahead_ns(pairs: &[Pair], what: Lines, rng: &mut Xoshiro256PlusPlus) -> 
 /// Dependent loads timed per block.
 const STEPS: usize = 20_000_000;
 
-/// A block of `mib` MiB whose slots form one random cycle.
-fn block(mib: usize, rng: &mut Xoshiro256PlusPlus) -> Vec<Slot> {
-    let n = (mib << 20) / std::mem::size_of::<Slot>();
-    // Sattolo: a uniformly random permutation with a single cycle through all n slots.
-    let mut perm: Vec<u64> = (0..n as u64).collect();
-    for i in (1..n).rev() {
-        let j = rng.gen_range(0..i);
-        perm.swap(i, j);
-    }
-    let mut slots = vec![Slot { next: 0, _pad: [0; 7] }; n];
-    for (k, s) in slots.iter_mut().enumerate() {
-        s.next = perm[k];
-    }
-    slots
-}
-
-fn latency_ns(slots: &[Slot]) -> f64 {
-    let n = slots.len();
-    // Once round the cycle (up to STEPS) to warm the caches and TLB as far as they reach.
-    let mut p = 0usize;
-    for _ in 0..n.min(STEPS) {
-        p = slots[p].next as usize;
-    }
-    let t = Instant::now();
-    for _ in 0..STEPS {
-        p = slots[p].next as usize;
-    }
-    let dt = t.elapsed().as_secs_f64();
-    black_box(p);
-    dt / STEPS as f64 * 1e9
-}
-
-/// Time per load of `K` chains walked side by side, each from its own random slot of the
-/// cycle (so they lie far apart along it and do not share lines).
-fn chains_ns<const K: usize>(slots: &[Slot], rng: &mut Xoshiro256PlusPlus) -> f64 {
-    let mut p: [usize; K] = std::array::from_fn(|_| rng.gen_range(0..slots.len()));
-    let steps = STEPS / K;
-    for _ in 0..steps.min(slots.len() / K) {
-        for q in &mut p {
-            *q = slots[*q].next as usize;
-        }
-    }
-    let t = Instant::now();
-    for _ in 0..steps {
-        for q in &mut p {
-            *q = slots[*q].next as usize;
-        }
-    }
-    let dt = t.elapsed().as_secs_f64();
-    black_box(p);
-    dt / (steps * K) as f64 * 1e9
-}
-
 /// Latency of a dependent load from blocks of the given sizes.
 #[derive(clap::Parser)]
 struct Args {
@@ -175,24 +116,27 @@ fn main() {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
     println!("{:>8}  {:>12}", "MiB", "ns per load");
     for &mib in &sizes {
-        println!("{mib:>8}  {:>12.1}", latency_ns(&block(mib as usize, &mut rng)));
+        println!(
+            "{mib:>8}  {:>12.1}",
+            LoadChain::new(mib as usize, &mut rng).latency_ns(STEPS)
+        );
     }
     // Misses in flight, in the largest block.
     let mib = sizes.iter().copied().max().unwrap_or(256);
-    let slots = block(mib as usize, &mut rng);
-    let one = latency_ns(&slots);
+    let slots = LoadChain::new(mib as usize, &mut rng);
+    let one = slots.latency_ns(STEPS);
     println!();
     println!("{mib} MiB, chains walked side by side");
     println!("{:>8}  {:>12}  {:>10}", "chains", "ns per load", "in flight");
     let times = [
         (1, one),
-        (2, chains_ns::<2>(&slots, &mut rng)),
-        (4, chains_ns::<4>(&slots, &mut rng)),
-        (8, chains_ns::<8>(&slots, &mut rng)),
-        (12, chains_ns::<12>(&slots, &mut rng)),
-        (16, chains_ns::<16>(&slots, &mut rng)),
-        (24, chains_ns::<24>(&slots, &mut rng)),
-        (32, chains_ns::<32>(&slots, &mut rng)),
+        (2, slots.chains_ns::<2>(STEPS, &mut rng)),
+        (4, slots.chains_ns::<4>(STEPS, &mut rng)),
+        (8, slots.chains_ns::<8>(STEPS, &mut rng)),
+        (12, slots.chains_ns::<12>(STEPS, &mut rng)),
+        (16, slots.chains_ns::<16>(STEPS, &mut rng)),
+        (24, slots.chains_ns::<24>(STEPS, &mut rng)),
+        (32, slots.chains_ns::<32>(STEPS, &mut rng)),
     ];
     for (k, ns) in times {
         println!("{k:>8}  {ns:>12.1}  {:>10.1}", one / ns);

@@ -75,3 +75,128 @@ pub fn check_engine_memory(
         ),
     ))
 }
+
+/// One 64-byte line of a `LoadChain`: the index of the next.
+#[derive(Clone, Copy)]
+#[repr(C, align(64))]
+struct Slot {
+    next: u64,
+    _pad: [u64; 7],
+}
+
+/// A block of memory whose 64-byte lines form one random cycle (Sattolo's shuffle), each
+/// holding the index of the next: walking it, every load waits for the one before, and
+/// neither the hardware prefetchers nor overlapping misses hide its latency. At N = 10⁶ the
+/// engine's arrays are reached in random order, so its throughput there follows this latency
+/// for blocks beyond the caches (docs/PERFORMANCE.md, "Eighteenth session").
+pub struct LoadChain {
+    slots: Vec<Slot>,
+}
+
+impl LoadChain {
+    /// A chain through a block of `mib` MiB (at least one line).
+    pub fn new(mib: usize, rng: &mut impl rand::Rng) -> Self {
+        let n = ((mib << 20) / std::mem::size_of::<Slot>()).max(1);
+        // Sattolo: a uniformly random permutation with a single cycle through all n slots.
+        let mut perm: Vec<u64> = (0..n as u64).collect();
+        for i in (1..n).rev() {
+            let j = rng.gen_range(0..i);
+            perm.swap(i, j);
+        }
+        let slots = perm.into_iter().map(|next| Slot { next, _pad: [0; 7] }).collect();
+        LoadChain { slots }
+    }
+
+    /// Lines in the block.
+    pub fn len(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// Whether the block has no lines (never: `new` makes at least one).
+    pub fn is_empty(&self) -> bool {
+        self.slots.is_empty()
+    }
+
+    /// Nanoseconds per load of `steps` dependent loads, after once round the cycle (up to
+    /// `steps` loads) to warm the caches and TLB as far as they reach.
+    pub fn latency_ns(&self, steps: usize) -> f64 {
+        let mut p = 0usize;
+        for _ in 0..self.len().min(steps) {
+            p = self.slots[p].next as usize;
+        }
+        let t = std::time::Instant::now();
+        for _ in 0..steps {
+            p = self.slots[p].next as usize;
+        }
+        let dt = t.elapsed().as_secs_f64();
+        std::hint::black_box(p);
+        dt / steps.max(1) as f64 * 1e9
+    }
+
+    /// Nanoseconds per load of `K` chains walked side by side, each from its own random line
+    /// of the cycle (far apart along it, so they do not share lines), `steps` loads in all:
+    /// their loads are independent of each other, so up to K misses can be in flight at once.
+    pub fn chains_ns<const K: usize>(&self, steps: usize, rng: &mut impl rand::Rng) -> f64 {
+        let mut p: [usize; K] = std::array::from_fn(|_| rng.gen_range(0..self.len()));
+        let steps = (steps / K).max(1);
+        for _ in 0..steps.min(self.len() / K) {
+            for q in &mut p {
+                *q = self.slots[*q].next as usize;
+            }
+        }
+        let t = std::time::Instant::now();
+        for _ in 0..steps {
+            for q in &mut p {
+                *q = self.slots[*q].next as usize;
+            }
+        }
+        let dt = t.elapsed().as_secs_f64();
+        std::hint::black_box(p);
+        dt / (steps * K) as f64 * 1e9
+    }
+}
+
+/// Blocks (MiB) of `load_latency_ns` in `granmix bench`'s record of the machine: on the
+/// project's CPUs 16 MiB lies in the shared L3 cache when the machine is quiet (~38 ns on CPU
+/// C) and 64 MiB beyond it (118–134 ns); a neighbour on the host that takes the cache or the
+/// memory shows in both (169 and 173 ns on C while the σ1/σ2 = 4 mixture ran at N = 10⁶ at
+/// 0.4–0.75 of its quiet speed: docs/PERFORMANCE.md, "Forty-first session").
+pub const PROBE_MIB: [usize; 2] = [16, 64];
+
+/// Dependent loads timed per block by `load_latency_ns` (~0.3 s for both `PROBE_MIB` blocks
+/// on a quiet machine).
+pub const PROBE_STEPS: usize = 1_000_000;
+
+/// Nanoseconds per dependent load from a block of each of `mibs` MiB (`LoadChain`), `steps`
+/// loads each, keyed by the block's size in MiB.
+pub fn load_latency_ns(mibs: &[usize], steps: usize) -> std::collections::BTreeMap<usize, f64> {
+    use rand::SeedableRng;
+    let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(1);
+    mibs.iter()
+        .map(|&mib| (mib, LoadChain::new(mib, &mut rng).latency_ns(steps)))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// The chain is one cycle through every line of the block (Sattolo's shuffle), so that a
+    /// walk meets each line once before it comes back: no shorter cycle that would stay in
+    /// a cache.
+    #[test]
+    fn load_chain_is_one_cycle_through_the_block() {
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(3);
+        let c = LoadChain::new(1, &mut rng);
+        assert_eq!(c.len(), (1 << 20) / 64);
+        let mut seen = vec![false; c.len()];
+        let mut p = 0;
+        for _ in 0..c.len() {
+            assert!(!seen[p], "line {p} met twice before the cycle closed");
+            seen[p] = true;
+            p = c.slots[p].next as usize;
+        }
+        assert_eq!(p, 0, "the walk returns to its start after every line");
+    }
+}

@@ -501,8 +501,9 @@ fn bench_case_takes_several_texts_and_rejects_one_that_matches_nothing() {
 }
 
 /// `bench` says where and when its figures were taken: the JSON's `machine` holds the date
-/// (RFC 3339, UTC), granmix's version, the command line and what the system tells of the CPU,
-/// and the table opens with the same as two comment lines.
+/// (RFC 3339, UTC), granmix's version, the command line, what the system tells of the CPU,
+/// and the memory's latency before and after the run, and the table opens with the same as
+/// three comment lines.
 #[test]
 fn bench_records_the_machine_the_date_and_the_command() {
     let args = [
@@ -552,5 +553,24 @@ fn bench_records_the_machine_the_date_and_the_command() {
         lines[1].starts_with("# ") && lines[1].contains("logical CPUs"),
         "{text}"
     );
-    assert!(lines[2].starts_with("case "), "{text}");
+    assert!(
+        lines[2].starts_with("# a dependent load from 16 MiB ") && lines[2].contains("64 MiB"),
+        "{text}"
+    );
+    assert!(lines[3].starts_with("case "), "{text}");
+    // The memory's latency before and after the run, per block (MiB): no load from memory
+    // takes less than an L1 hit (~4 cycles, over 0.5 ns at any clock of these CPUs), and
+    // 100 µs a load would be a machine swapping, not a latency.
+    for when in ["before", "after"] {
+        for mib in ["16", "64"] {
+            let ns = m["load_latency_ns"][when][mib].as_f64().unwrap_or(f64::NAN);
+            assert!((0.5..1e5).contains(&ns), "{when} {mib}: {m}");
+        }
+    }
+    // Without the probe: none recorded, and no line for it.
+    let quiet = [&args[..], &["--no-memory-probe"]].concat();
+    assert!(bench_json(&quiet)["machine"]["load_latency_ns"].is_null());
+    let out = granmix(&[&["bench"], &quiet[..]].concat());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.lines().nth(2).is_some_and(|l| l.starts_with("case ")), "{text}");
 }

@@ -10,11 +10,14 @@ use crate::cli::BenchArgs;
 use crate::edmd::init::VelocityInit;
 use crate::edmd::{EngineOptions, NeighbourMethod, Outcome, TournamentTree, World};
 use crate::error::InputError;
-use crate::memory::{available_memory, check_engine_memory, kb_field, total_memory};
+use crate::memory::{
+    available_memory, check_engine_memory, kb_field, load_latency_ns, total_memory, PROBE_MIB, PROBE_STEPS,
+};
 use crate::mixture::{Mixture, MixtureSpec};
 use crate::protocol::hcs::initial_world;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde::Serialize;
+use std::collections::BTreeMap;
 use std::io::IsTerminal;
 use std::time::Instant;
 
@@ -86,7 +89,25 @@ fn cases(sizes: &[usize]) -> Vec<(String, MixtureSpec)> {
     v
 }
 
-pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
+/// What a run of the benchmark measured: each state's figures, and the memory's latency
+/// before and after them (None with `--no-memory-probe`).
+pub struct Timed {
+    pub results: Vec<BenchResult>,
+    pub load_latency_ns: Option<LoadLatency>,
+}
+
+/// The machine's memory latency as the benchmark ran (`memory::load_latency_ns` of
+/// `memory::PROBE_MIB`): the figures at N = 10⁶ follow it, and on a shared machine it drifts.
+#[derive(Debug, Serialize)]
+pub struct LoadLatency {
+    /// Nanoseconds per dependent load by block size in MiB, just before the first state was
+    /// set up.
+    pub before: BTreeMap<usize, f64>,
+    /// The same just after the last segment.
+    pub after: BTreeMap<usize, f64>,
+}
+
+pub fn run(args: &BenchArgs) -> anyhow::Result<Timed> {
     if !(args.warmup >= 0.0 && args.warmup.is_finite()) {
         return Err(InputError::range("warmup", args.warmup, "a number of collisions per particle >= 0").into());
     }
@@ -168,6 +189,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
             .into());
         }
     }
+    let probe = || (!args.no_memory_probe).then(|| load_latency_ns(&PROBE_MIB, PROBE_STEPS));
+    let before = probe();
     let mut out = Vec::new();
     let progress = Progress::new(states.len() * args.repeat);
     if args.alternate {
@@ -202,7 +225,11 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Vec<BenchResult>> {
         }
     }
     progress.bar.finish_and_clear();
-    Ok(out)
+    let load_latency_ns = before.zip(probe()).map(|(before, after)| LoadLatency { before, after });
+    Ok(Timed {
+        results: out,
+        load_latency_ns,
+    })
 }
 
 /// Which state is being set up or timed, on standard error where it is a terminal (hidden
@@ -392,6 +419,8 @@ pub struct Machine {
     pub caches: Vec<String>,
     /// Total memory in bytes (`/proc/meminfo`); null where the system does not tell.
     pub memory_bytes: Option<u64>,
+    /// The memory's latency before and after the run (null with `--no-memory-probe`).
+    pub load_latency_ns: Option<LoadLatency>,
 }
 
 impl Machine {
@@ -405,10 +434,11 @@ impl Machine {
             logical_cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
             caches: caches(),
             memory_bytes: total_memory(),
+            load_latency_ns: None,
         }
     }
 
-    /// Two comment lines for the table's head.
+    /// Comment lines for the table's head: the run, the machine, and its memory's latency.
     fn header(&self) -> String {
         let mut s = format!(
             "# granmix {} {}, {}\n",
@@ -427,7 +457,19 @@ impl Machine {
         if let Some(b) = self.memory_bytes {
             s += &format!(", {:.1} GiB", b as f64 / (1u64 << 30) as f64);
         }
-        s + "\n"
+        s += "\n";
+        if let Some(m) = &self.load_latency_ns {
+            let each: Vec<String> = m
+                .before
+                .iter()
+                .map(|(mib, b)| {
+                    let a = m.after.get(mib).map_or("-".to_string(), |a| format!("{a:.0}"));
+                    format!("{mib} MiB {b:.0} ns before, {a} ns after")
+                })
+                .collect();
+            s += &format!("# a dependent load from {}\n", each.join("; "));
+        }
+        s
     }
 }
 
@@ -473,8 +515,12 @@ fn caches() -> Vec<String> {
 /// The benchmark's table (or JSON), headed by the machine; `command` is what ran it, for the
 /// record.
 pub fn execute(args: &BenchArgs, command: Vec<String>) -> anyhow::Result<String> {
-    let machine = Machine::describe(command);
-    let results = run(args)?;
+    let mut machine = Machine::describe(command);
+    let Timed {
+        results,
+        load_latency_ns,
+    } = run(args)?;
+    machine.load_latency_ns = load_latency_ns;
     if args.json {
         let v = serde_json::json!({ "machine": machine, "results": results });
         return Ok(serde_json::to_string_pretty(&v)? + "\n");
