@@ -13,6 +13,11 @@ and the range:
   * for every state timed at two sizes or more: speed at the largest N / at the smallest;
   * with --ref TEXT (a state's name, or a text only its name holds): at every N, the
     reference state's speed / each other state's speed, i.e. how many times slower it is.
+Where the run timed the memory before each round (`machine.load_latency_ns.rounds`, since the
+forty-first session), it also prints the range of those latencies, and for each state timed
+at two sizes its ratio's correlation with the latency from the largest block and its mean over
+the rounds at or below the median latency and over those above: the figures at N = 10⁶ follow
+the memory (docs/PERFORMANCE.md).
 """
 import argparse
 import json
@@ -35,6 +40,30 @@ def per_round(a, b):
     return [x / y for x, y in zip(sa, sb)]
 
 
+def round_latency(data, rounds):
+    """(block MiB, [ns per dependent load before each round]) from the largest block the run
+    timed before each round, or None; prints their range."""
+    per_round = (data.get("machine", {}).get("load_latency_ns") or {}).get("rounds") or []
+    if len(per_round) != rounds:
+        return None
+    mib = max(per_round[0], key=int)
+    ns = [r[mib] for r in per_round]
+    print(f"memory before each round, a dependent load from {mib} MiB: {min(ns):.0f}–{max(ns):.0f} ns "
+          f"(median {statistics.median(ns):.0f})")
+    return mib, ns
+
+
+def by_latency(ratios, ns):
+    """The ratios' correlation with the rounds' latencies, and their means below and above the
+    median latency."""
+    med = statistics.median(ns)
+    low = [r for r, t in zip(ratios, ns) if t <= med]
+    high = [r for r, t in zip(ratios, ns) if t > med]
+    corr = statistics.correlation(ratios, ns) if len(ratios) > 2 and len(set(ns)) > 1 else float("nan")
+    text = f"correlation with the memory's latency {corr:+.2f}; rounds at or below its median: {statistics.fmean(low):.3f}"
+    return text + (f", above: {statistics.fmean(high):.3f}" if high else "")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("json", help="output of granmix bench --alternate --json ('-' for standard input)")
@@ -49,10 +78,14 @@ def main():
     by_case = {}
     for r in results:
         by_case.setdefault(r["case"], []).append(r)
+    latency = round_latency(data, len(results[0]["segments"]))
     for case, rs in by_case.items():
         if len(rs) > 1:
             lo, hi = min(rs, key=lambda r: r["n"]), max(rs, key=lambda r: r["n"])
-            print(f"{case}: N = {hi['n']} / N = {lo['n']}: {summary(per_round(hi, lo))}")
+            ratios = per_round(hi, lo)
+            print(f"{case}: N = {hi['n']} / N = {lo['n']}: {summary(ratios)}")
+            if latency:
+                print(f"    {by_latency(ratios, latency[1])}")
     if args.ref:
         refs = [c for c in by_case if c == args.ref] or [c for c in by_case if args.ref in c]
         if len(refs) != 1:

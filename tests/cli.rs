@@ -419,8 +419,8 @@ fn bench_peak_memory_is_the_engines_arrays() {
 }
 
 /// `bench --alternate` times every state and size in turn and reports each (state, size) once,
-/// with equal collisions per segment for all of them, every segment's speed, and no per-state
-/// peak memory (all are alive at once).
+/// with equal collisions per segment for all of them, every segment's speed, no per-state
+/// peak memory (all are alive at once), and the memory's latency before each round.
 #[test]
 fn bench_alternate_reports_every_state_once() {
     let v = bench_json(&[
@@ -466,6 +466,13 @@ fn bench_alternate_reports_every_state_once() {
             "{r}"
         );
     }
+    // The memory timed before each of the 2 rounds too, for both blocks.
+    let rounds = v["machine"]["load_latency_ns"]["rounds"].as_array().expect("rounds");
+    assert_eq!(rounds.len(), 2, "{rounds:?}");
+    assert!(
+        rounds.iter().all(|r| r["16"].is_f64() && r["64"].is_f64()),
+        "{rounds:?}"
+    );
 }
 
 /// `bench --case` takes several texts, comma separated (a state is timed if its name holds

@@ -105,6 +105,10 @@ pub struct LoadLatency {
     pub before: BTreeMap<usize, f64>,
     /// The same just after the last segment.
     pub after: BTreeMap<usize, f64>,
+    /// With `--alternate`, the same just before each round (so that the rounds' ratios can be
+    /// set beside the memory's phase); empty, and left out of the JSON, without.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub rounds: Vec<BTreeMap<usize, f64>>,
 }
 
 pub fn run(args: &BenchArgs) -> anyhow::Result<Timed> {
@@ -191,6 +195,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Timed> {
     }
     let probe = || (!args.no_memory_probe).then(|| load_latency_ns(&PROBE_MIB, PROBE_STEPS));
     let before = probe();
+    let mut rounds = Vec::new();
     let mut out = Vec::new();
     let progress = Progress::new(states.len() * args.repeat);
     if args.alternate {
@@ -203,6 +208,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Timed> {
         let n_max = all.iter().map(|st| st.n).max().unwrap_or(1);
         let per_segment = ((args.collisions * n_max as f64) as u64).max(1);
         for k in 0..args.repeat {
+            if before.is_some() {
+                rounds.extend(probe());
+            }
             for st in &mut all {
                 progress.timing(st, k, args.repeat);
                 st.segment(k, per_segment, opts, args)?;
@@ -225,7 +233,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Timed> {
         }
     }
     progress.bar.finish_and_clear();
-    let load_latency_ns = before.zip(probe()).map(|(before, after)| LoadLatency { before, after });
+    let load_latency_ns = before
+        .zip(probe())
+        .map(|(before, after)| LoadLatency { before, after, rounds });
     Ok(Timed {
         results: out,
         load_latency_ns,
