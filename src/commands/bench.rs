@@ -3,8 +3,10 @@
 //! equilibration) is excluded; the Fig. 1 case cools, so its velocities are rescaled by the
 //! engine as in a real run, and each of its segments starts from a fresh state (and again
 //! every 100 collisions per particle within a segment). With `--alternate` all the states and
-//! sizes are timed in turn, segment by segment. On a terminal, standard error shows which
-//! state is being set up or timed.
+//! sizes are timed in turn, segment by segment. Just before and after the run (with
+//! `--alternate` before each round too) it times the memory's latency
+//! (`memory::load_latency_ns`), which the figures at N = 10⁶ follow. On a terminal, standard
+//! error shows which state is being set up or timed.
 
 use crate::cli::BenchArgs;
 use crate::edmd::init::VelocityInit;
