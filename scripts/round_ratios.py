@@ -43,11 +43,11 @@ def per_round(a, b):
 def round_latency(data, rounds):
     """(block MiB, [ns per dependent load before each round]) from the largest block the run
     timed before each round, or None; prints their range."""
-    per_round = (data.get("machine", {}).get("load_latency_ns") or {}).get("rounds") or []
-    if len(per_round) != rounds:
+    probes = (data.get("machine", {}).get("load_latency_ns") or {}).get("rounds") or []
+    if len(probes) != rounds:
         return None
-    mib = max(per_round[0], key=int)
-    ns = [r[mib] for r in per_round]
+    mib = max(probes[0], key=int)
+    ns = [r[mib] for r in probes]
     print(f"memory before each round, a dependent load from {mib} MiB: {min(ns):.0f}–{max(ns):.0f} ns "
           f"(median {statistics.median(ns):.0f})")
     return mib, ns
