@@ -176,9 +176,10 @@ pub struct BenchArgs {
     /// not reported per state (all are alive at once).
     #[arg(long)]
     pub alternate: bool,
-    /// Skip timing the memory's latency before and after the run (~0.3 s each on a quiet
-    /// machine; recorded as `machine.load_latency_ns` in the JSON and a line of the table's
-    /// head: the figures at N = 10⁶ follow it).
+    /// Skip timing the memory's latency before and after the run, and with --alternate
+    /// before each round (~0.3 s each on a quiet machine; recorded as
+    /// `machine.load_latency_ns` in the JSON and a line of the table's head: the figures at
+    /// N = 10⁶ follow it).
     #[arg(long)]
     pub no_memory_probe: bool,
 }
