@@ -210,9 +210,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Timed> {
         let n_max = all.iter().map(|st| st.n).max().unwrap_or(1);
         let per_segment = ((args.collisions * n_max as f64) as u64).max(1);
         for k in 0..args.repeat {
-            if before.is_some() {
-                rounds.extend(probe());
-            }
+            // Nothing with `--no-memory-probe` (the probe is None then).
+            rounds.extend(probe());
             for st in &mut all {
                 progress.timing(st, k, args.repeat);
                 st.segment(k, per_segment, opts, args)?;
