@@ -271,8 +271,9 @@ impl ShellLists {
         }
         match &mut self.index {
             AnchorIndex::Slots(g) => {
-                for b in &mut g.block {
-                    for j in &mut b.idx {
+                for ln in &mut g.line {
+                    let n = ln.count();
+                    for j in &mut ln.idx[..n] {
                         *j = inv[*j as usize];
                     }
                 }
@@ -524,135 +525,131 @@ impl AnchorIndex {
     }
 }
 
-/// Slots per block of a cell.
-const BLOCK: usize = 8;
+/// Anchors in one cache line of a slot-grid cell.
+const SLOTS: usize = 6;
 
-/// Eight anchor copies of one cell in single precision, coordinate by coordinate, with their
-/// particle numbers: a search tests a block at once (`Block::hits`). An empty slot's
-/// coordinates are +∞, which no distance test passes.
+/// Steps of a slot's fixed-point position per cell width, per axis (`Line::off`).
+const STEPS: f64 = 65536.0;
+
+/// One cache line of a slot-grid cell: up to six anchors, each as its particle number and its
+/// place in the cell in 16-bit fixed point per axis (the anchor at origin + (off + ½)·w/2¹⁶ per
+/// axis, w the cell width), and what the line holds. A search tests a line at once
+/// (`Line::hits`). A cell with more than six anchors chains further lines (rare: at φ = 0.45 a
+/// cell holds ~2 on average).
+///
+/// The fields are in this order so that the vector loads of `hits` (8 lanes from `idx` and from
+/// each axis of `off`) stay inside the line.
 #[derive(Clone, Copy, Debug)]
 #[repr(C, align(64))]
-struct Block {
-    x: [[f32; BLOCK]; 3],
-    idx: [u32; BLOCK],
+struct Line {
+    idx: [u32; SLOTS],
+    off: [[u16; SLOTS]; 3],
+    /// The occupied slots (the first `meta & 7`), and the next line of the same cell
+    /// (`meta >> 3`; 0 for none, since line 0 is a cell's own line, never an overflow).
+    meta: u32,
 }
 
-impl Block {
-    const EMPTY: Block = Block {
-        x: [[f32::INFINITY; BLOCK]; 3],
-        idx: [0; BLOCK],
+// One line per cell is the point (two before: docs/PERFORMANCE.md, forty-second session).
+const _: () = assert!(std::mem::size_of::<Line>() == 64);
+
+impl Line {
+    const EMPTY: Line = Line {
+        idx: [0; SLOTS],
+        off: [[0; SLOTS]; 3],
+        meta: 0,
     };
 
-    /// One bit per slot k for which `test(k)` holds (a vector compare, no branch per slot).
+    #[inline(always)]
+    fn count(&self) -> usize {
+        (self.meta & 7) as usize
+    }
+
+    #[inline(always)]
+    fn next(&self) -> usize {
+        (self.meta >> 3) as usize
+    }
+
+    #[inline(always)]
+    fn set_count(&mut self, n: usize) {
+        self.meta = self.meta & !7 | n as u32;
+    }
+
+    #[inline(always)]
+    fn set_next(&mut self, next: usize) {
+        self.meta = self.meta & 7 | (next as u32) << 3;
+    }
+
+    /// One bit per occupied slot k for which `test(k)` holds (no branch per slot).
     #[inline(always)]
     fn lanes(&self, test: impl Fn(usize) -> bool) -> u32 {
-        (0..BLOCK).fold(0, |m, k| m | (test(k) as u32) << k)
+        let occupied = (1u32 << self.count()) - 1;
+        (0..SLOTS).fold(0, |m, k| m | (test(k) as u32) << k) & occupied
     }
 
-    /// The eight squared distances from `xf` of the slots' anchors shifted by `shift`, each
-    /// as the scalar test computes it: ((x + shift − xf)² + (y …)²) + (z …)², no fused
-    /// multiply-add (the same anchors pass in every build).
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx"))]
+    /// Append to `out` from position m the particle numbers of the line's anchors whose
+    /// squared distance from the query point is below r2, and return the new m. Per axis a,
+    /// a slot's displacement from the query is off·q + base[a] (q the fixed-point step and
+    /// base the cell origin's displacement plus q/2, image shift included), and the squared
+    /// distance is (dx² + dy²) + dz²: the same operations in every build, so the same anchors
+    /// pass. `out` must hold m + 8 entries.
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
     #[inline(always)]
-    fn dist2(&self, shift: [f32; 3], xf: [f32; 3]) -> std::arch::x86_64::__m256 {
-        use std::arch::x86_64::*;
-        // SAFETY: the loads read 8 f32 from arrays of exactly 8 behind a valid reference
-        // (unaligned loads, so alignment does not matter); the build enables AVX (this
-        // function's cfg), which the intrinsics need.
-        unsafe {
-            let axis = |k: usize| {
-                let x = _mm256_loadu_ps(self.x[k].as_ptr());
-                _mm256_sub_ps(_mm256_add_ps(x, _mm256_set1_ps(shift[k])), _mm256_set1_ps(xf[k]))
-            };
-            let (dx, dy, dz) = (axis(0), axis(1), axis(2));
-            _mm256_add_ps(
-                _mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)),
-                _mm256_mul_ps(dz, dz),
-            )
-        }
-    }
-
-    /// Append to `out` from position m the particle numbers of the block's anchors (its
-    /// occupied slots: an empty one's +∞ fails the test) within √r2 of `xf` once shifted by
-    /// the image `shift`, and return the new m. `out` must hold m + 8 entries. The test is
-    /// that of one anchor at a time, in the same order of operations, so the same anchors
-    /// pass in every build.
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f", target_feature = "avx512vl"))]
-    #[inline(always)]
-    fn hits(&self, shift: [f32; 3], xf: [f32; 3], r2: f32, out: &mut [u32], m: usize) -> usize {
+    fn hits(&self, base: [f32; 3], q: f32, r2: f32, out: &mut [u32], m: usize) -> usize {
         use std::arch::x86_64::*;
         // Eight lanes at once: a search reads 27 cells of about two anchors each, and a loop
         // over each cell's occupants mispredicted its exit about once a cell (40 % of the
-        // mispredicted branches with lists at N = 10³, φ = 0.45; docs/PERFORMANCE.md). Empty
-        // slots (+∞) fail the test, so the occupants need not be counted.
-        let dst = &mut out[m..m + BLOCK];
-        let d2 = self.dist2(shift, xf);
-        // SAFETY: the load reads 8 u32 (32 bytes) from an array of exactly that size behind a
-        // valid reference (unaligned, so alignment does not matter); the store writes 8 u32
-        // into `dst`, a slice of exactly 8 entries. The target features the intrinsics need
-        // are enabled for the whole build (this function's cfg).
+        // mispredicted branches with lists at N = 10³, φ = 0.45; docs/PERFORMANCE.md).
+        let dst = &mut out[m..m + 8];
+        let p = (self as *const Line).cast::<u8>();
+        // SAFETY: every load reads inside this 64-byte line behind a valid reference: `idx`
+        // 8 u32 from byte 0 (to 32), axis a of `off` 8 u16 from byte 24 + 12a (to 64 at
+        // most); lanes past the sixth are masked off. The loads are unaligned ones. The store
+        // writes 8 u32 into `dst`, a slice of exactly 8. The build enables AVX2 (this
+        // function's cfg), which the intrinsics need.
         unsafe {
-            let within = _mm256_cmp_ps_mask::<_CMP_LT_OQ>(d2, _mm256_set1_ps(r2));
-            let idx = _mm256_loadu_si256(self.idx.as_ptr().cast());
-            _mm256_storeu_si256(dst.as_mut_ptr().cast(), _mm256_maskz_compress_epi32(within, idx));
-            m + within.count_ones() as usize
-        }
-    }
-
-    /// As above with AVX2, which has no compress instruction: the hits are moved to the front
-    /// by a permutation looked up by the mask (`COMPRESS`).
-    #[cfg(all(
-        target_arch = "x86_64",
-        target_feature = "avx2",
-        not(all(target_feature = "avx512f", target_feature = "avx512vl"))
-    ))]
-    #[inline(always)]
-    fn hits(&self, shift: [f32; 3], xf: [f32; 3], r2: f32, out: &mut [u32], m: usize) -> usize {
-        use std::arch::x86_64::*;
-        let dst = &mut out[m..m + BLOCK];
-        let d2 = self.dist2(shift, xf);
-        // SAFETY: as for the AVX-512 version; the permutation is read from a valid reference
-        // to an array of 8 u32.
-        unsafe {
+            let axis = |a: usize| {
+                let o = _mm_loadu_si128(p.add(24 + 12 * a).cast());
+                let o = _mm256_cvtepi32_ps(_mm256_cvtepu16_epi32(o));
+                _mm256_add_ps(_mm256_mul_ps(o, _mm256_set1_ps(q)), _mm256_set1_ps(base[a]))
+            };
+            let (dx, dy, dz) = (axis(0), axis(1), axis(2));
+            let d2 = _mm256_add_ps(
+                _mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)),
+                _mm256_mul_ps(dz, dz),
+            );
             let within = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(d2, _mm256_set1_ps(r2))) as usize;
-            let idx = _mm256_loadu_si256(self.idx.as_ptr().cast());
+            let within = within & ((1 << self.count()) - 1);
+            let idx = _mm256_loadu_si256(p.cast());
             let perm = _mm256_loadu_si256(COMPRESS[within].as_ptr().cast());
             _mm256_storeu_si256(dst.as_mut_ptr().cast(), _mm256_permutevar8x32_epi32(idx, perm));
             m + within.count_ones() as usize
         }
     }
 
-    /// As above, one slot at a time (builds without AVX2): every slot is written and
-    /// the write position advances only for the hits (no branch on the test).
+    /// As above, one slot at a time (builds without AVX2): every slot is written and the write
+    /// position advances only for the hits (no branch on the test).
     #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
     #[inline(always)]
-    fn hits(&self, shift: [f32; 3], xf: [f32; 3], r2: f32, out: &mut [u32], mut m: usize) -> usize {
-        for k in 0..BLOCK {
-            let d = [
-                self.x[0][k] + shift[0] - xf[0],
-                self.x[1][k] + shift[1] - xf[1],
-                self.x[2][k] + shift[2] - xf[2],
-            ];
+    fn hits(&self, base: [f32; 3], q: f32, r2: f32, out: &mut [u32], mut m: usize) -> usize {
+        let n = self.count();
+        for k in 0..SLOTS {
+            let d = [0, 1, 2].map(|a| self.off[a][k] as f32 * q + base[a]);
             out[m] = self.idx[k];
-            m += (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < r2) as usize;
+            m += ((d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < r2) & (k < n)) as usize;
         }
         m
     }
 }
 
-/// For each 8-bit mask, the lanes of its set bits in order (then zeros): the permutation that
-/// moves a block's hits to the front.
-#[cfg(all(
-    target_arch = "x86_64",
-    target_feature = "avx2",
-    not(all(target_feature = "avx512f", target_feature = "avx512vl"))
-))]
-static COMPRESS: [[u32; BLOCK]; 256] = {
-    let mut t = [[0u32; BLOCK]; 256];
+/// For each 6-bit mask, the lanes of its set bits in order (then zeros): the permutation that
+/// moves a line's hits to the front.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+static COMPRESS: [[u32; 8]; 1 << SLOTS] = {
+    let mut t = [[0u32; 8]; 1 << SLOTS];
     let mut mask = 0;
-    while mask < 256 {
+    while mask < 1 << SLOTS {
         let (mut k, mut m) = (0, 0);
-        while k < BLOCK {
+        while k < SLOTS {
             if mask >> k & 1 == 1 {
                 t[mask][m] = k as u32;
                 m += 1;
@@ -664,45 +661,60 @@ static COMPRESS: [[u32; BLOCK]; 256] = {
     t
 };
 
-/// Anchors of equal spheres in cells at least one reach wide, each cell `blocks` blocks of 8
-/// slots: a rebuild reads 27 cells, three runs of adjacent memory, instead of chasing a linked
-/// list and two more arrays per candidate (the rebuild was the engine's main source of cache
-/// misses at N = 10⁶). The distance test is in single precision with a margin well above its
-/// round-off, so it never drops a pair within reach (it may keep one just outside, which is
-/// harmless: lists may hold extra pairs).
+/// Anchors of equal spheres in cells at least one reach wide, each cell one cache line of six
+/// slots (`Line`), chained to more lines in the rare cell that holds more: a rebuild reads 27
+/// lines, three runs of adjacent memory, instead of chasing a linked list and two more arrays
+/// per candidate (the rebuild was the engine's main source of cache misses at N = 10⁶). The
+/// distance test is in single precision from 16-bit positions within the cell, with a margin
+/// well above their error, so it never drops a pair within reach (it may keep one just
+/// outside, which is harmless: lists may hold extra pairs).
 #[derive(Clone, Debug)]
 struct SlotGrid {
     nc: i32,
     width: f64,
-    l: f64,
+    /// Fixed-point step of the positions in a cell, w / 2¹⁶.
+    step: f64,
     periodic_z: bool,
     /// (reach + margin)² in single precision.
     reach2: f32,
-    /// Blocks per cell. A cell's occupants fill its slots in order, the empty ones after
-    /// them (+∞): how many there are and which cell an anchor is in are read from the blocks
-    /// and the anchor, not kept in arrays of their own (at N = 10⁶ each was a cache miss per
-    /// rebuild, ahead of the blocks).
-    blocks: usize,
-    block: Vec<Block>,
+    /// The nc³ cells' own lines, then overflow lines. A cell's occupants fill the slots of
+    /// its chain in order (all lines full but the last): how many there are and which cell an
+    /// anchor is in are read from the lines and the anchor, not kept in arrays of their own
+    /// (at N = 10⁶ each was a cache miss per rebuild, ahead of the cells).
+    line: Vec<Line>,
+    /// Overflow lines not in use.
+    free: Vec<u32>,
+    /// The most lines a cell has had (bounds how many hits a search can write).
+    max_lines: usize,
 }
 
 impl SlotGrid {
     fn new(l: f64, reach: f64, pos: &[Vec3], periodic_z: bool) -> Option<Self> {
-        // f32 positions in [0, L) are off by at most L·2⁻²⁴; distances by a few times that.
-        let margin = (1e-4 * reach).max(64.0 * f32::EPSILON as f64 * l);
-        let r = reach + margin;
+        // Cells at least this wide, and at most ~2 cells per particle (memory). (The 64 ε L
+        // term is not needed by the fixed-point positions; it keeps the cells of the grid of
+        // two lines a cell before it in boxes over 26 reaches wide, where it is the larger.)
+        let r = reach + (2e-4 * reach).max(64.0 * f32::EPSILON as f64 * l);
         let n = pos.len();
-        // Cells at least r wide, and at most ~2 cells per particle (memory).
         let nc = cells_per_edge(l, r, n, 2)?;
+        let width = l / nc as f64;
+        let step = width / STEPS;
+        // A slot's position is off by about half a step per axis (the centre of its step), so
+        // a distance by √3/2 steps; the single-precision arithmetic adds a few 10⁻⁷ of the
+        // cell width. A margin of 8 steps (1.2 × 10⁻⁴ w) and at least 10⁻⁴ of the reach covers
+        // both several times over, and leaves the cells at least reach + margin wide (w ≥
+        // reach·(1 + 2 × 10⁻⁴) above).
+        let margin = (1e-4 * reach).max(8.0 * step);
+        debug_assert!(reach + margin <= width);
         let cells = (nc as usize).pow(3);
         let mut g = SlotGrid {
             nc,
-            width: l / nc as f64,
-            l,
+            width,
+            step,
             periodic_z,
-            reach2: (r * r) as f32,
-            blocks: 1,
-            block: vec![Block::EMPTY; cells],
+            reach2: ((reach + margin) * (reach + margin)) as f32,
+            line: vec![Line::EMPTY; cells],
+            free: Vec::new(),
+            max_lines: 1,
         };
         for (i, &x) in pos.iter().enumerate() {
             g.insert(i, x);
@@ -721,109 +733,107 @@ impl SlotGrid {
         (u[2] as usize * nc + u[1] as usize) * nc + u[0] as usize
     }
 
-    /// Block and lane of slot k of cell c.
-    #[inline]
-    fn at(&self, c: usize, k: usize) -> (usize, usize) {
-        (c * self.blocks + k / BLOCK, k % BLOCK)
-    }
-
     /// The cell of an anchor at x.
     #[inline]
     fn cell_at(&self, x: Vec3) -> usize {
         self.cell([self.coord(x[0]), self.coord(x[1]), self.coord(x[2])])
     }
 
-    /// Occupants of cell c: its slots before the first empty one.
-    #[inline]
-    fn count(&self, c: usize) -> usize {
-        let bpc = self.blocks;
-        self.block[c * bpc..(c + 1) * bpc]
-            .iter()
-            .map(|b| b.lanes(|k| b.x[0][k] != f32::INFINITY).count_ones() as usize)
-            .sum()
-    }
-
-    /// Put particle i's anchor x in its cell.
+    /// Put particle i's anchor x in its cell: in the first free slot of the cell's last line,
+    /// or of a new line chained to it.
     fn insert(&mut self, i: usize, x: Vec3) {
-        let c = self.cell_at(x);
-        let n = self.count(c);
-        if n == self.blocks * BLOCK {
-            self.grow();
+        let u = [self.coord(x[0]), self.coord(x[1]), self.coord(x[2])];
+        let mut at = self.cell(u);
+        let mut lines = 1;
+        while self.line[at].next() != 0 {
+            at = self.line[at].next();
+            lines += 1;
         }
-        let (b, k) = self.at(c, n);
-        for (a, &xa) in x.iter().enumerate() {
-            self.block[b].x[a][k] = xa as f32;
+        if self.line[at].count() == SLOTS {
+            let new = match self.free.pop() {
+                Some(k) => k as usize,
+                None => {
+                    self.line.push(Line::EMPTY);
+                    self.line.len() - 1
+                }
+            };
+            assert!(new < 1 << 29, "slot grid: more overflow lines than its links can name");
+            self.line[at].set_next(new);
+            at = new;
+            lines += 1;
+            self.max_lines = self.max_lines.max(lines);
         }
-        self.block[b].idx[k] = i as u32;
+        let k = self.line[at].count();
+        let ln = &mut self.line[at];
+        for a in 0..3 {
+            let o = ((x[a] - u[a] as f64 * self.width) / self.step).floor();
+            ln.off[a][k] = o.clamp(0.0, STEPS - 1.0) as u16;
+        }
+        ln.idx[k] = i as u32;
+        ln.set_count(k + 1);
     }
 
     /// Take particle i, whose anchor is x, out of its cell (nothing if it is not there).
     fn remove(&mut self, i: usize, x: Vec3) {
-        let c = self.cell_at(x);
-        let n = self.count(c);
-        // Where i is: a block's slots compared at once (a loop over the cell's two or so
-        // occupants would mispredict its exit).
-        let bpc = self.blocks;
-        let mut at = usize::MAX;
-        for (q, b) in self.block[c * bpc..(c + 1) * bpc].iter().enumerate() {
-            let hit = b.lanes(|k| (b.idx[k] == i as u32) & (b.x[0][k] != f32::INFINITY));
-            at = std::hint::select_unpredictable(hit != 0, q * BLOCK + hit.trailing_zeros() as usize, at);
+        // Where i is, a line's slots compared at once (a loop over the cell's two or so
+        // occupants would mispredict its exit), and the cell's last line and the one before.
+        let (mut at, mut found, mut before) = (self.cell_at(x), None, usize::MAX);
+        loop {
+            let ln = &self.line[at];
+            let hit = ln.lanes(|k| ln.idx[k] == i as u32);
+            if hit != 0 {
+                found = Some((at, hit.trailing_zeros() as usize));
+            }
+            if ln.next() == 0 {
+                break;
+            }
+            before = at;
+            at = ln.next();
         }
-        if at == usize::MAX {
-            return;
+        let Some((lf, k)) = found else { return };
+        // The cell's last occupant fills the hole; a line left empty leaves the chain.
+        let last = self.line[at].count() - 1;
+        let (idx, off) = (self.line[at].idx[last], [0, 1, 2].map(|a| self.line[at].off[a][last]));
+        let hole = &mut self.line[lf];
+        hole.idx[k] = idx;
+        for (axis, o) in hole.off.iter_mut().zip(off) {
+            axis[k] = o;
         }
-        // The last occupant fills the hole, and its slot becomes empty.
-        let ((bk, k), (bl, last)) = (self.at(c, at), self.at(c, n - 1));
-        for a in 0..3 {
-            self.block[bk].x[a][k] = self.block[bl].x[a][last];
-            self.block[bl].x[a][last] = f32::INFINITY;
+        self.line[at].set_count(last);
+        if last == 0 && before != usize::MAX {
+            self.line[before].set_next(0);
+            self.free.push(at as u32);
         }
-        self.block[bk].idx[k] = self.block[bl].idx[last];
     }
 
-    /// Double the blocks of every cell.
-    fn grow(&mut self) {
-        let (old, new) = (self.blocks, 2 * self.blocks);
-        let cells = self.block.len() / old;
-        let mut block = vec![Block::EMPTY; cells * new];
-        for c in 0..cells {
-            block[c * new..c * new + old].copy_from_slice(&self.block[c * old..(c + 1) * old]);
-        }
-        self.block = block;
-        self.blocks = new;
-    }
-
-    /// Ask for the first blocks (both cache lines) of the 27 cells around x.
+    /// Ask for the lines of the 27 cells around x.
     #[inline]
     fn prefetch_near<const AHEAD: bool>(&self, x: Vec3) {
         let (_, [xs, ys, zs]) = self.around(x);
         for &(wz, _) in &zs {
             for &(wy, _) in &ys {
                 for &(wx, _) in &xs {
-                    let b = &self.block[self.cell([wx, wy, wz]) * self.blocks];
-                    prefetch_to::<AHEAD, _>(&b.x[0]);
-                    prefetch_to::<AHEAD, _>(&b.x[2]);
+                    prefetch_to::<AHEAD, _>(&self.line[self.cell([wx, wy, wz])]);
                 }
             }
         }
     }
 
     /// The cell coordinate u of x, and per axis, for the offsets −1, 0, +1 from u, the wrapped
-    /// coordinate and the image shift of the anchors in those cells.
+    /// coordinate and the displacement from x of the cell's origin, plus half a step, in the
+    /// image next to x (what `Line::hits` adds to a slot's position).
     #[inline]
     fn around(&self, x: Vec3) -> ([i32; 3], [[(i32, f32); 3]; 3]) {
-        let (nc, l) = (self.nc, self.l as f32);
+        let nc = self.nc;
         let u = [self.coord(x[0]), self.coord(x[1]), self.coord(x[2])];
-        let side = |c: i32| -> (i32, f32) {
-            if c < 0 {
-                (c + nc, -l)
-            } else if c >= nc {
-                (c - nc, l)
-            } else {
-                (c, 0.0)
-            }
+        let per_axis = |a: usize| {
+            [-1, 0, 1].map(|d| {
+                let c = u[a] + d;
+                // The image's origin is c·w whichever side c wrapped to (nc·w = L).
+                let base = (c as f64 * self.width + 0.5 * self.step - x[a]) as f32;
+                (c.rem_euclid(nc), base)
+            })
         };
-        let per_axis = |a: usize| [side(u[a] - 1), side(u[a]), side(u[a] + 1)];
         (u, [per_axis(0), per_axis(1), per_axis(2)])
     }
 
@@ -831,26 +841,30 @@ impl SlotGrid {
     #[inline]
     fn near<'a>(&self, x: Vec3, out: &'a mut Vec<u32>) -> &'a [u32] {
         let nc = self.nc;
-        let xf = [x[0] as f32, x[1] as f32, x[2] as f32];
-        let bpc = self.blocks;
-        // Room for every slot of the 27 cells, and for the last block's full-width store.
-        if out.len() < 27 * bpc * BLOCK + BLOCK {
-            out.resize(27 * bpc * BLOCK + BLOCK, 0);
+        let q = self.step as f32;
+        // Room for every slot of the 27 cells, and for the last line's full-width store.
+        let room = 27 * self.max_lines * SLOTS + 8;
+        if out.len() < room {
+            out.resize(room, 0);
         }
-        // The three wrapped coordinates and shifts per axis, worked out once.
         let (u, [xs, ys, zs]) = self.around(x);
         let ncu = nc as usize;
         let mut m = 0;
-        for (dz, &(wz, sz)) in zs.iter().enumerate() {
+        for (dz, &(wz, bz)) in zs.iter().enumerate() {
             if !self.periodic_z && !(0..nc).contains(&(u[2] + dz as i32 - 1)) {
                 continue;
             }
-            for &(wy, sy) in &ys {
+            for &(wy, by) in &ys {
                 let row = (wz as usize * ncu + wy as usize) * ncu;
-                for &(wx, sx) in &xs {
-                    let c = row + wx as usize;
-                    for block in &self.block[c * bpc..(c + 1) * bpc] {
-                        m = block.hits([sx, sy, sz], xf, self.reach2, out, m);
+                for &(wx, bx) in &xs {
+                    let mut at = row + wx as usize;
+                    loop {
+                        let ln = &self.line[at];
+                        m = ln.hits([bx, by, bz], q, self.reach2, out, m);
+                        at = ln.next();
+                        if at == 0 {
+                            break;
+                        }
                     }
                 }
             }
@@ -859,7 +873,7 @@ impl SlotGrid {
     }
 
     fn memory_bytes(&self) -> usize {
-        std::mem::size_of::<Block>() * self.block.len()
+        std::mem::size_of::<Line>() * self.line.capacity() + 4 * self.free.capacity()
     }
 }
 
@@ -894,10 +908,58 @@ mod tests {
         }
     }
 
+    /// The slot grid's bookkeeping: every anchor once, in its own cell's chain, at the
+    /// fixed-point place of its position; every line of a chain full but the last, no
+    /// overflow line empty; every line either in a chain or free, none in both.
+    fn check_grid(g: &SlotGrid, anchors: &[Anchor]) {
+        let cells = (g.nc as usize).pow(3);
+        let mut seen = vec![0u32; anchors.len()];
+        let mut used = vec![false; g.line.len()];
+        for c in 0..cells {
+            let (mut at, mut lines) = (c, 0);
+            loop {
+                assert!(!used[at], "line {at} is in two chains");
+                used[at] = true;
+                lines += 1;
+                let ln = &g.line[at];
+                assert!(
+                    ln.next() == 0 || ln.count() == SLOTS,
+                    "cell {c}: a line before the last is not full"
+                );
+                assert!(at == c || ln.count() > 0, "cell {c}: an empty overflow line");
+                for k in 0..ln.count() {
+                    let i = ln.idx[k] as usize;
+                    seen[i] += 1;
+                    let x = anchors[i].x;
+                    assert_eq!(g.cell_at(x), c, "particle {i} in the wrong cell");
+                    for (axis, xa) in ln.off.iter().zip(x) {
+                        let o = (xa - g.coord(xa) as f64 * g.width) / g.step;
+                        assert_eq!(
+                            axis[k],
+                            o.floor().clamp(0.0, STEPS - 1.0) as u16,
+                            "particle {i}'s place"
+                        );
+                    }
+                }
+                if ln.next() == 0 {
+                    break;
+                }
+                at = ln.next();
+            }
+            assert!(lines <= g.max_lines, "cell {c}: {lines} lines, more than max_lines");
+        }
+        assert!(seen.iter().all(|&k| k == 1), "every anchor once");
+        for &f in &g.free {
+            assert!(!used[f as usize], "free line {f} is in a chain");
+            used[f as usize] = true;
+        }
+        assert!(used.iter().all(|&u| u), "a line is neither in a chain nor free");
+    }
+
     #[test]
     fn lists_hold_exactly_the_pairs_within_reach_through_rebuilds_and_growth() {
         // Anchors crowded into a corner of the box (lists can be built for any anchors): cells
-        // overflow their 8 slots and lists their 16 entries, so both grow paths run.
+        // overflow their 6 slots and lists their 16 entries, so both grow paths run.
         let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(9);
         let (l, n, shell) = (12.0, 300, 0.3);
         let pos: Vec<Vec3> = (0..n)
@@ -911,14 +973,17 @@ mod tests {
             .collect();
         let species = vec![0; n];
         let mut nl = ShellLists::new(l, &species, &[1.0], &[1.0], shell, &pos, true).expect("lists");
-        assert!(matches!(nl.index, AnchorIndex::Slots(_)));
         let reach = 1.0 + 2.0 * shell;
         check(&nl, reach, l);
         assert!(nl.list.stride > 16, "the lists must have grown");
-        if let AnchorIndex::Slots(g) = &nl.index {
-            assert!(g.blocks > 1, "the cells must have grown");
-        }
-        // Move anchors about (across the periodic boundary too) and rebuild.
+        let AnchorIndex::Slots(g) = &nl.index else {
+            panic!("equal spheres use the slot grid")
+        };
+        check_grid(g, &nl.anchor);
+        assert!(g.max_lines > 2, "the crowded cell must chain lines: {}", g.max_lines);
+        // Move anchors about (across the periodic boundary too) and rebuild: the corner
+        // empties and the bottom layer of cells fills (~6 anchors a cell), so lines leave
+        // chains and join others.
         for _ in 0..2000 {
             let i = rng.gen_range(0..n);
             let x = [rng.gen::<f64>() * l, rng.gen::<f64>() * l, rng.gen::<f64>() * 0.5];
@@ -928,40 +993,85 @@ mod tests {
             }
         }
         check(&nl, reach, l);
+        let AnchorIndex::Slots(g) = &nl.index else {
+            unreachable!()
+        };
+        check_grid(g, &nl.anchor);
     }
 
     #[test]
-    fn a_block_keeps_the_anchors_within_reach_in_slot_order() {
-        // Whichever path the build compiles (AVX-512, AVX2 or scalar), a block's test must
-        // keep exactly the occupied slots a one-by-one test in the same arithmetic keeps, in
-        // slot order, and append them after what `out` already holds.
+    fn a_cell_chains_lines_as_it_fills_and_frees_them_as_it_empties() {
+        // Thirteen anchors in one cell (of 4³, 2.5 wide, the anchors within 0.8 of the
+        // search's centre) take three lines; taking them out in an order that
+        // empties the overflow lines first and last frees both, and filling the cell again
+        // reuses them instead of adding lines.
+        let (l, reach) = (10.0, 1.5);
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(4);
+        let pos: Vec<Vec3> = (0..13)
+            .map(|_| [0.0; 3].map(|_: f64| 5.2 + 0.9 * rng.gen::<f64>()))
+            .collect();
+        let anchors: Vec<Anchor> = pos.iter().map(|&x| Anchor { x, species: 0 }).collect();
+        let mut g = SlotGrid::new(l, reach, &pos, true).expect("grid");
+        let cells = (g.nc as usize).pow(3);
+        assert_eq!((g.line.len(), g.max_lines), (cells + 2, 3));
+        check_grid(&g, &anchors);
+        let mut near = Vec::new();
+        let mut all = g.near([5.65; 3], &mut near).to_vec();
+        all.sort_unstable();
+        assert_eq!(
+            all,
+            (0..13).collect::<Vec<u32>>(),
+            "a search finds every line of a chain"
+        );
+        for (k, i) in [0, 12, 5, 6, 7, 1, 2, 3, 4, 8, 9, 10, 11].into_iter().enumerate() {
+            g.remove(i, pos[i]);
+            let left = 12 - k;
+            assert_eq!(
+                g.free.len(),
+                2 - left.div_ceil(SLOTS).saturating_sub(1),
+                "after {} out",
+                k + 1
+            );
+            assert_eq!(g.near([5.65; 3], &mut near).len(), left);
+        }
+        for (i, &x) in pos.iter().enumerate() {
+            g.insert(i, x);
+        }
+        assert_eq!((g.line.len(), g.free.len()), (cells + 2, 0), "freed lines are reused");
+        check_grid(&g, &anchors);
+    }
+
+    #[test]
+    fn a_line_keeps_the_anchors_within_reach_in_slot_order() {
+        // Whichever path the build compiles (AVX2 or scalar), a line's test must keep exactly
+        // the occupied slots a one-by-one test in the same arithmetic keeps, in slot order,
+        // and append them after what `out` already holds; the slots past the count hold
+        // stale anchors, which must not pass.
         let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(3);
         let (mut kept, mut dropped) = (0, 0);
         for trial in 0..2000 {
-            let n = trial % 9;
-            let mut b = Block::EMPTY;
-            for k in 0..n {
+            let n = trial % (SLOTS + 1);
+            let mut ln = Line::EMPTY;
+            for k in 0..SLOTS {
                 for a in 0..3 {
-                    b.x[a][k] = rng.gen_range(0.0f32..3.0);
+                    ln.off[a][k] = rng.gen();
                 }
-                b.idx[k] = 100 + k as u32;
+                ln.idx[k] = 100 + k as u32;
             }
-            let shift = [[0.0f32, 10.0, -10.0][trial % 3], 0.0, [0.0f32, -10.0][trial % 2]];
-            let xf = [
-                rng.gen_range(0.0f32..3.0) + shift[0],
-                rng.gen_range(0.0f32..3.0),
-                rng.gen_range(0.0f32..3.0) + shift[2],
-            ];
+            ln.set_count(n);
+            ln.set_next(rng.gen_range(0..1 << 29));
+            let q = 2.0f32 / 65536.0;
+            let base = [0; 3].map(|_: u8| rng.gen_range(-3.0f32..1.0));
             let r2 = rng.gen_range(0.5f32..4.0);
             let mut want = vec![7u32, 7];
             for k in 0..n {
-                let d: Vec<f32> = (0..3).map(|a| b.x[a][k] + shift[a] - xf[a]).collect();
+                let d = [0, 1, 2].map(|a| ln.off[a][k] as f32 * q + base[a]);
                 if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < r2 {
-                    want.push(b.idx[k]);
+                    want.push(ln.idx[k]);
                 }
             }
-            let mut out = vec![7u32; 2 + BLOCK];
-            let m = b.hits(shift, xf, r2, &mut out, 2);
+            let mut out = vec![7u32; 2 + 8];
+            let m = ln.hits(base, q, r2, &mut out, 2);
             assert_eq!(&out[..m], &want[..], "trial {trial}");
             kept += want.len() - 2;
             dropped += n + 2 - want.len();
