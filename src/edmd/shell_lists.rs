@@ -271,7 +271,7 @@ impl ShellLists {
         }
         match &mut self.index {
             AnchorIndex::Slots(g) => {
-                for ln in &mut g.line {
+                for ln in g.line.iter_mut().chain(&mut g.spill) {
                     let n = ln.count();
                     for j in &mut ln.idx[..n] {
                         *j = inv[*j as usize];
@@ -677,11 +677,14 @@ struct SlotGrid {
     periodic_z: bool,
     /// (reach + margin)² in single precision.
     reach2: f32,
-    /// The nc³ cells' own lines, then overflow lines. A cell's occupants fill the slots of
-    /// its chain in order (all lines full but the last): how many there are and which cell an
-    /// anchor is in are read from the lines and the anchor, not kept in arrays of their own
-    /// (at N = 10⁶ each was a cache miss per rebuild, ahead of the cells).
+    /// The nc³ cells' own lines. A cell's occupants fill the slots of its chain in order (all
+    /// lines full but the last): how many there are and which cell an anchor is in are read
+    /// from the lines and the anchor, not kept in arrays of their own (at N = 10⁶ each was a
+    /// cache miss per rebuild, ahead of the cells).
     line: Vec<Line>,
+    /// Overflow lines, line nc³ + k being `spill[k]` (an array apart, so that the first
+    /// overflow does not reallocate, and double, the cells' own lines).
+    spill: Vec<Line>,
     /// Overflow lines not in use.
     free: Vec<u32>,
     /// The most lines a cell has had (bounds how many hits a search can write).
@@ -713,6 +716,7 @@ impl SlotGrid {
             periodic_z,
             reach2: ((reach + margin) * (reach + margin)) as f32,
             line: vec![Line::EMPTY; cells],
+            spill: Vec::new(),
             free: Vec::new(),
             max_lines: 1,
         };
@@ -739,34 +743,52 @@ impl SlotGrid {
         self.cell([self.coord(x[0]), self.coord(x[1]), self.coord(x[2])])
     }
 
+    /// Line `at`: a cell's own line, or an overflow line.
+    #[inline(always)]
+    fn ln(&self, at: usize) -> &Line {
+        match at.checked_sub(self.line.len()) {
+            None => &self.line[at],
+            Some(k) => &self.spill[k],
+        }
+    }
+
+    #[inline(always)]
+    fn ln_mut(&mut self, at: usize) -> &mut Line {
+        match at.checked_sub(self.line.len()) {
+            None => &mut self.line[at],
+            Some(k) => &mut self.spill[k],
+        }
+    }
+
     /// Put particle i's anchor x in its cell: in the first free slot of the cell's last line,
     /// or of a new line chained to it.
     fn insert(&mut self, i: usize, x: Vec3) {
         let u = [self.coord(x[0]), self.coord(x[1]), self.coord(x[2])];
         let mut at = self.cell(u);
         let mut lines = 1;
-        while self.line[at].next() != 0 {
-            at = self.line[at].next();
+        while self.ln(at).next() != 0 {
+            at = self.ln(at).next();
             lines += 1;
         }
-        if self.line[at].count() == SLOTS {
+        if self.ln(at).count() == SLOTS {
             let new = match self.free.pop() {
                 Some(k) => k as usize,
                 None => {
-                    self.line.push(Line::EMPTY);
-                    self.line.len() - 1
+                    self.spill.push(Line::EMPTY);
+                    self.line.len() + self.spill.len() - 1
                 }
             };
-            assert!(new < 1 << 29, "slot grid: more overflow lines than its links can name");
-            self.line[at].set_next(new);
+            assert!(new < 1 << 29, "slot grid: more lines than its links can name");
+            self.ln_mut(at).set_next(new);
             at = new;
             lines += 1;
             self.max_lines = self.max_lines.max(lines);
         }
-        let k = self.line[at].count();
-        let ln = &mut self.line[at];
+        let (width, step) = (self.width, self.step);
+        let ln = self.ln_mut(at);
+        let k = ln.count();
         for a in 0..3 {
-            let o = ((x[a] - u[a] as f64 * self.width) / self.step).floor();
+            let o = ((x[a] - u[a] as f64 * width) / step).floor();
             ln.off[a][k] = o.clamp(0.0, STEPS - 1.0) as u16;
         }
         ln.idx[k] = i as u32;
@@ -779,7 +801,7 @@ impl SlotGrid {
         // occupants would mispredict its exit), and the cell's last line and the one before.
         let (mut at, mut found, mut before) = (self.cell_at(x), None, usize::MAX);
         loop {
-            let ln = &self.line[at];
+            let ln = self.ln(at);
             let hit = ln.lanes(|k| ln.idx[k] == i as u32);
             if hit != 0 {
                 found = Some((at, hit.trailing_zeros() as usize));
@@ -792,16 +814,17 @@ impl SlotGrid {
         }
         let Some((lf, k)) = found else { return };
         // The cell's last occupant fills the hole; a line left empty leaves the chain.
-        let last = self.line[at].count() - 1;
-        let (idx, off) = (self.line[at].idx[last], [0, 1, 2].map(|a| self.line[at].off[a][last]));
-        let hole = &mut self.line[lf];
+        let tail = self.ln(at);
+        let last = tail.count() - 1;
+        let (idx, off) = (tail.idx[last], [0, 1, 2].map(|a| tail.off[a][last]));
+        let hole = self.ln_mut(lf);
         hole.idx[k] = idx;
         for (axis, o) in hole.off.iter_mut().zip(off) {
             axis[k] = o;
         }
-        self.line[at].set_count(last);
+        self.ln_mut(at).set_count(last);
         if last == 0 && before != usize::MAX {
-            self.line[before].set_next(0);
+            self.ln_mut(before).set_next(0);
             self.free.push(at as u32);
         }
     }
@@ -857,14 +880,13 @@ impl SlotGrid {
             for &(wy, by) in &ys {
                 let row = (wz as usize * ncu + wy as usize) * ncu;
                 for &(wx, bx) in &xs {
-                    let mut at = row + wx as usize;
+                    let mut ln = &self.line[row + wx as usize];
                     loop {
-                        let ln = &self.line[at];
                         m = ln.hits([bx, by, bz], q, self.reach2, out, m);
-                        at = ln.next();
-                        if at == 0 {
+                        if ln.next() == 0 {
                             break;
                         }
+                        ln = &self.spill[ln.next() - self.line.len()];
                     }
                 }
             }
@@ -873,7 +895,7 @@ impl SlotGrid {
     }
 
     fn memory_bytes(&self) -> usize {
-        std::mem::size_of::<Line>() * self.line.capacity() + 4 * self.free.capacity()
+        std::mem::size_of::<Line>() * (self.line.capacity() + self.spill.capacity()) + 4 * self.free.capacity()
     }
 }
 
@@ -914,14 +936,14 @@ mod tests {
     fn check_grid(g: &SlotGrid, anchors: &[Anchor]) {
         let cells = (g.nc as usize).pow(3);
         let mut seen = vec![0u32; anchors.len()];
-        let mut used = vec![false; g.line.len()];
+        let mut used = vec![false; g.line.len() + g.spill.len()];
         for c in 0..cells {
             let (mut at, mut lines) = (c, 0);
             loop {
                 assert!(!used[at], "line {at} is in two chains");
                 used[at] = true;
                 lines += 1;
-                let ln = &g.line[at];
+                let ln = g.ln(at);
                 assert!(
                     ln.next() == 0 || ln.count() == SLOTS,
                     "cell {c}: a line before the last is not full"
@@ -1013,7 +1035,10 @@ mod tests {
         let anchors: Vec<Anchor> = pos.iter().map(|&x| Anchor { x, species: 0 }).collect();
         let mut g = SlotGrid::new(l, reach, &pos, true).expect("grid");
         let cells = (g.nc as usize).pow(3);
-        assert_eq!((g.line.len(), g.max_lines), (cells + 2, 3));
+        assert_eq!((g.line.len(), g.spill.len(), g.max_lines), (cells, 2, 3));
+        // Overflow leaves the cells' own lines where they were (a first version kept both in
+        // one array, whose growth doubled the grid's memory).
+        assert_eq!(g.line.capacity(), cells);
         check_grid(&g, &anchors);
         let mut near = Vec::new();
         let mut all = g.near([5.65; 3], &mut near).to_vec();
@@ -1037,7 +1062,7 @@ mod tests {
         for (i, &x) in pos.iter().enumerate() {
             g.insert(i, x);
         }
-        assert_eq!((g.line.len(), g.free.len()), (cells + 2, 0), "freed lines are reused");
+        assert_eq!((g.spill.len(), g.free.len()), (2, 0), "freed lines are reused");
         check_grid(&g, &anchors);
     }
 
