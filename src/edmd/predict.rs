@@ -82,15 +82,12 @@ impl<const L: usize> Default for Partners<L> {
 }
 
 impl<const L: usize> Partners<L> {
-    /// Fill the batch with the stored states of the first `valid` (≥ 1) particles of `js` and
-    /// their contact distances² from `sigma2` (indexed by species), and return their event
-    /// counters. The lanes past `valid` repeat lane 0: the entries there (a list's stale
-    /// tail) are never read, for a record behind one would be a load that nothing asked for
-    /// ahead of time.
+    /// Fill the batch with the stored states of the particles `js` (`L` of them, all
+    /// particle numbers) and their contact distances² from `sigma2` (indexed by species), and
+    /// return their event counters.
     #[inline(always)]
-    pub fn load(&mut self, rec: &[Record], js: &[u32], valid: usize, sigma2: &[f64]) -> [u32; L] {
-        debug_assert!(valid >= 1, "a batch holds at least one partner");
-        let rows: [&Record; L] = std::array::from_fn(|k| &rec[js[if k < valid { k } else { 0 }] as usize]);
+    pub fn load(&mut self, rec: &[Record], js: &[u32], sigma2: &[f64]) -> [u32; L] {
+        let rows: [&Record; L] = std::array::from_fn(|k| &rec[js[k] as usize]);
         let mut count = [0u32; L];
         self.load_states(&rows, &mut count);
         match sigma2 {
@@ -228,11 +225,10 @@ pub fn crossing_time(x: f64, v: f64, t0: f64, lo: f64, w: f64, t_now: f64) -> (f
 mod tests {
     use super::*;
 
-    /// Lane k < `valid` of a batch of `L` must hold record js[k], whichever path
-    /// (transposes or scalar) the build takes, and the lanes past `valid` lane 0's, without
-    /// reading the entries there: records with distinct fields, listed out of order and one
-    /// twice; past `valid`, numbers beyond the records, which would panic if read.
-    fn check_batch_lanes<const L: usize>(js: [u32; L], valid: usize) {
+    /// Lane k of a batch of `L` must hold record js[k], whichever path (transposes or
+    /// scalar) the build takes: records with distinct fields, listed out of order and one
+    /// twice.
+    fn check_batch_lanes<const L: usize>(js: [u32; L]) {
         let rec: Vec<Record> = (0..12u32)
             .map(|i| {
                 let x = i as f64;
@@ -248,9 +244,9 @@ mod tests {
             .collect();
         let sigma2 = [1.0, 2.0, 3.0];
         let mut b = Partners::<L>::default();
-        let count = b.load(&rec, &js, valid, &sigma2);
-        for k in 0..L {
-            let r = &rec[js[if k < valid { k } else { 0 }] as usize];
+        let count = b.load(&rec, &js, &sigma2);
+        for (k, &j) in js.iter().enumerate() {
+            let r = &rec[j as usize];
             for d in 0..3 {
                 assert_eq!(b.pos[d][k], r.pos[d]);
                 assert_eq!(b.vel[d][k], r.vel[d]);
@@ -263,10 +259,8 @@ mod tests {
 
     #[test]
     fn a_batch_holds_each_listed_record_in_its_lane() {
-        check_batch_lanes::<LANES>([11, 0, 5, 5, 3, 9, 1, 7], LANES);
-        check_batch_lanes::<TAIL_LANES>([6, 10, 2, 10], TAIL_LANES);
-        check_batch_lanes::<LANES>([4, 8, 8, 2, 9, 99, u32::MAX, 12], 5);
-        check_batch_lanes::<TAIL_LANES>([7, u32::MAX, 12, 40], 1);
+        check_batch_lanes::<LANES>([11, 0, 5, 5, 3, 9, 1, 7]);
+        check_batch_lanes::<TAIL_LANES>([6, 10, 2, 10]);
     }
 
     #[test]

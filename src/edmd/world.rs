@@ -1407,7 +1407,7 @@ impl<'a, R: Ranking> Earliest<'a, R> {
     ) {
         let a = &self.p.rec[self.i];
         let (l, periodic) = (nl.box_length(), nl.periodic_axes());
-        let count = b.load(&self.p.rec, chunk, valid, sigma2);
+        let count = b.load(&self.p.rec, chunk, sigma2);
         match contact_times_nearest(a.pos, a.vel, a.time, xi, b, valid, l, periodic, self.t_now) {
             Some(t) => {
                 // Only a lane earlier than the ranking's bar changes anything (and a lane past
