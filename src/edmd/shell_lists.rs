@@ -15,71 +15,133 @@
 //! Rebuilding i removes i from its old neighbours' lists, moves its anchor, and adds i to the
 //! lists of the particles near the new anchor; nobody's trajectory changes, so no other
 //! particle needs predicting again.
+//!
+//! An anchor is kept in single precision (the position at the rebuild rounded to the nearest
+//! f32, 10⁻⁵ σ off at most in a box of 200 σ): everything that uses it, the shell's exit time,
+//! the anchor grid and the lists' pairs, uses the rounded point, so the bound above holds for
+//! it exactly as for the unrounded one, and the particle starts 10⁻⁵ σ or less from the
+//! centre of a shell of radius ~0.2 σ.
 
 use super::neighbours::{cells_per_edge, CellList, PREFETCH_ABOVE};
 use super::particles::{dot, image_shift, prefetch_to, select_f64, sub, Vec3};
 
-/// Rows of `stride` entries (a multiple of `CHUNK`), one per particle, in one array whose rows
-/// start on 64-byte boundaries: a 16-entry row is then one cache line, not two. (The alignment
-/// is a matter of speed only: a clone, whose array sits elsewhere, works the same.)
-#[derive(Clone, Debug)]
-struct Rows {
-    data: Vec<u32>,
-    /// Entries before row 0 (0–15), to reach the first 64-byte boundary.
-    off: usize,
-    stride: usize,
+/// Neighbours a list keeps in its particle's head line; a longer list is kept whole in a row
+/// of `Spill` (0.8 % of the lists at φ = 0.45, where a list holds ~10: docs/PERFORMANCE.md).
+const IN_HEAD: usize = 12;
+
+/// One particle's cache line: its anchor, its list's length and, for a list of at most
+/// `IN_HEAD`, the list; a longer one is in spill row `first[0]`. The room past a list's end
+/// (in the head or its spill row) holds the particle's own number: the batched pair tests read
+/// whole batches of 8 and 4 lanes, and a lane past the end then loads the record the
+/// prediction is reading anyway, not a former neighbour's that nothing asked for. A prediction reads one line
+/// for the anchor (the shell's exit time), the length and the list, and a rebuild one for each
+/// neighbour it gains or loses (three lines before: the anchor, the length and the list were
+/// in arrays of their own; docs/PERFORMANCE.md, forty-third session).
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(64))]
+struct Head {
+    x: [f32; 3],
+    len: u32,
+    first: [u32; IN_HEAD],
 }
 
-impl Rows {
-    fn new(n: usize, stride: usize) -> Self {
-        debug_assert_eq!(stride % CHUNK, 0, "rows are whole chunks");
-        let data = vec![0u32; n * stride + 15];
-        let off = (data.as_ptr() as usize).wrapping_neg() % 64 / 4;
-        Rows { data, off, stride }
+const _: () = assert!(std::mem::size_of::<Head>() == 64);
+
+impl Head {
+    /// The anchor in double precision.
+    #[inline(always)]
+    fn anchor(&self) -> Vec3 {
+        self.x.map(|c| c as f64)
+    }
+}
+
+/// The anchor a particle at x (wrapped into [0, l)) gets: x rounded to single precision, and
+/// wrapped again should the rounding reach l.
+#[inline]
+fn round_anchor(x: Vec3, l: f64) -> [f32; 3] {
+    x.map(|c| {
+        let r = c as f32;
+        if r as f64 >= l {
+            0.0
+        } else {
+            r
+        }
+    })
+}
+
+/// Rows of `stride` entries (a multiple of `CHUNK`) for the lists longer than `IN_HEAD`, each
+/// owned by the head that names it; rows no list uses are kept for reuse.
+#[derive(Clone, Debug)]
+struct Spill {
+    data: Vec<u32>,
+    stride: usize,
+    free: Vec<u32>,
+}
+
+impl Spill {
+    fn new() -> Self {
+        Spill {
+            data: Vec::new(),
+            stride: CHUNK,
+            free: Vec::new(),
+        }
+    }
+
+    /// A row for a list: a free one, or a new one.
+    fn take(&mut self) -> u32 {
+        self.free.pop().unwrap_or_else(|| {
+            let r = self.data.len() / self.stride;
+            self.data.resize(self.data.len() + self.stride, 0);
+            r as u32
+        })
+    }
+
+    fn give_back(&mut self, r: u32) {
+        self.free.push(r);
     }
 
     #[inline(always)]
-    fn row(&self, i: usize) -> &[u32] {
-        let b = self.off + i * self.stride;
+    fn row(&self, r: u32) -> &[u32] {
+        let b = r as usize * self.stride;
         &self.data[b..b + self.stride]
     }
 
     #[inline(always)]
-    fn row_mut(&mut self, i: usize) -> &mut [u32] {
-        let b = self.off + i * self.stride;
+    fn row_mut(&mut self, r: u32) -> &mut [u32] {
+        let b = r as usize * self.stride;
         &mut self.data[b..b + self.stride]
+    }
+
+    /// Double the rows' capacity (their numbers stay).
+    fn grow(&mut self) {
+        let (old, s) = (std::mem::take(&mut self.data), self.stride);
+        self.data = vec![0; 2 * old.len()];
+        for (r, row) in old.chunks_exact(s).enumerate() {
+            self.data[2 * s * r..2 * s * r + s].copy_from_slice(row);
+        }
+        self.stride = 2 * s;
     }
 }
 
-/// Anchor of one particle with its species (what a rebuild reads about a candidate). Aligned
-/// to its 32 bytes, so that it lies in one cache line: the allocator's large blocks start 16
-/// bytes past a page boundary, which put every other anchor across two lines, the second of
-/// which no prefetch asked for (the lists 1.07 times as fast at N = 10⁶, docs/PERFORMANCE.md).
-#[derive(Clone, Copy, Debug, Default)]
-#[repr(C, align(32))]
-struct Anchor {
-    x: Vec3,
-    species: u32,
-}
-
-// An anchor fills its alignment exactly, so that none lies across two lines.
-const _: () = assert!(std::mem::size_of::<Anchor>() == std::mem::align_of::<Anchor>());
-
 #[derive(Clone, Debug)]
 pub struct ShellLists {
-    anchor: Vec<Anchor>,
+    /// Per particle its anchor, list length and (short) list.
+    head: Vec<Head>,
+    /// The lists longer than `IN_HEAD`.
+    spill: Spill,
+    /// Species per particle (what the several sizes' anchor search reads, and the shell).
+    species: Vec<u16>,
     /// Shell radius δ per species.
     delta: Vec<f64>,
+    /// Every species has the same δ (then no species is looked up).
+    one_delta: bool,
     /// (σ_ij + δ_i + δ_j)² per species pair, row-major.
     reach2: Vec<f64>,
     s: usize,
     index: AnchorIndex,
-    len: Vec<u32>,
-    /// The lists, one row per particle (capacity grown when a list overflows).
-    list: Rows,
     l: f64,
     periodic_z: bool,
-    /// The lists do not fit in the L2 cache: a rebuild asks for the rows and cells it will
+    /// The lists do not fit in the L2 cache: a rebuild asks for the heads and cells it will
     /// read before it reads them (at N = 10³ that costs more than it saves).
     prefetch_rows: bool,
     /// Scratch: the list before the last rebuild (padded with `PAD` to a multiple of
@@ -93,9 +155,9 @@ pub struct ShellLists {
     removed: Vec<u32>,
 }
 
-/// Lists and the scratch copy of a list come in whole chunks of this many entries, so that
-/// searching one is a fixed number of vector compares instead of a loop whose exit (where the
-/// entry is) the branch predictor cannot guess.
+/// Spill rows and the scratch copy of a list come in whole chunks of this many entries, so
+/// that searching one is a fixed number of vector compares instead of a loop whose exit (where
+/// the entry is) the branch predictor cannot guess.
 const CHUNK: usize = 16;
 /// Fills the scratch list past its end: never a particle number.
 const PAD: u32 = u32::MAX;
@@ -139,27 +201,35 @@ impl ShellLists {
             .map(|&sp| diameter[sp as usize] + 2.0 * delta[sp as usize])
             .collect();
         let n = pos.len();
+        let head: Vec<Head> = pos
+            .iter()
+            .enumerate()
+            .map(|(i, &x)| Head {
+                x: round_anchor(x, l),
+                len: 0,
+                first: [i as u32; IN_HEAD],
+            })
+            .collect();
+        let anchors: Vec<Vec3> = head.iter().map(Head::anchor).collect();
         let equal = widened.iter().all(|&w| w == widened[0]);
         let index = if equal && n > 0 {
-            AnchorIndex::Slots(SlotGrid::new(l, reach2[0].sqrt(), pos, periodic_z)?)
+            AnchorIndex::Slots(SlotGrid::new(l, reach2[0].sqrt(), &anchors, periodic_z)?)
         } else {
-            AnchorIndex::Cells(CellList::new(l, &widened, |i| pos[i], periodic_z)?)
+            AnchorIndex::Cells(CellList::new(l, &widened, |i| anchors[i], periodic_z)?)
         };
+        let one_delta = delta.iter().all(|&d| d == delta[0]);
         let mut nl = ShellLists {
-            anchor: pos
-                .iter()
-                .zip(species)
-                .map(|(&x, &species)| Anchor { x, species })
-                .collect(),
+            head,
+            spill: Spill::new(),
+            species: species.iter().map(|&sp| sp as u16).collect(),
             delta,
+            one_delta,
             reach2,
             s,
             index,
-            len: vec![0; n],
-            list: Rows::new(n, CHUNK),
             l,
             periodic_z,
-            prefetch_rows: 4 * CHUNK * n > PREFETCH_ABOVE,
+            prefetch_rows: std::mem::size_of::<Head>() * n > PREFETCH_ABOVE,
             old: Vec::new(),
             added: Vec::new(),
             added_len: 0,
@@ -169,10 +239,10 @@ impl ShellLists {
         };
         let mut found = Vec::new();
         let mut near = Vec::new();
-        for i in 0..n {
+        for (i, &x) in anchors.iter().enumerate() {
             found.clear();
             nl.index
-                .for_each_within(i, nl.anchor[i].x, &nl.anchor, &nl.reach2, s, l, &mut near, |j| {
+                .for_each_within(i, x, &nl.head, &nl.species, &nl.reach2, s, l, &mut near, |j| {
                     if j > i {
                         found.push(j);
                     }
@@ -188,7 +258,40 @@ impl ShellLists {
     /// The neighbours of particle i.
     #[inline]
     pub fn of(&self, i: usize) -> &[u32] {
-        &self.list.row(i)[..self.len[i] as usize]
+        let (row, n) = self.of_padded(i);
+        &row[..n]
+    }
+
+    /// Length of i's list.
+    #[inline(always)]
+    fn len(&self, i: usize) -> usize {
+        self.head[i].len as usize
+    }
+
+    /// The neighbours of particle i followed by the rest of its head's or spill row's room
+    /// (i itself, to be ignored): 12 entries for a list in its head, a multiple of `CHUNK` in a
+    /// spill row, so that batches of 8 and 4 lanes stay inside.
+    #[inline]
+    pub fn of_padded(&self, i: usize) -> (&[u32], usize) {
+        let h = &self.head[i];
+        let n = h.len as usize;
+        if n <= IN_HEAD {
+            (&h.first, n)
+        } else {
+            (self.spill.row(h.first[0]), n)
+        }
+    }
+
+    /// i's list and the room past it, mutable.
+    #[inline]
+    fn room_mut(&mut self, i: usize) -> &mut [u32] {
+        let h = &mut self.head[i];
+        if h.len as usize <= IN_HEAD {
+            &mut h.first
+        } else {
+            let r = h.first[0];
+            self.spill.row_mut(r)
+        }
     }
 
     /// Box length.
@@ -228,13 +331,17 @@ impl ShellLists {
     /// the later root of |d + v t|² = δ², d = x − a_i (nearest image).
     #[inline]
     pub fn exit_time(&self, i: usize, x: Vec3, v: Vec3, t_now: f64) -> f64 {
-        let a = &self.anchor[i];
-        let mut d = sub(x, a.x);
-        let shift = self.image(a.x, x);
+        let a = self.head[i].anchor();
+        let mut d = sub(x, a);
+        let shift = self.image(a, x);
         for k in 0..3 {
             d[k] += shift[k];
         }
-        let delta = self.delta[a.species as usize];
+        let delta = if self.one_delta {
+            self.delta[0]
+        } else {
+            self.delta[self.species[i] as usize]
+        };
         let v2 = dot(v, v);
         if v2 == 0.0 {
             return f64::INFINITY;
@@ -259,13 +366,12 @@ impl ShellLists {
     /// Every list keeps its members in the same order.
     pub fn renumber(&mut self, order: &[u32], inv: &[u32]) {
         use super::ordering::permute_in_place;
-        permute_in_place(&mut self.anchor, order, 1);
-        permute_in_place(&mut self.len, order, 1);
-        let (off, stride) = (self.list.off, self.list.stride);
-        permute_in_place(&mut self.list.data[off..off + order.len() * stride], order, stride);
+        // A spill row belongs to the head that names it, and moves with it.
+        permute_in_place(&mut self.head, order, 1);
+        permute_in_place(&mut self.species, order, 1);
+        // The room past a list's end holds its old owner's number, which becomes k too.
         for k in 0..order.len() {
-            let n = self.len[k] as usize;
-            for j in &mut self.list.row_mut(k)[..n] {
+            for j in self.room_mut(k) {
                 *j = inv[*j as usize];
             }
         }
@@ -282,12 +388,11 @@ impl ShellLists {
         }
     }
 
-    /// Ask for what a prediction of i reads (its anchor, list length and list) ahead of use.
+    /// Ask for what a prediction of i reads (its head: anchor, list length and list) ahead of
+    /// use.
     #[inline(always)]
     pub fn prefetch<const AHEAD: bool>(&self, i: usize) {
-        prefetch_to::<AHEAD, _>(&self.anchor[i]);
-        prefetch_to::<AHEAD, _>(&self.len[i]);
-        prefetch_to::<AHEAD, _>(&self.list.row(i)[0]);
+        prefetch_to::<AHEAD, _>(&self.head[i]);
     }
 
     /// The neighbours the last rebuild added (not in the list before it).
@@ -303,13 +408,6 @@ impl ShellLists {
         (&self.added, self.added_len)
     }
 
-    /// The neighbours of particle i followed by the rest of its row (old entries, particle
-    /// numbers all, to be ignored): a multiple of `CHUNK` entries, for reading in whole chunks.
-    #[inline]
-    pub fn of_padded(&self, i: usize) -> (&[u32], usize) {
-        (self.list.row(i), self.len[i] as usize)
-    }
-
     /// Pad `added` to whole chunks with particle number i (ignored by readers).
     fn pad_added(&mut self, i: usize) {
         self.added_len = self.added.len();
@@ -322,20 +420,23 @@ impl ShellLists {
         self.index.prefetch_near::<AHEAD>(x);
     }
 
-    /// Rebuild particle i's list around its new anchor `x` (wrapped into the box). Only the
-    /// rows of the neighbours i gains or loses change: most neighbours stay (a particle moves
-    /// δ between rebuilds), and their rows are neither read nor written, which at large N
-    /// saves a cache miss for each.
+    /// Rebuild particle i's list around its new anchor `x` (wrapped into the box; rounded to
+    /// single precision here). Only the lists of the neighbours i gains or loses change: most
+    /// neighbours stay (a particle moves δ between rebuilds), and their heads are neither read
+    /// nor written, which at large N saves a cache miss for each.
     pub fn rebuild(&mut self, i: usize, x: Vec3) {
         if self.prefetch_rows {
             self.prefetch_rebuild::<false>(x);
         }
-        let n_old = self.len[i] as usize;
-        self.old.clear();
-        self.old.extend_from_slice(&self.list.row(i)[..n_old]);
+        let n_old = self.len(i);
+        let mut old = std::mem::take(&mut self.old);
+        old.clear();
+        old.extend_from_slice(self.of(i));
+        self.old = old;
         self.old.resize(n_old.div_ceil(CHUNK).max(1) * CHUNK, PAD);
-        let old_x = self.anchor[i].x;
-        self.anchor[i].x = x;
+        let old_x = self.head[i].anchor();
+        self.head[i].x = round_anchor(x, self.l);
+        let x = self.head[i].anchor();
         self.found.clear();
         match &mut self.index {
             AnchorIndex::Slots(g) => {
@@ -347,9 +448,12 @@ impl ShellLists {
             }
             AnchorIndex::Cells(c) => {
                 c.relocate(i, x);
-                let (anchor, reach2, index, l, s) = (&self.anchor, &self.reach2, &self.index, self.l, self.s);
+                let (head, species, reach2, index, l, s) =
+                    (&self.head, &self.species, &self.reach2, &self.index, self.l, self.s);
                 let found = &mut self.found;
-                index.for_each_within(i, x, anchor, reach2, s, l, &mut self.near, |j| found.push(j as u32));
+                index.for_each_within(i, x, head, species, reach2, s, l, &mut self.near, |j| {
+                    found.push(j as u32)
+                });
             }
         }
         let n_new = self.found.len();
@@ -371,87 +475,140 @@ impl ShellLists {
         };
         not_in(&self.found[..n_new], &self.old, &mut self.added);
         not_in(&self.old[..n_old], &self.found, &mut self.removed);
-        // The rows of those gained and lost, asked for together before the first is read (by
-        // the test for room below).
+        // The heads of those gained and lost, asked for together before the first is read.
         if self.prefetch_rows {
             for &j in self.removed.iter().chain(&self.added) {
-                prefetch_to::<false, _>(&self.len[j as usize]);
-                prefetch_to::<false, _>(&self.list.row(j as usize)[0]);
+                prefetch_to::<false, _>(&self.head[j as usize]);
             }
-        }
-        // Room for the new list and in the rows of those gained (rarely short: then grow).
-        while n_new > self.list.stride
-            || self
-                .added
-                .iter()
-                .any(|&j| self.len[j as usize] as usize == self.list.stride)
-        {
-            self.grow();
         }
         for k in 0..self.removed.len() {
             let j = self.removed[k] as usize;
             self.remove(j, i as u32);
         }
-        self.list.row_mut(i)[..n_new].copy_from_slice(&self.found[..n_new]);
-        self.len[i] = n_new as u32;
+        self.set_list(i, n_new);
         for k in 0..self.added.len() {
             let j = self.added[k] as usize;
-            let n = self.len[j] as usize;
-            self.list.row_mut(j)[n] = i as u32;
-            self.len[j] += 1;
+            self.push(j, i as u32);
         }
         self.pad_added(i);
     }
 
-    fn push(&mut self, i: usize, j: u32) {
-        if self.len[i] as usize == self.list.stride {
-            self.grow();
+    /// Make i's list the first n entries of `found` (the room past them i).
+    fn set_list(&mut self, i: usize, n: usize) {
+        let was = self.len(i);
+        if n <= IN_HEAD {
+            let h = &mut self.head[i];
+            if was > IN_HEAD {
+                self.spill.give_back(h.first[0]);
+            }
+            h.first[..n].copy_from_slice(&self.found[..n]);
+            h.first[n..].fill(i as u32);
+        } else {
+            while n > self.spill.stride {
+                self.grow_spill();
+            }
+            let r = if was > IN_HEAD {
+                self.head[i].first[0]
+            } else {
+                self.spill.take()
+            };
+            let row = self.spill.row_mut(r);
+            row[..n].copy_from_slice(&self.found[..n]);
+            row[n..].fill(i as u32);
+            self.head[i].first[0] = r;
         }
-        self.list.row_mut(i)[self.len[i] as usize] = j;
-        self.len[i] += 1;
+        self.head[i].len = n as u32;
+    }
+
+    /// Append j to i's list (moving it to a spill row when it outgrows the head).
+    fn push(&mut self, i: usize, j: u32) {
+        let n = self.len(i);
+        if n < IN_HEAD {
+            self.head[i].first[n] = j;
+        } else {
+            if n + 1 > self.spill.stride {
+                self.grow_spill();
+            }
+            let r = if n == IN_HEAD {
+                let r = self.spill.take();
+                let first = self.head[i].first;
+                let row = self.spill.row_mut(r);
+                row[..IN_HEAD].copy_from_slice(&first);
+                row[IN_HEAD..].fill(i as u32);
+                self.head[i].first[0] = r;
+                r
+            } else {
+                self.head[i].first[0]
+            };
+            self.spill.row_mut(r)[n] = j;
+        }
+        self.head[i].len = n as u32 + 1;
+    }
+
+    /// Double the spill rows' room, the new room filled with each row's owner.
+    fn grow_spill(&mut self) {
+        let half = self.spill.stride;
+        self.spill.grow();
+        for i in 0..self.head.len() {
+            if self.len(i) > IN_HEAD {
+                let r = self.head[i].first[0];
+                self.spill.row_mut(r)[half..].fill(i as u32);
+            }
+        }
     }
 
     /// Remove i from j's list (where it is: a search over the list in whole chunks, without
-    /// a branch on where the match is).
+    /// a branch on where the match is; the last entry fills the hole).
     #[inline]
     fn remove(&mut self, j: usize, i: u32) {
-        let n = self.len[j] as usize;
-        let row = self.list.row_mut(j);
-        let mut at = usize::MAX;
-        for (c, chunk) in row[..n.div_ceil(CHUNK) * CHUNK].chunks_exact(CHUNK).enumerate() {
-            // One bit per entry equal to i (a vector compare), then only those before the end
-            // of the list (the rest of the row holds stale entries).
-            let hit = chunk
-                .iter()
-                .enumerate()
-                .fold(0u32, |m, (k, &x)| m | (((x == i) as u32) << k));
-            let hit = hit & ((1u32 << (n - c * CHUNK).min(CHUNK)) - 1);
-            at = std::hint::select_unpredictable(hit != 0, c * CHUNK + hit.trailing_zeros() as usize, at);
+        let n = self.len(j);
+        let at = {
+            let (row, _) = self.of_padded(j);
+            // One bit per entry equal to i (vector compares), then only those before the end
+            // of the list (the rest of the room holds stale entries).
+            let mut at = usize::MAX;
+            let whole = if n <= IN_HEAD {
+                IN_HEAD
+            } else {
+                n.div_ceil(CHUNK) * CHUNK
+            };
+            for (c, chunk) in row[..whole].chunks(CHUNK).enumerate() {
+                let hit = chunk
+                    .iter()
+                    .enumerate()
+                    .fold(0u32, |m, (k, &x)| m | (((x == i) as u32) << k));
+                let hit = hit & ((1u32 << (n - c * CHUNK).min(CHUNK)) - 1);
+                at = std::hint::select_unpredictable(hit != 0, c * CHUNK + hit.trailing_zeros() as usize, at);
+            }
+            at
+        };
+        if at >= n {
+            return;
         }
-        if at < n {
-            row[at] = row[n - 1];
-            self.len[j] -= 1;
+        let room = self.room_mut(j);
+        room[at] = room[n - 1];
+        room[n - 1] = j as u32;
+        if n == IN_HEAD + 1 {
+            // Back into the head.
+            let r = self.head[j].first[0];
+            let mut first = [0; IN_HEAD];
+            first.copy_from_slice(&self.spill.row(r)[..IN_HEAD]);
+            self.head[j].first = first;
+            self.spill.give_back(r);
         }
+        self.head[j].len = n as u32 - 1;
     }
 
-    /// Double the capacity of every list.
-    fn grow(&mut self) {
-        let mut list = Rows::new(self.len.len(), 2 * self.list.stride);
-        for (i, &n) in self.len.iter().enumerate() {
-            list.row_mut(i)[..n as usize].copy_from_slice(&self.list.row(i)[..n as usize]);
-        }
-        self.list = list;
-    }
-
-    /// A lower bound on `memory_bytes` for n particles: anchors, lengths and one chunk per
-    /// list (the anchor index left out).
+    /// A lower bound on `memory_bytes` for n particles: heads and species (the anchor index
+    /// and spill rows left out).
     pub fn min_bytes(n: usize) -> usize {
-        n * (std::mem::size_of::<Anchor>() + 4 + 4 * CHUNK)
+        n * (std::mem::size_of::<Head>() + 2)
     }
 
     pub fn memory_bytes(&self) -> usize {
-        std::mem::size_of::<Anchor>() * self.anchor.len()
-            + 4 * (self.len.len() + self.list.data.len())
+        std::mem::size_of::<Head>() * self.head.capacity()
+            + 2 * self.species.capacity()
+            + 4 * (self.spill.data.capacity() + self.spill.free.capacity())
             + self.index.memory_bytes()
     }
 }
@@ -474,7 +631,8 @@ impl AnchorIndex {
         &self,
         i: usize,
         x: Vec3,
-        anchor: &[Anchor],
+        head: &[Head],
+        species: &[u16],
         reach2: &[f64],
         s: usize,
         l: f64,
@@ -490,18 +648,14 @@ impl AnchorIndex {
                 }
             }
             AnchorIndex::Cells(cells) => {
-                let row = anchor[i].species as usize * s;
+                let row = species[i] as usize * s;
                 cells.for_each_neighbour(i, l, |j, shift| {
                     if j == i {
                         return;
                     }
-                    let a = &anchor[j];
-                    let d = [
-                        a.x[0] + shift[0] - x[0],
-                        a.x[1] + shift[1] - x[1],
-                        a.x[2] + shift[2] - x[2],
-                    ];
-                    if dot(d, d) < reach2[row + a.species as usize] {
+                    let a = head[j].anchor();
+                    let d = [a[0] + shift[0] - x[0], a[1] + shift[1] - x[1], a[2] + shift[2] - x[2]];
+                    if dot(d, d) < reach2[row + species[j] as usize] {
                         f(j);
                     }
                 });
@@ -661,6 +815,13 @@ static COMPRESS: [[u32; 8]; 1 << SLOTS] = {
     t
 };
 
+/// A cell a search reads, and its origin's displacement from the query (`SlotGrid::reachable`).
+#[derive(Clone, Copy, Debug, Default)]
+struct Reach {
+    cell: u32,
+    base: [f32; 3],
+}
+
 /// Anchors of equal spheres in cells at least one reach wide, each cell one cache line of six
 /// slots (`Line`), chained to more lines in the rare cell that holds more: a rebuild reads 27
 /// lines, three runs of adjacent memory, instead of chasing a linked list and two more arrays
@@ -677,6 +838,9 @@ struct SlotGrid {
     periodic_z: bool,
     /// (reach + margin)² in single precision.
     reach2: f32,
+    /// (reach + 2 margins)²: cells whose nearest point is this far from a query are not read
+    /// (`reachable`).
+    skip2: f64,
     /// The nc³ cells' own lines. A cell's occupants fill the slots of its chain in order (all
     /// lines full but the last): how many there are and which cell an anchor is in are read
     /// from the lines and the anchor, not kept in arrays of their own (at N = 10⁶ each was a
@@ -715,6 +879,7 @@ impl SlotGrid {
             step,
             periodic_z,
             reach2: ((reach + margin) * (reach + margin)) as f32,
+            skip2: (reach + 2.0 * margin) * (reach + 2.0 * margin),
             line: vec![Line::EMPTY; cells],
             spill: Vec::new(),
             free: Vec::new(),
@@ -829,66 +994,82 @@ impl SlotGrid {
         }
     }
 
-    /// Ask for the lines of the 27 cells around x.
+    /// Ask for the lines of the cells around x that a search reads (`reachable`).
     #[inline]
     fn prefetch_near<const AHEAD: bool>(&self, x: Vec3) {
-        let (_, [xs, ys, zs]) = self.around(x);
-        for &(wz, _) in &zs {
-            for &(wy, _) in &ys {
-                for &(wx, _) in &xs {
-                    prefetch_to::<AHEAD, _>(&self.line[self.cell([wx, wy, wz])]);
-                }
-            }
+        let mut cells = [Reach::default(); 27];
+        let m = self.reachable(x, &mut cells);
+        for c in &cells[..m] {
+            prefetch_to::<AHEAD, _>(&self.line[c.cell as usize]);
         }
     }
 
-    /// The cell coordinate u of x, and per axis, for the offsets −1, 0, +1 from u, the wrapped
-    /// coordinate and the displacement from x of the cell's origin, plus half a step, in the
-    /// image next to x (what `Line::hits` adds to a slot's position).
+    /// The cells of the 27 around x's that can hold an anchor within reach, written to `out`
+    /// in the order z, y, x (the same order as before they were picked) with the displacement
+    /// from x of each one's origin, plus half a step, in the image next to x (what `Line::hits`
+    /// adds to a slot's position); returns how many. A cell is left out when its nearest point
+    /// is at least reach + 2 margins from x: every anchor in it is then at least that far, and
+    /// its fixed-point distance (off by less than a margin) fails the test of `hits` anyway, so
+    /// the search finds exactly the anchors it found in all 27. With cells a reach wide that
+    /// leaves out ~7 of the 27 (a corner cell is reachable from π/6 of the cell's points, an
+    /// edge cell from π/4). No branch per cell: a cell is always written, and the count
+    /// advances only for those kept. Between walls, the layers past them are left out.
     #[inline]
-    fn around(&self, x: Vec3) -> ([i32; 3], [[(i32, f32); 3]; 3]) {
+    fn reachable(&self, x: Vec3, out: &mut [Reach; 27]) -> usize {
         let nc = self.nc;
+        let (w, half) = (self.width, 0.5 * self.step);
         let u = [self.coord(x[0]), self.coord(x[1]), self.coord(x[2])];
+        // Per axis, for the offsets −1, 0, +1: the wrapped coordinate, the base, and the
+        // squared gap from x to the cell's near face (0 for x's own layer).
         let per_axis = |a: usize| {
-            [-1, 0, 1].map(|d| {
+            let lo = (x[a] - u[a] as f64 * w).max(0.0);
+            let hi = ((u[a] + 1) as f64 * w - x[a]).max(0.0);
+            [(-1, lo), (0, 0.0), (1, hi)].map(|(d, gap): (i32, f64)| {
                 let c = u[a] + d;
                 // The image's origin is c·w whichever side c wrapped to (nc·w = L).
-                let base = (c as f64 * self.width + 0.5 * self.step - x[a]) as f32;
-                (c.rem_euclid(nc), base)
+                let base = (c as f64 * w + half - x[a]) as f32;
+                (c.rem_euclid(nc) as usize, base, gap * gap)
             })
         };
-        (u, [per_axis(0), per_axis(1), per_axis(2)])
+        let (xs, ys, zs) = (per_axis(0), per_axis(1), per_axis(2));
+        let ncu = nc as usize;
+        let mut m = 0;
+        for (dz, &(wz, bz, gz)) in zs.iter().enumerate() {
+            let inside = self.periodic_z || (0..nc).contains(&(u[2] + dz as i32 - 1));
+            for &(wy, by, gy) in &ys {
+                let row = (wz * ncu + wy) * ncu;
+                for &(wx, bx, gx) in &xs {
+                    out[m] = Reach {
+                        cell: (row + wx) as u32,
+                        base: [bx, by, bz],
+                    };
+                    m += (inside & (gx + gy + gz < self.skip2)) as usize;
+                }
+            }
+        }
+        m
     }
 
     /// Every anchor within reach of `x` (and perhaps a few just outside), collected in `out`.
     #[inline]
     fn near<'a>(&self, x: Vec3, out: &'a mut Vec<u32>) -> &'a [u32] {
-        let nc = self.nc;
         let q = self.step as f32;
         // Room for every slot of the 27 cells, and for the last line's full-width store.
         let room = 27 * self.max_lines * SLOTS + 8;
         if out.len() < room {
             out.resize(room, 0);
         }
-        let (u, [xs, ys, zs]) = self.around(x);
-        let ncu = nc as usize;
+        let mut cells = [Reach::default(); 27];
+        let kept = self.reachable(x, &mut cells);
         let mut m = 0;
-        for (dz, &(wz, bz)) in zs.iter().enumerate() {
-            if !self.periodic_z && !(0..nc).contains(&(u[2] + dz as i32 - 1)) {
-                continue;
-            }
-            for &(wy, by) in &ys {
-                let row = (wz as usize * ncu + wy as usize) * ncu;
-                for &(wx, bx) in &xs {
-                    let mut ln = &self.line[row + wx as usize];
-                    loop {
-                        m = ln.hits([bx, by, bz], q, self.reach2, out, m);
-                        if ln.next() == 0 {
-                            break;
-                        }
-                        ln = &self.spill[ln.next() - self.line.len()];
-                    }
+        for c in &cells[..kept] {
+            let mut ln = &self.line[c.cell as usize];
+            loop {
+                m = ln.hits(c.base, q, self.reach2, out, m);
+                if ln.next() == 0 {
+                    break;
                 }
+                ln = &self.spill[ln.next() - self.line.len()];
             }
         }
         &out[..m]
@@ -907,13 +1088,14 @@ mod tests {
     /// Every pair whose anchors are within reach must be listed, from both sides; pairs farther
     /// than reach + the slot grid's margin must not be.
     fn check(nl: &ShellLists, reach: f64, l: f64) {
-        let n = nl.anchor.len();
+        let n = nl.head.len();
+        check_heads(nl);
         for i in 0..n {
             for j in 0..n {
                 if i == j {
                     continue;
                 }
-                let mut d = sub(nl.anchor[j].x, nl.anchor[i].x);
+                let mut d = sub(nl.head[j].anchor(), nl.head[i].anchor());
                 for dk in &mut d {
                     *dk += image_shift(*dk, l);
                 }
@@ -930,10 +1112,46 @@ mod tests {
         }
     }
 
+    /// The heads' and spill rows' bookkeeping: a list longer than `IN_HEAD` names a spill row
+    /// no other list names and that is not free, every row is either named or free, no list
+    /// holds its own particle or one twice, and the room past a list's end holds its own.
+    fn check_heads(nl: &ShellLists) {
+        let rows = nl.spill.data.len() / nl.spill.stride;
+        let mut owner = vec![usize::MAX; rows];
+        for (i, h) in nl.head.iter().enumerate() {
+            let list = nl.of(i);
+            assert_eq!(list.len(), h.len as usize);
+            let mut sorted = list.to_vec();
+            sorted.sort_unstable();
+            sorted.dedup();
+            assert_eq!(sorted.len(), list.len(), "particle {i}'s list holds one twice");
+            assert!(!list.contains(&(i as u32)), "particle {i} lists itself");
+            let (room, n) = nl.of_padded(i);
+            assert!(
+                room[n..].iter().all(|&k| k == i as u32),
+                "particle {i}'s room past its list holds others: {:?}",
+                &room[n..]
+            );
+            if list.len() > IN_HEAD {
+                let r = h.first[0] as usize;
+                assert_eq!(owner[r], usize::MAX, "spill row {r} named by {} and {i}", owner[r]);
+                owner[r] = i;
+            }
+        }
+        for &r in &nl.spill.free {
+            assert_eq!(owner[r as usize], usize::MAX, "free spill row {r} is in use");
+            owner[r as usize] = usize::MAX - 1;
+        }
+        assert!(
+            owner.iter().all(|&o| o != usize::MAX),
+            "a spill row is neither used nor free"
+        );
+    }
+
     /// The slot grid's bookkeeping: every anchor once, in its own cell's chain, at the
     /// fixed-point place of its position; every line of a chain full but the last, no
     /// overflow line empty; every line either in a chain or free, none in both.
-    fn check_grid(g: &SlotGrid, anchors: &[Anchor]) {
+    fn check_grid(g: &SlotGrid, anchors: &[Vec3]) {
         let cells = (g.nc as usize).pow(3);
         let mut seen = vec![0u32; anchors.len()];
         let mut used = vec![false; g.line.len() + g.spill.len()];
@@ -952,7 +1170,7 @@ mod tests {
                 for k in 0..ln.count() {
                     let i = ln.idx[k] as usize;
                     seen[i] += 1;
-                    let x = anchors[i].x;
+                    let x = anchors[i];
                     assert_eq!(g.cell_at(x), c, "particle {i} in the wrong cell");
                     for (axis, xa) in ln.off.iter().zip(x) {
                         let o = (xa - g.coord(xa) as f64 * g.width) / g.step;
@@ -997,11 +1215,17 @@ mod tests {
         let mut nl = ShellLists::new(l, &species, &[1.0], &[1.0], shell, &pos, true).expect("lists");
         let reach = 1.0 + 2.0 * shell;
         check(&nl, reach, l);
-        assert!(nl.list.stride > 16, "the lists must have grown");
+        assert!(nl.spill.stride > CHUNK, "the spill rows must have grown");
+        let longest = (0..n).map(|i| nl.of(i).len()).max().unwrap();
+        assert!(
+            longest > 2 * CHUNK,
+            "a list must fill more than the first rows: {longest}"
+        );
+        let anchors = |nl: &ShellLists| nl.head.iter().map(Head::anchor).collect::<Vec<_>>();
         let AnchorIndex::Slots(g) = &nl.index else {
             panic!("equal spheres use the slot grid")
         };
-        check_grid(g, &nl.anchor);
+        check_grid(g, &anchors(&nl));
         assert!(g.max_lines > 2, "the crowded cell must chain lines: {}", g.max_lines);
         // Move anchors about (across the periodic boundary too) and rebuild: the corner
         // empties and the bottom layer of cells fills (~6 anchors a cell), so lines leave
@@ -1010,15 +1234,38 @@ mod tests {
             let i = rng.gen_range(0..n);
             let x = [rng.gen::<f64>() * l, rng.gen::<f64>() * l, rng.gen::<f64>() * 0.5];
             nl.rebuild(i, x);
+            assert_eq!(nl.head[i].x, x.map(|c| c as f32), "the anchor is x in single precision");
             for &j in nl.added() {
                 assert!(nl.of(i).contains(&j));
             }
         }
         check(&nl, reach, l);
+        assert!(
+            !nl.spill.free.is_empty(),
+            "lists that shrank gave their spill rows back"
+        );
+        // New numbers (a random order): each list is its old one under the new numbers, in
+        // the same order, and the rooms and spill rows follow their owners.
+        let mut order: Vec<u32> = (0..n as u32).collect();
+        for k in (1..n).rev() {
+            order.swap(k, rng.gen_range(0..=k));
+        }
+        let mut inv = vec![0u32; n];
+        for (k, &o) in order.iter().enumerate() {
+            inv[o as usize] = k as u32;
+        }
+        let before = nl.clone();
+        nl.renumber(&order, &inv);
+        for (k, &o) in order.iter().enumerate() {
+            let want: Vec<u32> = before.of(o as usize).iter().map(|&j| inv[j as usize]).collect();
+            assert_eq!(nl.of(k), &want[..], "particle {k}'s list after renumbering");
+            assert_eq!(nl.head[k].x, before.head[o as usize].x);
+        }
+        check(&nl, reach, l);
         let AnchorIndex::Slots(g) = &nl.index else {
             unreachable!()
         };
-        check_grid(g, &nl.anchor);
+        check_grid(g, &anchors(&nl));
     }
 
     #[test]
@@ -1032,14 +1279,13 @@ mod tests {
         let pos: Vec<Vec3> = (0..13)
             .map(|_| [0.0; 3].map(|_: f64| 5.2 + 0.9 * rng.gen::<f64>()))
             .collect();
-        let anchors: Vec<Anchor> = pos.iter().map(|&x| Anchor { x, species: 0 }).collect();
         let mut g = SlotGrid::new(l, reach, &pos, true).expect("grid");
         let cells = (g.nc as usize).pow(3);
         assert_eq!((g.line.len(), g.spill.len(), g.max_lines), (cells, 2, 3));
         // Overflow leaves the cells' own lines where they were (a first version kept both in
         // one array, whose growth doubled the grid's memory).
         assert_eq!(g.line.capacity(), cells);
-        check_grid(&g, &anchors);
+        check_grid(&g, &pos);
         let mut near = Vec::new();
         let mut all = g.near([5.65; 3], &mut near).to_vec();
         all.sort_unstable();
@@ -1063,7 +1309,7 @@ mod tests {
             g.insert(i, x);
         }
         assert_eq!((g.spill.len(), g.free.len()), (2, 0), "freed lines are reused");
-        check_grid(&g, &anchors);
+        check_grid(&g, &pos);
     }
 
     #[test]
@@ -1108,6 +1354,84 @@ mod tests {
     }
 
     #[test]
+    fn a_search_reads_exactly_the_cells_within_reach_and_two_margins() {
+        // For query points all over the box (by its faces and corners too, periodic and
+        // between walls), a cell of the 27 around the query's must be read if and only if its
+        // nearest point, in the image next to the query, is closer than reach + 2 margins
+        // (the distance from a point to a box, in double precision: the oracle). For queries
+        // uniform in the box, the mean number read must be the expectation for that limit t
+        // (in cell widths, t ≤ 1): the own cell, a face cell with probability t, an edge cell
+        // π t²/4, a corner cell π t³/6, within 4 standard errors.
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(11);
+        let (l, reach) = (10.0, 1.3);
+        let pos: Vec<Vec3> = (0..50).map(|_| [0; 3].map(|_: u8| rng.gen::<f64>() * l)).collect();
+        let mut uniform = Vec::new();
+        let g = SlotGrid::new(l, reach, &pos, true).expect("grid");
+        let t = g.skip2.sqrt() / g.width;
+        assert!(
+            t < 1.0,
+            "the test's expectation needs cells wider than the limit: t = {t}"
+        );
+        for periodic_z in [true, false] {
+            let g = SlotGrid::new(l, reach, &pos, periodic_z).expect("grid");
+            let (nc, w) = (g.nc, g.width);
+            let limit = g.skip2.sqrt();
+            for trial in 0..4000 {
+                let x = [0; 3].map(|_: u8| match trial % 4 {
+                    0 => rng.gen::<f64>() * 0.01,
+                    1 => l - rng.gen::<f64>() * 0.01,
+                    _ => rng.gen::<f64>() * l,
+                });
+                let mut cells = [Reach::default(); 27];
+                let m = g.reachable(x, &mut cells);
+                let mut got: Vec<u32> = cells[..m].iter().map(|c| c.cell).collect();
+                let u = [0, 1, 2].map(|a| g.coord(x[a]));
+                let (mut want, mut ties) = (Vec::new(), Vec::new());
+                for dz in -1..=1 {
+                    if !periodic_z && !(0..nc).contains(&(u[2] + dz)) {
+                        continue;
+                    }
+                    for dy in -1..=1 {
+                        for dx in -1..=1 {
+                            let c = [u[0] + dx, u[1] + dy, u[2] + dz];
+                            // Distance from x to the cell [c·w, (c + 1)·w) per axis, unwrapped.
+                            let gap = [0, 1, 2].map(|a| {
+                                let (lo, hi) = (c[a] as f64 * w, (c[a] + 1) as f64 * w);
+                                (lo - x[a]).max(x[a] - hi).max(0.0)
+                            });
+                            let d = (gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2]).sqrt();
+                            let cell = g.cell(c.map(|k| k.rem_euclid(nc))) as u32;
+                            // A distance within 10⁻¹² of the limit may go either way.
+                            if (d - limit).abs() < 1e-12 {
+                                ties.push(cell);
+                            } else if d < limit {
+                                want.push(cell);
+                            }
+                        }
+                    }
+                }
+                got.retain(|c| !ties.contains(c));
+                got.sort_unstable();
+                want.sort_unstable();
+                assert_eq!(got, want, "x = {x:?}, periodic_z {periodic_z}");
+                if periodic_z && trial % 4 >= 2 {
+                    uniform.push(m as f64);
+                }
+            }
+        }
+        let pi = std::f64::consts::PI;
+        let expected = 1.0 + 6.0 * t + 12.0 * pi * t * t / 4.0 + 8.0 * pi * t * t * t / 6.0;
+        let k = uniform.len() as f64;
+        let mean = uniform.iter().sum::<f64>() / k;
+        let var = uniform.iter().map(|m| (m - mean) * (m - mean)).sum::<f64>() / (k - 1.0);
+        let se = (var / k).sqrt();
+        assert!(
+            (mean - expected).abs() < 4.0 * se,
+            "cells read {mean} ± {se}, expected {expected} (t = {t})"
+        );
+    }
+
+    #[test]
     fn exit_time_is_where_the_particle_reaches_the_shell() {
         let l = 10.0;
         let nl = ShellLists::new(
@@ -1116,13 +1440,14 @@ mod tests {
             &[1.0],
             &[1.0],
             0.2,
-            &[[0.1, 5.0, 5.0], [3.0; 3], [7.0; 3]],
+            &[[0.125, 5.0, 5.0], [3.0; 3], [7.0; 3]],
             true,
         )
         .expect("lists");
-        // Anchor at x = 0.1 by the boundary; moving −x at speed 2 from x = 0.05: the shell of
-        // radius 0.2 is left at x = −0.1 (wrapped: 9.9), after 0.075.
-        let t = nl.exit_time(0, [0.05, 5.0, 5.0], [-2.0, 0.0, 0.0], 1.0);
+        // Anchor at x = 0.125 by the boundary (a single-precision number, as anchors are);
+        // moving −x at speed 2 from x = 0.075: the shell of radius 0.2 is left at x = −0.075
+        // (wrapped: 9.925), after 0.075.
+        let t = nl.exit_time(0, [0.075, 5.0, 5.0], [-2.0, 0.0, 0.0], 1.0);
         assert!((t - 1.075).abs() < 1e-12, "{t}");
     }
 }
