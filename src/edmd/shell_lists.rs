@@ -24,19 +24,26 @@
 
 use super::neighbours::{cells_per_edge, CellList, PREFETCH_ABOVE};
 use super::particles::{dot, image_shift, prefetch_to, select_f64, sub, Vec3};
+use super::predict::{LANES, TAIL_LANES};
 
 /// Neighbours a list keeps in its particle's head line; a longer list is kept whole in a row
 /// of `Spill` (0.8 % of the lists at φ = 0.45, where a list holds ~10: docs/PERFORMANCE.md).
 const IN_HEAD: usize = 12;
 
+// The batches of pair tests (`World::consider_listed`) read a list of n ≤ 12 in 8 lanes and
+// then 4, so they stay inside a head's 12 entries; and in a spill row's multiple of 16.
+const _: () = assert!(IN_HEAD == LANES + TAIL_LANES && CHUNK.is_multiple_of(LANES) && LANES.is_multiple_of(TAIL_LANES));
+
 /// One particle's cache line: its anchor, its list's length and, for a list of at most
-/// `IN_HEAD`, the list; a longer one is in spill row `first[0]`. The room past a list's end
-/// (in the head or its spill row) holds the particle's own number: the batched pair tests read
-/// whole batches of 8 and 4 lanes, and a lane past the end then loads the record the
-/// prediction is reading anyway, not a former neighbour's that nothing asked for. A prediction reads one line
+/// `IN_HEAD`, the list; a longer one is in spill row `first[0]`. A prediction reads one line
 /// for the anchor (the shell's exit time), the length and the list, and a rebuild one for each
 /// neighbour it gains or loses (three lines before: the anchor, the length and the list were
 /// in arrays of their own; docs/PERFORMANCE.md, forty-third session).
+///
+/// The room past a list's end (in the head or its spill row) holds the particle's own number:
+/// the batched pair tests read whole batches of 8 and 4 lanes, and a lane past the end then
+/// loads the record the prediction is reading anyway, not a former neighbour's that nothing
+/// asked for.
 #[derive(Clone, Copy, Debug)]
 #[repr(C, align(64))]
 struct Head {
