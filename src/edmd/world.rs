@@ -952,8 +952,8 @@ impl<C: Calendar> World<C> {
     /// first stage); they have arrived, and what r's event will read next (by its kind) is
     /// asked for now: with cells, the heads (and with several sizes the occupancy bits) of the
     /// cells it scans, which are kept in `plan` for the third stage; with lists, its
-    /// neighbours' records (and a collision's partner), or for a rebuild their rows and the
-    /// anchor cells around it.
+    /// neighbours' records (and a collision's partner), or for a rebuild the anchor cells
+    /// within reach of its new anchor.
     #[inline(always)]
     fn plan_ahead(&self, r: usize, plan: &mut ScanPlan) {
         let event = self.p.rec[r].event;
