@@ -572,7 +572,8 @@ impl ShellLists {
         let at = {
             let (row, _) = self.of_padded(j);
             // One bit per entry equal to i (vector compares), then only those before the end
-            // of the list (the rest of the room holds stale entries).
+            // of the list (the room past it holds j, never i; the mask keeps the search from
+            // depending on that).
             let mut at = usize::MAX;
             let whole = if n <= IN_HEAD {
                 IN_HEAD
