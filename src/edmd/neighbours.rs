@@ -517,7 +517,7 @@ pub struct ScanPlan {
     full: bool,
     /// A wide cover the scan will read (a big sphere's small partners), as its grid and its
     /// shape's kind (`Shape::kind`): too many cells to list, so stage three finds its
-    /// occupied cells again from the bits and heads stage two asked for.
+    /// occupied cells again from the bits stage two asked for, and reads their heads.
     wide: Option<(u8, u8)>,
     /// Cell indices, with the grid's number above `PLAN_GRID_SHIFT` when there are several.
     cells: [u32; PLAN_CELLS],
@@ -1055,7 +1055,14 @@ impl CellList {
     /// its two ends cover it), and add the cells to `plan` if they form a block of at most
     /// 3 × 3 × 3. Addresses only: nothing is read. Returns whether the cover was wider (a big
     /// sphere's small partners, in 7³ fine cells at σ1/σ2 = 4): the caller then keeps it as
-    /// the plan's wide cover (`ScanPlan::wide`), too many cells to list.
+    /// the plan's wide cover (`ScanPlan::wide`), too many cells to list, and only its
+    /// occupancy bits are asked for: its heads span ~67 lines (49 rows of 7, some across two
+    /// lines), of which ~32 hold the ~47 occupied cells' heads that stage three reads after
+    /// the bits (`prefetch_wide_members`; at σ1/σ2 = 4, φ = 0.2, N = 10⁶). Leaving the rest
+    /// unasked ran 1.010 times as fast there on average (four in-process alternations,
+    /// 0.983–1.039; docs/PERFORMANCE.md, forty-fourth session): fewer lines and prefetches
+    /// for the same work. A 3³ plan's heads are all asked for: stage three reading its bits
+    /// first and then only the occupied cells' heads ran 0.87.
     #[inline]
     fn plan_cells(&self, b: usize, u: [i32; 3], range: [[i32; 2]; 3], mut plan: Option<&mut ScanPlan>) -> bool {
         let grid = &self.grids[b];
@@ -1078,7 +1085,9 @@ impl CellList {
             for cy in yr[0]..=yr[1] {
                 let base = (z + grid.wrap(cy)) * ncu;
                 for x in ends {
-                    prefetch_ahead_at(&grid.head, base + x);
+                    if !wide {
+                        prefetch_ahead_at(&grid.head, base + x);
+                    }
                     prefetch_ahead_at(&grid.occupied, (base + x) >> 6);
                 }
                 if let Some(plan) = plan.as_deref_mut() {
@@ -1208,8 +1217,9 @@ impl CellList {
 
     /// Stage three for a wide cover (`ScanPlan::wide`) of particle i's scan of grid b, of
     /// shape kind `kind`: its occupied cells listed again (`occupied_wide`, from the bits
-    /// and heads stage two asked for), and their first members' links and (through `ahead`)
-    /// data asked for, as the scan itself would (`scan_wide`). A big sphere's full scan
+    /// stage two asked for), their heads read (cache misses, overlapping one another: stage
+    /// two did not ask for them, `plan_cells`), and their first members' links and (through
+    /// `ahead`) data asked for, as the scan itself would (`scan_wide`). A big sphere's full scan
     /// after a collision had cost ~4 300 cycles more at N = 10⁶ than at N = 10³ (its small
     /// partners' links and records from DRAM); with this the σ1/σ2 = 4 mixture ran 1.025
     /// times as fast there (in-process alternation, docs/PERFORMANCE.md, thirty-sixth
