@@ -1050,8 +1050,8 @@ impl CellList {
         }
     }
 
-    /// Ask for the list heads and occupancy bits of the cells of grid b covering the fine
-    /// offsets `range` around fine coordinate `u` (each row of cells along x is contiguous, so
+    /// Ask for the list heads (not of a wide cover, below) and occupancy bits of the cells of
+    /// grid b covering the fine offsets `range` around fine coordinate `u` (each row of cells along x is contiguous, so
     /// its two ends cover it), and add the cells to `plan` if they form a block of at most
     /// 3 × 3 × 3. Addresses only: nothing is read. Returns whether the cover was wider (a big
     /// sphere's small partners, in 7³ fine cells at σ1/σ2 = 4): the caller then keeps it as

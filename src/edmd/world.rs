@@ -951,7 +951,8 @@ impl<C: Calendar> World<C> {
     /// Its record, candidate and cell link or list were asked for at least an event ago (the
     /// first stage); they have arrived, and what r's event will read next (by its kind) is
     /// asked for now: with cells, the heads (and with several sizes the occupancy bits) of the
-    /// cells it scans, which are kept in `plan` for the third stage; with lists, its
+    /// cells it scans, which are kept in `plan` for the third stage (of a big sphere's wide
+    /// cover the bits only, `CellList::plan_cells`); with lists, its
     /// neighbours' records (and a collision's partner), or for a rebuild the anchor cells
     /// within reach of its new anchor.
     #[inline(always)]
