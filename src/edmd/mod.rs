@@ -20,6 +20,7 @@ pub mod ordering;
 pub mod particles;
 pub mod predict;
 pub mod shell_lists;
+pub mod wide_cache;
 pub mod world;
 
 pub use calendar::{Calendar, SortedVec, TournamentTree};

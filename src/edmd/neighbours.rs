@@ -28,6 +28,7 @@
 //! the box (its stored state moved to the present, which leaves its trajectory unchanged).
 
 use super::particles::{prefetch_ahead_at, prefetch_at, Vec3};
+use super::wide_cache::{FlipLog, Key, Listing, WideCache};
 
 /// Which neighbour structure a run uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
@@ -620,6 +621,10 @@ pub struct CellList {
     /// Whether the plans of a class whose own grid is the fine one (a mixture's small
     /// spheres) take in the coarser grids too (`set_plan_coarse`).
     plan_coarse: bool,
+    /// The cells that have become empty or occupied (with `bitmaps`), for `wide`.
+    flips: FlipLog,
+    /// Wide covers listed by stage three of asking ahead, for their scans (`wide_cache.rs`).
+    wide: std::cell::RefCell<WideCache>,
 }
 
 impl CellList {
@@ -777,6 +782,8 @@ impl CellList {
             periodic_z,
             bitmaps,
             plan_coarse: true,
+            flips: FlipLog::new(),
+            wide: std::cell::RefCell::new(WideCache::new()),
         };
         for (i, &spare) in spare.iter().enumerate() {
             c.link[i].coord = pack(c.coord_of(position(i))) | spare;
@@ -801,6 +808,7 @@ impl CellList {
             .sum::<usize>()
             + std::mem::size_of::<Link>() * self.link.len()
             + self.class.len()
+            + self.wide.borrow().memory_bytes()
     }
 
     /// The size class of particle i.
@@ -1216,10 +1224,11 @@ impl CellList {
     }
 
     /// Stage three for a wide cover (`ScanPlan::wide`) of particle i's scan of grid b, of
-    /// shape kind `kind`: its occupied cells listed again (`occupied_wide`, from the bits
-    /// stage two asked for), their heads read (cache misses, overlapping one another: stage
+    /// shape kind `kind`: its occupied cells listed (`occupied_wide`, from the bits stage two
+    /// asked for) and kept (`wide_cache.rs`), their heads read (cache misses, overlapping one another: stage
     /// two did not ask for them, `plan_cells`), and their first members' links and (through
-    /// `ahead`) data asked for, as the scan itself would (`scan_wide`). A big sphere's full scan
+    /// `ahead`) data asked for, as the scan itself would (`scan_wide`), which takes the listing
+    /// kept here if it is still right then (`kept_listing`). A big sphere's full scan
     /// after a collision had cost ~4 300 cycles more at N = 10⁶ than at N = 10³ (its small
     /// partners' links and records from DRAM); with this the σ1/σ2 = 4 mixture ran 1.025
     /// times as fast there (in-process alternation, docs/PERFORMANCE.md, thirty-sixth
@@ -1234,13 +1243,47 @@ impl CellList {
             // The scan after the crossing, from the new cell.
             u[axis] += if up { 1 } else { -1 };
         }
-        self.for_each_wide_batch(grid, grid.cover(u, shape.range), shape, |cells, _, _| {
+        let cover = grid.cover(u, shape.range);
+        let mut kept = self.wide.borrow_mut();
+        let listing = kept.start(self.wide_key(grid, shape, cover), self.flips.count());
+        self.for_each_wide_batch(grid, cover, shape, |cells, offs, homes| {
             for &c in cells {
                 let j = grid.head[c as usize] as usize;
                 prefetch_ahead_at(&self.link, j);
                 ahead(j);
             }
+            listing.append(cells, offs, homes);
         });
+    }
+
+    /// What a listing of `cover` of `grid` for `shape` is kept under (`wide_cache.rs`): the
+    /// grid and the shape by their places in `grids` and `shapes`, which they are borrowed
+    /// from.
+    #[inline(always)]
+    fn wide_key(&self, grid: &Grid, shape: &Shape, cover: [[i32; 2]; 3]) -> Key {
+        let place = |p: usize, base: usize, size: usize| (p - base) / size;
+        Key {
+            grid: place(
+                grid as *const Grid as usize,
+                self.grids.as_ptr() as usize,
+                std::mem::size_of::<Grid>(),
+            ),
+            shape: place(
+                shape as *const Shape as usize,
+                self.shapes.as_ptr() as usize,
+                std::mem::size_of::<Shape>(),
+            ),
+            cover,
+        }
+    }
+
+    /// Whether cell index c of `grid` (wrapped) may lie in `cover` (unwrapped): along each
+    /// axis its coordinate is within the cover's span modulo the grid's edge.
+    #[inline]
+    fn cover_may_hold(grid: &Grid, cover: [[i32; 2]; 3], c: usize) -> bool {
+        let n = grid.nc as usize;
+        let u = [c % n, c / n % n, c / (n * n)];
+        (0..3).all(|k| (u[k] as i32 - cover[k][0]).rem_euclid(grid.nc) <= cover[k][1] - cover[k][0])
     }
 
     /// The occupied cells of a wide `cover` (`occupied_wide`), handed to `batch` as slices of
@@ -1333,8 +1376,11 @@ impl CellList {
         grid.head[s] = i as u32;
         if self.bitmaps {
             grid.occupied[s >> 6] |= 1 << (s & 63);
-            if was == NIL && !grid.around.is_empty() {
-                grid.mark_around(s, true, self.periodic_z);
+            if was == NIL {
+                self.flips.push(g, s);
+                if !grid.around.is_empty() {
+                    grid.mark_around(s, true, self.periodic_z);
+                }
             }
         }
     }
@@ -1351,6 +1397,7 @@ impl CellList {
             let grid = &mut self.grids[g];
             grid.head[s] = n;
             if n == NIL && self.bitmaps {
+                self.flips.push(g, s);
                 grid.occupied[s >> 6] &= !(1 << (s & 63));
                 if !grid.around.is_empty() {
                     grid.mark_around(s, false, self.periodic_z);
@@ -1759,6 +1806,11 @@ impl CellList {
     /// Scan of any block of cells of `grid` (`cover`, of `shape`'s range): its occupied cells
     /// are collected, `BATCH` at a time (`occupied_wide`, in a fine grid only those `shape`
     /// admits), and their heads and first members asked for together before they are walked.
+    /// Where stage three of asking ahead listed the cover an event before and none of its
+    /// cells has flipped since (`kept_listing`), its listing is walked instead: the σ1/σ2 = 4
+    /// mixture's scan listings at N = 10⁶ are ~92 % of them, and it ran 1.019 ± 0.007 and
+    /// 1.051 ± 0.012 times as fast there (in-process alternation, docs/PERFORMANCE.md,
+    /// forty-fifth session).
     #[inline(never)]
     #[allow(clippy::too_many_arguments)]
     fn scan_wide(
@@ -1773,7 +1825,7 @@ impl CellList {
     ) {
         // Cell indices and their coordinates, packed as offsets from `lo` (`pack_offsets`).
         let lo = [cover[0][0], cover[1][0], cover[2][0]];
-        self.for_each_wide_batch(grid, cover, shape, |cells, offs, homes| {
+        let mut batch = |cells: &[u32], offs: &[u32], homes: &[u32]| {
             if grid.prefetch_heads {
                 self.prefetch_lists::<WIDE>(grid, cells.iter().map(|&c| c as usize), ahead);
             }
@@ -1796,7 +1848,30 @@ impl CellList {
                     self.walk(grid, head, cu, ui, shape, l, f);
                 }
             }
-        });
+        };
+        if let Some(listing) = self.kept_listing(grid, shape, cover) {
+            for (cells, offs, homes) in listing.chunks(WIDE) {
+                batch(cells, offs, homes);
+            }
+            return;
+        }
+        self.for_each_wide_batch(grid, cover, shape, batch);
+    }
+
+    /// Stage three's listing of `cover` of `grid` for `shape` (`prefetch_wide_members`) if no
+    /// cell of the cover has become empty or occupied since: the cells, in the order, that
+    /// `occupied_wide` would list now (`wide_cache.rs`).
+    #[inline]
+    fn kept_listing(&self, grid: &Grid, shape: &Shape, cover: [[i32; 2]; 3]) -> Option<std::cell::Ref<'_, Listing>> {
+        let key = self.wide_key(grid, shape, cover);
+        let unflipped = |stamp| {
+            self.flips
+                .none_since(stamp, |g, c| g == key.grid && Self::cover_may_hold(grid, cover, c))
+        };
+        std::cell::Ref::filter_map(self.wide.borrow(), |kept| {
+            kept.find(&key).filter(|&(_, stamp)| unflipped(stamp)).map(|(l, _)| l)
+        })
+        .ok()
     }
 
     /// Offer the members of list `j` (visited as the cell of unwrapped coordinate `cu` in
@@ -2435,6 +2510,64 @@ mod tests {
                     "{crossing:?}, particle {i}: {extra} extra, {missed} missed"
                 );
             }
+        }
+    }
+
+    /// A wide cover listed by stage three (`prefetch_wide_members`) is scanned from that
+    /// listing while none of its cells flips, and listed anew once one does: either way the
+    /// scan offers the partners, in the order, of a cell list that kept no listing. Small
+    /// spheres move by one fine cell between stage three and the scan (as crossings do), some
+    /// of them into or out of the cover's cells; with periodic images and with walls in z.
+    #[test]
+    fn kept_wide_listings_scan_as_new_listings_would() {
+        let l = 24.0;
+        let in_order = |c: &CellList, i: usize| {
+            let mut out = Vec::new();
+            c.for_each_neighbour(i, l, |j, s| out.push((j, s.map(|x| (x / l).round() as i64))));
+            out
+        };
+        for (periodic_z, seed) in [(true, 41), (false, 42)] {
+            let (d, x) = spheres(l, &[(1.0, 1000), (4.0, 25)], seed);
+            let mut c = CellList::new(l, &d, |i| x[i], periodic_z).expect("grids");
+            let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed);
+            let (mut kept, mut listed) = (0, 0);
+            for _ in 0..300 {
+                let i = 1000 + rng.gen_range(0..25);
+                let mut plan = ScanPlan::default();
+                c.plan_around(i, 7, &mut plan);
+                assert!(plan.wide.is_some(), "a big sphere's scan of the small ones is wide");
+                c.prefetch_planned_members(&plan, |_| {});
+                // Half the moves by small partners of i, whose cells are in its cover.
+                let near: Vec<usize> = in_order(&c, i).into_iter().map(|p| p.0).filter(|&j| j < 1000).collect();
+                for _ in 0..rng.gen_range(0..3) {
+                    let j = if rng.gen::<bool>() {
+                        near[rng.gen_range(0..near.len())]
+                    } else {
+                        rng.gen_range(0..1000)
+                    };
+                    let mut u = c.coord(j);
+                    // Along x or y: a move along z could leave the box at a wall.
+                    u[rng.gen_range(0..2)] += if rng.gen::<bool>() { 1 } else { -1 };
+                    c.set_coord(j, u);
+                }
+                let grid = &c.grids[0];
+                let shape = c.shape(c.class_of(i), 0, None);
+                let usable = c
+                    .kept_listing(grid, shape, grid.cover(c.coord(i), shape.range))
+                    .is_some();
+                (kept, listed) = (kept + usable as usize, listed + !usable as usize);
+                let mut fresh = c.clone();
+                fresh.wide = std::cell::RefCell::new(WideCache::new());
+                assert_eq!(
+                    in_order(&c, i),
+                    in_order(&fresh, i),
+                    "big sphere {i}, kept listing {usable}"
+                );
+            }
+            assert!(
+                kept > 50 && listed > 50,
+                "{kept} scans from kept listings, {listed} listed anew"
+            );
         }
     }
 
