@@ -1808,8 +1808,9 @@ impl CellList {
     /// admits), and their heads and first members asked for together before they are walked.
     /// Where stage three of asking ahead listed the cover an event before and none of its
     /// cells has flipped since (`kept_listing`), its listing is walked instead (99 % of the
-    /// σ1/σ2 = 4 mixture's wide scans at N = 10⁶, which then ran 1.019 ± 0.007 and 1.051 ±
-    /// 0.012 times as fast: in-process alternation, docs/PERFORMANCE.md, forty-fifth session).
+    /// σ1/σ2 = 4 mixture's wide scans at N = 10⁶, which then ran 1.019 ± 0.007, 1.051 ± 0.012
+    /// and 1.008 ± 0.011 times as fast: in-process alternation, docs/PERFORMANCE.md,
+    /// forty-fifth session).
     #[inline(never)]
     #[allow(clippy::too_many_arguments)]
     fn scan_wide(
