@@ -1864,14 +1864,12 @@ impl CellList {
     #[inline]
     fn kept_listing(&self, grid: &Grid, shape: &Shape, cover: [[i32; 2]; 3]) -> Option<std::cell::Ref<'_, Listing>> {
         let key = self.wide_key(grid, shape, cover);
-        let unflipped = |stamp| {
-            self.flips
-                .none_since(stamp, |g, c| g == key.grid && Self::cover_may_hold(grid, cover, c))
+        let unflipped = |listing: &&Listing| {
+            self.flips.none_since(listing.stamp(), |g, c| {
+                g == key.grid && Self::cover_may_hold(grid, cover, c)
+            })
         };
-        std::cell::Ref::filter_map(self.wide.borrow(), |kept| {
-            kept.find(&key).filter(|&(_, stamp)| unflipped(stamp)).map(|(l, _)| l)
-        })
-        .ok()
+        std::cell::Ref::filter_map(self.wide.borrow(), |kept| kept.find(&key).filter(unflipped)).ok()
     }
 
     /// Offer the members of list `j` (visited as the cell of unwrapped coordinate `cu` in

@@ -104,6 +104,12 @@ impl Listing {
         self.n = n + m;
     }
 
+    /// `FlipLog::count` when it was listed.
+    #[inline(always)]
+    pub fn stamp(&self) -> u64 {
+        self.stamp
+    }
+
     /// The cells, offsets and homes, at most `len` at a time.
     pub fn chunks(&self, len: usize) -> impl Iterator<Item = (&[u32], &[u32], &[u32])> {
         let n = self.n;
@@ -152,14 +158,13 @@ impl WideCache {
         s
     }
 
-    /// The newest whole listing of `key`, and its flip count.
+    /// The newest whole listing of `key`.
     #[inline]
-    pub fn find(&self, key: &Key) -> Option<(&Listing, u64)> {
+    pub fn find(&self, key: &Key) -> Option<&Listing> {
         let n = self.slots.len();
         (1..=n)
             .map(|k| &self.slots[(self.next + n - k) % n])
             .find(|s| s.whole && s.key == *key)
-            .map(|s| (s, s.stamp))
     }
 
     pub fn memory_bytes(&self) -> usize {
@@ -205,8 +210,8 @@ mod tests {
         let l = cache.start(key, 4);
         l.append(&[1, 2], &[3, 4], &[5, 6]);
         l.append(&[7], &[8], &[9]);
-        let (found, stamp) = cache.find(&key).expect("kept");
-        assert_eq!(stamp, 4);
+        let found = cache.find(&key).expect("kept");
+        assert_eq!(found.stamp(), 4);
         let all: Vec<_> = found.chunks(2).collect();
         assert_eq!(all[0], (&[1, 2][..], &[3, 4][..], &[5, 6][..]));
         assert_eq!(all[1], (&[7][..], &[8][..], &[9][..]));
@@ -215,7 +220,7 @@ mod tests {
         let l = cache.start(key, 5);
         l.append(&[0; CAP], &[0; CAP], &[0; CAP]);
         l.append(&[1], &[1], &[1]);
-        assert_eq!(cache.find(&key).map(|f| f.1), Some(4), "the older whole listing");
+        assert_eq!(cache.find(&key).map(Listing::stamp), Some(4), "the older whole listing");
         // Replaced after SLOTS newer ones.
         for s in 0..SLOTS as u64 {
             cache.start(Key { grid: 1, ..key }, 10 + s);
