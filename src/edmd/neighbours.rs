@@ -127,8 +127,8 @@ struct Grid {
     /// together before walking them (at N = 10³ that costs more than it saves).
     prefetch_heads: bool,
     /// How many ranks of members after the first a scan asks for ahead (3 for lists holding a
-    /// member per cell or more on average, else none; none either while the records fit in a
-    /// typical L3 cache, `DEEP_PREFETCH_ABOVE`).
+    /// member per cell or more on average, 1 for half a member or more, else none; none
+    /// either while the records fit in a typical L3 cache, `DEEP_PREFETCH_ABOVE`).
     ranks: u8,
 }
 
@@ -223,8 +223,8 @@ impl Shape {
 }
 
 /// Systems of more particles than this (their 64-byte records beyond 16 MiB) prefetch the
-/// later members of their cells' lists too, in grids whose lists hold a member per cell or
-/// more (`Grid::ranks`).
+/// later members of their cells' lists too, in grids whose lists hold half a member per cell
+/// or more (`Grid::ranks`).
 const DEEP_PREFETCH_ABOVE: usize = 1 << 18;
 
 /// Arrays above this size are prefetched in scans and rebuilds (a typical L2 cache is
@@ -746,11 +746,17 @@ impl CellList {
                     ranks: match per_class[c] {
                         _ if n < DEEP_PREFETCH_ABOVE => 0,
                         m if m >= cells => 3,
-                        // Below a member per cell a rank waits on every first member's link
-                        // to find a second member in fewer than one list in ten at φ = 0.1
-                        // (a Poisson estimate): 1.02 without it at N = 10⁶ by a same-binary
-                        // A/B, within build noise across binaries (docs/PERFORMANCE.md,
-                        // "Eighteenth session").
+                        // From half a member per cell on, one rank: with cells at φ = 0.45
+                        // (0.86 a cell, a third of a scan's partners later members, by
+                        // Poisson) 1.086 ± 0.007 times as fast at N = 10⁶ as none, and three
+                        // ranks 0.986 ± 0.009 of one (in-process alternation,
+                        // docs/PERFORMANCE.md, forty-sixth session).
+                        m if 2 * m >= cells => 1,
+                        // Below, a rank waits on every first member's link to find a second
+                        // member in fewer than one list in ten at φ = 0.1 (a Poisson
+                        // estimate): 1.02 without it at N = 10⁶ by a same-binary A/B, within
+                        // build noise across binaries ("Eighteenth session"); at φ = 0.2
+                        // (0.39 a cell) one rank measured 1.004 ± 0.014 (forty-sixth).
                         _ => 0,
                     },
                 }
