@@ -23,7 +23,7 @@
 //! centre of a shell of radius ~0.2 σ.
 
 use super::neighbours::{cells_per_edge, CellList, PREFETCH_ABOVE};
-use super::particles::{dot, image_shift, prefetch_to, select_f64, sub, Vec3};
+use super::particles::{dot, image_shift, prefetch, prefetch_to, select_f64, sub, Vec3};
 use super::predict::{LANES, TAIL_LANES};
 
 /// Neighbours a list keeps in its particle's head line; a longer list is kept whole in a row
@@ -657,7 +657,13 @@ impl AnchorIndex {
             }
             AnchorIndex::Cells(cells) => {
                 let row = species[i] as usize * s;
-                cells.for_each_neighbour(i, l, |j, shift| {
+                // Each candidate's anchor is in its head line, a cache miss at large N: the
+                // scan asks for them all before it reads one (`for_each_neighbour_ahead`, in
+                // grids beyond the L2 cache only). A σ1/σ2 = 2 mixture at φ = 0.4, N = 10⁶,
+                // ran 1.376 ± 0.023 times as fast (in-process alternation, docs/PERFORMANCE.md,
+                // forty-sixth session).
+                let ahead = |j: usize| prefetch(&head[j]);
+                cells.for_each_neighbour_ahead(i, l, ahead, &mut |j: usize, shift: Vec3| {
                     if j == i {
                         return;
                     }
