@@ -657,12 +657,16 @@ impl AnchorIndex {
             }
             AnchorIndex::Cells(cells) => {
                 let row = species[i] as usize * s;
-                // Each candidate's anchor is in its head line, a cache miss at large N: the
-                // scan asks for them all before it reads one (`for_each_neighbour_ahead`, in
-                // grids beyond the L2 cache only). A σ1/σ2 = 2 mixture at φ = 0.4, N = 10⁶,
-                // ran 1.376 ± 0.023 times as fast (in-process alternation, docs/PERFORMANCE.md,
-                // forty-sixth session).
-                let ahead = |j: usize| prefetch(&head[j]);
+                // Each candidate's anchor (in its head line) and species are cache misses at
+                // large N: the scan asks for them all before it reads one
+                // (`for_each_neighbour_ahead`, in grids beyond the L2 cache only). A σ1/σ2 = 2
+                // mixture at φ = 0.4, N = 10⁶, ran 1.376 ± 0.023 times as fast with the heads
+                // asked for, and 1.069 ± 0.007 times as fast again with the species too
+                // (in-process alternations, docs/PERFORMANCE.md, forty-sixth session).
+                let ahead = |j: usize| {
+                    prefetch(&head[j]);
+                    prefetch(&species[j]);
+                };
                 cells.for_each_neighbour_ahead(i, l, ahead, &mut |j: usize, shift: Vec3| {
                     if j == i {
                         return;
