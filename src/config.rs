@@ -140,6 +140,8 @@ pub struct SimConfig {
     pub replicas: usize,
     pub mode: Mode,
     pub drive: DriveParams,
+    /// Why the engine differs from what was asked for (`memory::fit_neighbours`), if it does.
+    pub memory_note: Option<String>,
 }
 
 impl SimConfig {
@@ -372,7 +374,9 @@ pub fn resolve_simulate_from(file: &FileConfig, args: &SimulateArgs) -> Result<S
     }
     // Replicas run in parallel, one per thread of the pool.
     let at_once = replicas.min(rayon::current_num_threads());
-    crate::memory::check_engine_memory(&mixture, &engine, at_once, crate::memory::available_memory())?;
+    let available = crate::memory::available_memory();
+    let (engine, memory_note) = crate::memory::fit_neighbours(&mixture, &engine, at_once, available);
+    crate::memory::check_engine_memory(&mixture, &engine, at_once, available)?;
     let d = file.drive.clone().unwrap_or_default();
     let dd = DriveParams::default();
     let mode = args.driving.or(d.mode).unwrap_or(Mode::Hcs);
@@ -416,6 +420,7 @@ pub fn resolve_simulate_from(file: &FileConfig, args: &SimulateArgs) -> Result<S
         replicas,
         mode,
         drive,
+        memory_note,
     })
 }
 

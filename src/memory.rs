@@ -2,7 +2,7 @@
 //! engine alone could not fit, before any of it is made (instead of a run the kernel kills
 //! after minutes of set-up).
 
-use crate::edmd::{EngineOptions, TournamentTree, World};
+use crate::edmd::{EngineOptions, NeighbourMethod, TournamentTree, World};
 use crate::error::InputError;
 use crate::mixture::Mixture;
 
@@ -21,6 +21,42 @@ pub fn total_memory() -> Option<u64> {
 /// `MemAvailable` from `/proc/meminfo` (what can be allocated without swapping), in bytes.
 pub fn available_memory() -> Option<u64> {
     kb_field(&std::fs::read_to_string("/proc/meminfo").ok()?, "MemAvailable:")
+}
+
+/// The engine options a run gets: `engine` itself, except where `auto` would choose
+/// neighbour lists (φ ≥ 0.35) whose arrays, for `at_once` runs alive together, cannot fit in
+/// `available` bytes while cell grids' can: then cells, with a note saying so. Lists take
+/// ~200 B per particle and cells ~103 B at φ = 0.45; cells run about half as fast there at
+/// N = 10⁶ (docs/PERFORMANCE.md), but a run the memory cannot hold does not run at all.
+pub fn fit_neighbours(
+    mix: &Mixture,
+    engine: &EngineOptions,
+    at_once: usize,
+    available: Option<u64>,
+) -> (EngineOptions, Option<String>) {
+    let chosen = engine.neighbours.resolve(mix.phi());
+    let (Some(available), NeighbourMethod::Auto, NeighbourMethod::Lists) = (available, engine.neighbours, chosen)
+    else {
+        return (*engine, None);
+    };
+    let k = at_once.max(1) as u64;
+    let lists = World::<TournamentTree>::min_bytes(mix, engine).saturating_mul(k);
+    let cells_engine = EngineOptions {
+        neighbours: NeighbourMethod::Cells,
+        ..*engine
+    };
+    let cells = World::<TournamentTree>::min_bytes(mix, &cells_engine).saturating_mul(k);
+    if lists <= available || cells > available {
+        return (*engine, None);
+    }
+    let note = format!(
+        "neighbour lists (the default from phi = 0.35) would need at least {:.1} GB and {:.1} GB is available \
+         (MemAvailable): running with cell grids, which need {:.1} GB and are slower at this density",
+        lists as f64 / 1e9,
+        available as f64 / 1e9,
+        cells as f64 / 1e9
+    );
+    (cells_engine, Some(note))
 }
 
 /// Refuse `at_once` worlds of `mix` with `engine` alive together if even the lower bound of
@@ -62,12 +98,27 @@ pub fn check_engine_memory(
     } else {
         String::new()
     };
+    // Lists that do not fit where cells would: say so (`auto` makes that choice itself).
+    let mut instead = String::new();
+    if engine.neighbours.resolve(mix.phi()) == NeighbourMethod::Lists {
+        let cells = EngineOptions {
+            neighbours: NeighbourMethod::Cells,
+            ..*engine
+        };
+        let c = World::<TournamentTree>::min_bytes(mix, &cells);
+        if c.saturating_mul(k) <= available {
+            instead = format!(
+                "; with --neighbours cells (slower at this density) it needs at least {:.1} GB, which fits",
+                gb(c.saturating_mul(k))
+            );
+        }
+    }
     Err(InputError::range(
         "particles",
         n,
         &format!(
             "the engine alone needs at least {:.1} GB ({:.0} B per particle){together}, and this machine has \
-             {:.1} GB available (MemAvailable); at most about {:.2e} particles fit",
+             {:.1} GB available (MemAvailable); at most about {:.2e} particles fit{instead}",
             gb(one),
             one as f64 / n as f64,
             gb(available),
@@ -181,6 +232,59 @@ pub fn load_latency_ns(mibs: &[usize], steps: usize) -> std::collections::BTreeM
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    fn mono(phi: f64, n: usize) -> Mixture {
+        Mixture::new(&crate::mixture::MixtureSpec::binary(
+            1.0, 1.0, 1.0, phi, n, 1.0, 1.0, 1.0,
+        ))
+        .unwrap()
+    }
+
+    fn bound(mix: &Mixture, neighbours: NeighbourMethod) -> u64 {
+        let e = EngineOptions {
+            neighbours,
+            ..EngineOptions::default()
+        };
+        World::<TournamentTree>::min_bytes(mix, &e)
+    }
+
+    /// `auto` at φ = 0.45 runs lists where they fit, cells where only cells fit (with a
+    /// note), and leaves a run that fits neither to the refusal; an explicit choice, or a
+    /// density where `auto` means cells, is never changed.
+    #[test]
+    fn auto_falls_back_to_cells_where_only_cells_fit() {
+        let mix = mono(0.45, 1_000_000);
+        let (lists, cells) = (bound(&mix, NeighbourMethod::Lists), bound(&mix, NeighbourMethod::Cells));
+        // ~200 B and ~100 B per particle (docs/PERFORMANCE.md).
+        assert!(
+            lists > 180_000_000 && cells < 110_000_000,
+            "lists {lists}, cells {cells}"
+        );
+        let auto = EngineOptions::default();
+        let between = Some((lists + cells) / 2);
+        let (e, note) = fit_neighbours(&mix, &auto, 1, between);
+        assert_eq!(e.neighbours, NeighbourMethod::Cells);
+        assert!(note.unwrap().contains("running with cell grids"));
+        assert!(check_engine_memory(&mix, &e, 1, between).is_ok());
+        // Two runs at once need twice as much: neither fits.
+        let (e2, note2) = fit_neighbours(&mix, &auto, 2, between);
+        assert!(e2.neighbours == NeighbourMethod::Auto && note2.is_none());
+        for avail in [Some(lists), None, Some(cells - 1)] {
+            let (e, note) = fit_neighbours(&mix, &auto, 1, avail);
+            assert!(e.neighbours == NeighbourMethod::Auto && note.is_none(), "{avail:?}");
+        }
+        let asked = EngineOptions {
+            neighbours: NeighbourMethod::Lists,
+            ..EngineOptions::default()
+        };
+        let (e, note) = fit_neighbours(&mix, &asked, 1, between);
+        assert!(e.neighbours == NeighbourMethod::Lists && note.is_none());
+        let err = check_engine_memory(&mix, &asked, 1, between).unwrap_err().to_string();
+        assert!(err.contains("with --neighbours cells"), "{err}");
+        let dilute = mono(0.2, 1_000_000);
+        let (e, note) = fit_neighbours(&dilute, &auto, 1, Some(bound(&dilute, NeighbourMethod::Cells) - 1));
+        assert!(e.neighbours == NeighbourMethod::Auto && note.is_none());
+    }
 
     /// The chain is one cycle through every line of the block (Sattolo's shuffle), so that a
     /// walk meets each line once before it comes back: no shorter cycle that would stay in

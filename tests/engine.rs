@@ -549,9 +549,11 @@ fn cells_follow_particles_hundreds_of_cells_out_of_the_box() {
 
 /// `World::min_bytes`, the lower bound that refuses runs too large for the machine before
 /// their set-up, is one: at most the arrays the engine then holds, for cells, lists, one size
-/// and a mixture. For one size with cells it is nearly exact: what it leaves out is the
-/// calendar's inner nodes (one 96-byte group per 56 leaves, 1.7 B per particle) and the
-/// padding of its last leaf group.
+/// and a mixture. For one size it is nearly exact: what it leaves out is the calendar's
+/// inner nodes (one 96-byte group per 56 leaves, 1.7 B per particle) and the padding of its
+/// last leaf group, and with lists their spill rows and overflow lines. (Before, the lists'
+/// bound was 108 B per particle at φ = 0.45 against ~200 B held: a run the memory could not
+/// hold passed the check, to be killed after its set-up.)
 #[test]
 fn min_bytes_is_a_lower_bound_on_the_engines_arrays() {
     let cases = [
@@ -591,12 +593,19 @@ fn min_bytes_is_a_lower_bound_on_the_engines_arrays() {
             w.neighbour_method()
         );
         assert!(bound <= held, "{what}");
+        let inner = TournamentTree::with_len(n).memory_bytes() - 8 * n;
         if w.uses_cells() && spec.diameters[0] == spec.diameters[1] {
-            let calendar = TournamentTree::with_len(n).memory_bytes();
-            assert_eq!(
-                held - bound,
-                calendar - 8 * n,
-                "{what}: not the calendar's inner nodes apart"
+            assert_eq!(held - bound, inner, "{what}: not the calendar's inner nodes apart");
+        }
+        // Lists of one size: besides the calendar's inner nodes, only the spill rows of lists
+        // longer than 12 and the slot grid's overflow lines. At φ = 0.45, 0.8 % of the lists
+        // spill (docs/PERFORMANCE.md, forty-third session), into rows of 16 entries: ~0.5 B
+        // per particle; 1.5 B allows three times that.
+        if matches!(w.neighbour_method(), NeighbourMethod::Lists) && spec.diameters[0] == spec.diameters[1] {
+            let rest = (held - bound - inner) as f64 / n as f64;
+            assert!(
+                rest < 1.5,
+                "{what}: {rest:.2} B per particle beyond the calendar's inner nodes"
             );
         }
     }

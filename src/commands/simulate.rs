@@ -220,6 +220,9 @@ fn execute_driven(args: &SimulateArgs, cfg: &SimConfig) -> anyhow::Result<String
 /// The whole command: returns the text for standard output.
 pub fn execute(args: &SimulateArgs) -> anyhow::Result<String> {
     let cfg = config::resolve_simulate(args)?;
+    if let Some(note) = &cfg.memory_note {
+        eprintln!("note: {note}");
+    }
     if cfg.is_steady() {
         return execute_driven(args, &cfg);
     }

@@ -76,6 +76,12 @@ fn round_anchor(x: Vec3, l: f64) -> [f32; 3] {
     })
 }
 
+/// How far apart two anchors may be for their particles to be listed: σ_ij + δ_i + δ_j, a
+/// hair wider than the bound, so that round-off never drops a needed pair.
+fn reach(sigma: f64, delta_i: f64, delta_j: f64) -> f64 {
+    (sigma + delta_i + delta_j) * (1.0 + 1e-9)
+}
+
 /// Rows of `stride` entries (a multiple of `CHUNK`) for the lists longer than `IN_HEAD`, each
 /// owned by the head that names it; rows no list uses are kept for reuse.
 #[derive(Clone, Debug)]
@@ -190,18 +196,13 @@ impl ShellLists {
         }
         let s = diameter.len();
         let delta: Vec<f64> = diameter.iter().map(|d| shell * d).collect();
-        for a in 0..s {
-            for b in 0..s {
-                if sigma[a * s + b] + 2.0 * (delta[a] + delta[b]) >= 0.5 * l {
-                    return None;
-                }
-            }
+        if !Self::box_holds(l, diameter, sigma, shell) {
+            return None;
         }
         let mut reach2 = vec![0.0; s * s];
         for a in 0..s {
             for b in 0..s {
-                // A hair wider than the bound, so that round-off never drops a needed pair.
-                let r = (sigma[a * s + b] + delta[a] + delta[b]) * (1.0 + 1e-9);
+                let r = reach(sigma[a * s + b], delta[a], delta[b]);
                 reach2[a * s + b] = r * r;
             }
         }
@@ -639,10 +640,33 @@ impl ShellLists {
         self.head[j].len = n as u32 - 1;
     }
 
-    /// A lower bound on `memory_bytes` for n particles: heads and species (the anchor index
-    /// and spill rows left out).
-    pub fn min_bytes(n: usize) -> usize {
-        n * (std::mem::size_of::<Head>() + 2)
+    /// Whether a box of edge `l` holds lists of relative shell `shell` for species of
+    /// diameters `diameter` and contact distances `sigma` (row-major): the nearest image must
+    /// be unambiguous, L/2 > σ_ij + 2δ_i + 2δ_j (`new` is None otherwise).
+    fn box_holds(l: f64, diameter: &[f64], sigma: &[f64], shell: f64) -> bool {
+        let s = diameter.len();
+        let delta = |a: usize| shell * diameter[a];
+        (0..s).all(|a| (0..s).all(|b| sigma[a * s + b] + 2.0 * (delta(a) + delta(b)) < 0.5 * l))
+    }
+
+    /// A lower bound on `memory_bytes` of the lists `new` would make for n particles in a box
+    /// of edge `l` (species diameters `diameter`, contact distances `sigma`, relative shell
+    /// `shell`), or None where `new` would make none: the heads and species, and for equal
+    /// spheres the slot grid's own lines exactly (with several sizes the anchor cells, and
+    /// the spill rows of either, are left out).
+    pub fn min_bytes(l: f64, n: usize, diameter: &[f64], sigma: &[f64], shell: f64) -> Option<usize> {
+        if !(shell > 0.0 && shell.is_finite() && Self::box_holds(l, diameter, sigma, shell)) {
+            return None;
+        }
+        let own = n * (std::mem::size_of::<Head>() + 2);
+        if n == 0 || diameter.iter().any(|&d| d != diameter[0]) {
+            return Some(own);
+        }
+        // As `new` passes it: the square root of the squared reach.
+        let d = shell * diameter[0];
+        let r = reach(sigma[0], d, d);
+        let nc = SlotGrid::cells_per_edge(l, (r * r).sqrt(), n)? as usize;
+        Some(own + nc.pow(3) * std::mem::size_of::<Line>())
     }
 
     pub fn memory_bytes(&self) -> usize {
@@ -898,13 +922,18 @@ struct SlotGrid {
 }
 
 impl SlotGrid {
-    fn new(l: f64, reach: f64, pos: &[Vec3], periodic_z: bool) -> Option<Self> {
-        // Cells at least this wide, and at most ~2 cells per particle (memory). (The 64 ε L
-        // term is not needed by the fixed-point positions; it keeps the cells of the grid of
-        // two lines a cell before it in boxes over 26 reaches wide, where it is the larger.)
+    /// Cells per edge for n anchors (None: fewer than 3 fit): cells at least the reach and a
+    /// margin wide, and at most ~2 cells per particle (memory). (The 64 ε L term is not
+    /// needed by the fixed-point positions; it keeps the cells of the grid of two lines a cell
+    /// before it in boxes over 26 reaches wide, where it is the larger.)
+    fn cells_per_edge(l: f64, reach: f64, n: usize) -> Option<i32> {
         let r = reach + (2e-4 * reach).max(64.0 * f32::EPSILON as f64 * l);
+        cells_per_edge(l, r, n, 2)
+    }
+
+    fn new(l: f64, reach: f64, pos: &[Vec3], periodic_z: bool) -> Option<Self> {
         let n = pos.len();
-        let nc = cells_per_edge(l, r, n, 2)?;
+        let nc = Self::cells_per_edge(l, reach, n)?;
         let width = l / nc as f64;
         let step = width / STEPS;
         // A slot's position is off by about half a step per axis (the centre of its step), so

@@ -619,28 +619,37 @@ impl<C: Calendar> World<C> {
     }
 
     /// A lower bound on `memory_bytes` of the world `new` would make for `mix` with `opts`,
-    /// computed without making it: the records, one candidate and one calendar time per
-    /// particle, and of the neighbour structure what is certain: with one size, the cell grid
-    /// exactly (`CellList::bytes_one_size`), or for lists their smallest form
-    /// (`ShellLists::min_bytes`) unless the cells they fall back to are smaller. A run that
-    /// cannot have this much memory cannot run.
+    /// computed without making it: the records, the collision candidates (two a particle with
+    /// lists) and one calendar time per particle, and of the neighbour structure what is
+    /// certain: with one size, the cell grid exactly (`CellList::bytes_one_size`) or the
+    /// lists' heads and slot grid (`ShellLists::min_bytes`); where lists cannot be made, the
+    /// cells they fall back to. A run that cannot have this much memory cannot run.
     pub fn min_bytes(mix: &Mixture, opts: &EngineOptions) -> u64 {
         let n = mix.total_particles();
-        let d = mix.species[0].diameter;
-        let cells = if mix.species.iter().all(|s| s.diameter == d) {
-            CellList::bytes_one_size(mix.box_length, n, d)
-        } else {
-            0
-        };
-        let space = match opts.neighbours.resolve(mix.phi()) {
-            NeighbourMethod::Lists => ShellLists::min_bytes(n).min(cells),
+        let l = mix.box_length;
+        let diameter: Vec<f64> = mix.species.iter().map(|s| s.diameter).collect();
+        let one_size = diameter.iter().all(|&d| d == diameter[0]);
+        let rec = std::mem::size_of::<super::particles::Record>();
+        let (cand, time) = (std::mem::size_of::<Candidate>(), std::mem::size_of::<f64>());
+        let cells = n * (rec + cand + time)
+            + if one_size {
+                CellList::bytes_one_size(l, n, diameter[0])
+            } else {
+                0
+            };
+        let total = match opts.neighbours.resolve(mix.phi()) {
+            NeighbourMethod::Lists => {
+                let shell = opts.shell.unwrap_or_else(|| default_shell(mix.phi()));
+                let sigma = PairTable::new(mix).sigma;
+                match ShellLists::min_bytes(l, n, &diameter, &sigma, shell) {
+                    Some(lists) => n * (rec + 2 * cand + time) + lists,
+                    None => cells,
+                }
+            }
             NeighbourMethod::Cells | NeighbourMethod::Auto => cells,
-            NeighbourMethod::AllPairs => 0,
+            NeighbourMethod::AllPairs => n * (rec + cand + time),
         };
-        let per = std::mem::size_of::<super::particles::Record>()
-            + std::mem::size_of::<Candidate>()
-            + std::mem::size_of::<f64>();
-        (n * per + space) as u64
+        total as u64
     }
 
     /// Recompute the kinetic energy sums from the velocities (removes accumulated round-off).
