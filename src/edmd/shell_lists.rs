@@ -178,17 +178,20 @@ const CHUNK: usize = 16;
 const PAD: u32 = u32::MAX;
 
 impl ShellLists {
-    /// Lists for particles at `pos` (wrapped, t = 0) with species `species`, species diameters
-    /// `diameter`, contact distances `sigma` (row-major s × s) and relative shell width `shell`.
-    /// None if the box is too small for the anchor grids (3 cells per edge) or for the nearest
-    /// image to be unambiguous (L/2 > σ_ij + 2δ_i + 2δ_j), or if `shell` is not positive.
+    /// Lists for the n particles at `pos(i)` (wrapped, t = 0) with species `species` (kept),
+    /// species diameters `diameter`, contact distances `sigma` (row-major s × s) and relative
+    /// shell width `shell`. None if the box is too small for the anchor grids (3 cells per
+    /// edge) or for the nearest image to be unambiguous (L/2 > σ_ij + 2δ_i + 2δ_j), or if
+    /// `shell` is not positive. The positions are read through `pos`, and the anchors from
+    /// the heads, so that a set-up holds no copy of either beside the records: the lists'
+    /// build was the peak of a dense run's memory, 213 B per particle against the engine's 202.
     pub fn new(
         l: f64,
-        species: &[u32],
+        species: Vec<u16>,
         diameter: &[f64],
         sigma: &[f64],
         shell: f64,
-        pos: &[Vec3],
+        pos: impl Fn(usize) -> Vec3,
         periodic_z: bool,
     ) -> Option<Self> {
         if !(shell > 0.0 && shell.is_finite()) {
@@ -206,26 +209,21 @@ impl ShellLists {
                 reach2[a * s + b] = r * r;
             }
         }
-        let widened: Vec<f64> = species
-            .iter()
-            .map(|&sp| diameter[sp as usize] + 2.0 * delta[sp as usize])
-            .collect();
-        let n = pos.len();
-        let head: Vec<Head> = pos
-            .iter()
-            .enumerate()
-            .map(|(i, &x)| Head {
-                x: round_anchor(x, l),
+        let widened = |sp: u16| diameter[sp as usize] + 2.0 * delta[sp as usize];
+        let n = species.len();
+        let head: Vec<Head> = (0..n)
+            .map(|i| Head {
+                x: round_anchor(pos(i), l),
                 len: 0,
                 first: [i as u32; IN_HEAD],
             })
             .collect();
-        let anchors: Vec<Vec3> = head.iter().map(Head::anchor).collect();
-        let equal = widened.iter().all(|&w| w == widened[0]);
+        let equal = species.iter().all(|&sp| widened(sp) == widened(species[0]));
         let index = if equal && n > 0 {
-            AnchorIndex::Slots(SlotGrid::new(l, reach2[0].sqrt(), &anchors, periodic_z)?)
+            AnchorIndex::Slots(SlotGrid::new(l, reach2[0].sqrt(), n, |i| head[i].anchor(), periodic_z)?)
         } else {
-            AnchorIndex::Cells(CellList::new(l, &widened, |i| anchors[i], periodic_z)?)
+            let widened: Vec<f64> = species.iter().map(|&sp| widened(sp)).collect();
+            AnchorIndex::Cells(CellList::new(l, &widened, |i| head[i].anchor(), periodic_z)?)
         };
         let anchor_class: Vec<u8> = match &index {
             AnchorIndex::Slots(_) => Vec::new(),
@@ -242,7 +240,7 @@ impl ShellLists {
         let mut nl = ShellLists {
             head,
             spill: Spill::new(),
-            species: species.iter().map(|&sp| sp as u16).collect(),
+            species,
             delta,
             one_delta,
             reach2,
@@ -261,7 +259,8 @@ impl ShellLists {
         };
         let mut found = Vec::new();
         let mut near = Vec::new();
-        for (i, &x) in anchors.iter().enumerate() {
+        for i in 0..n {
+            let x = nl.head[i].anchor();
             found.clear();
             nl.index
                 .for_each_within(i, x, &nl.head, &nl.species, &nl.reach2, s, l, &mut near, |j| {
@@ -931,8 +930,8 @@ impl SlotGrid {
         cells_per_edge(l, r, n, 2)
     }
 
-    fn new(l: f64, reach: f64, pos: &[Vec3], periodic_z: bool) -> Option<Self> {
-        let n = pos.len();
+    /// The grid of n anchors at `pos(i)`.
+    fn new(l: f64, reach: f64, n: usize, pos: impl Fn(usize) -> Vec3, periodic_z: bool) -> Option<Self> {
         let nc = Self::cells_per_edge(l, reach, n)?;
         let width = l / nc as f64;
         let step = width / STEPS;
@@ -956,8 +955,8 @@ impl SlotGrid {
             free: Vec::new(),
             max_lines: 1,
         };
-        for (i, &x) in pos.iter().enumerate() {
-            g.insert(i, x);
+        for i in 0..n {
+            g.insert(i, pos(i));
         }
         Some(g)
     }
@@ -1282,8 +1281,7 @@ mod tests {
                 }
             })
             .collect();
-        let species = vec![0; n];
-        let mut nl = ShellLists::new(l, &species, &[1.0], &[1.0], shell, &pos, true).expect("lists");
+        let mut nl = ShellLists::new(l, vec![0; n], &[1.0], &[1.0], shell, |i| pos[i], true).expect("lists");
         let reach = 1.0 + 2.0 * shell;
         check(&nl, reach, l);
         assert!(nl.spill.stride > CHUNK, "the spill rows must have grown");
@@ -1350,7 +1348,7 @@ mod tests {
         let pos: Vec<Vec3> = (0..13)
             .map(|_| [0.0; 3].map(|_: f64| 5.2 + 0.9 * rng.gen::<f64>()))
             .collect();
-        let mut g = SlotGrid::new(l, reach, &pos, true).expect("grid");
+        let mut g = SlotGrid::new(l, reach, pos.len(), |i| pos[i], true).expect("grid");
         let cells = (g.nc as usize).pow(3);
         assert_eq!((g.line.len(), g.spill.len(), g.max_lines), (cells, 2, 3));
         // Overflow leaves the cells' own lines where they were (a first version kept both in
@@ -1437,14 +1435,14 @@ mod tests {
         let (l, reach) = (10.0, 1.3);
         let pos: Vec<Vec3> = (0..50).map(|_| [0; 3].map(|_: u8| rng.gen::<f64>() * l)).collect();
         let mut uniform = Vec::new();
-        let g = SlotGrid::new(l, reach, &pos, true).expect("grid");
+        let g = SlotGrid::new(l, reach, pos.len(), |i| pos[i], true).expect("grid");
         let t = g.skip2.sqrt() / g.width;
         assert!(
             t < 1.0,
             "the test's expectation needs cells wider than the limit: t = {t}"
         );
         for periodic_z in [true, false] {
-            let g = SlotGrid::new(l, reach, &pos, periodic_z).expect("grid");
+            let g = SlotGrid::new(l, reach, pos.len(), |i| pos[i], periodic_z).expect("grid");
             let (nc, w) = (g.nc, g.width);
             let limit = g.skip2.sqrt();
             for trial in 0..4000 {
@@ -1505,16 +1503,8 @@ mod tests {
     #[test]
     fn exit_time_is_where_the_particle_reaches_the_shell() {
         let l = 10.0;
-        let nl = ShellLists::new(
-            l,
-            &[0, 0, 0],
-            &[1.0],
-            &[1.0],
-            0.2,
-            &[[0.125, 5.0, 5.0], [3.0; 3], [7.0; 3]],
-            true,
-        )
-        .expect("lists");
+        let pos = [[0.125, 5.0, 5.0], [3.0; 3], [7.0; 3]];
+        let nl = ShellLists::new(l, vec![0; 3], &[1.0], &[1.0], 0.2, |i| pos[i], true).expect("lists");
         // Anchor at x = 0.125 by the boundary (a single-precision number, as anchors are);
         // moving −x at speed 2 from x = 0.075: the shell of radius 0.2 is left at x = −0.075
         // (wrapped: 9.925), after 0.075.

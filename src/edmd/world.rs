@@ -348,10 +348,9 @@ impl<C: Calendar> World<C> {
             NeighbourMethod::Lists => {
                 let d: Vec<f64> = mix.species.iter().map(|sp| sp.diameter).collect();
                 let shell = opts.shell.unwrap_or_else(|| default_shell(mix.phi()));
-                let species: Vec<u32> = rec.iter().map(|r| u32::from(r.species)).collect();
-                let pos: Vec<Vec3> = rec.iter().map(|r| r.pos).collect();
+                let species: Vec<u16> = rec.iter().map(|r| r.species).collect();
                 // A box too small for lists of this shell may still hold cell grids.
-                match ShellLists::new(l, &species, &d, &pairs.sigma, shell, &pos, periodic_z) {
+                match ShellLists::new(l, species, &d, &pairs.sigma, shell, |i| rec[i].pos, periodic_z) {
                     Some(c) => Space::Lists(c),
                     None => cells(),
                 }
