@@ -552,8 +552,8 @@ fn cells_follow_particles_hundreds_of_cells_out_of_the_box() {
 /// and a mixture. For one size it is nearly exact: what it leaves out is the calendar's
 /// inner nodes (one 96-byte group per 56 leaves, 1.7 B per particle) and the padding of its
 /// last leaf group, and with lists their spill rows and overflow lines. (Before, the lists'
-/// bound was 108 B per particle at φ = 0.45 against ~200 B held: a run the memory could not
-/// hold passed the check, to be killed after its set-up.)
+/// bound was the cells' 101 B per particle at φ = 0.45 against ~200 B held: a run the memory
+/// could not hold passed the check, to run out of memory in its set-up.)
 #[test]
 fn min_bytes_is_a_lower_bound_on_the_engines_arrays() {
     let cases = [
