@@ -24,7 +24,7 @@ pub fn available_memory() -> Option<u64> {
 }
 
 /// The engine options a run gets: `engine` itself, except where `auto` would choose
-/// neighbour lists (φ ≥ 0.35) whose arrays, for `at_once` runs alive together, cannot fit in
+/// neighbour lists (φ ≥ 0.35 for one size) whose arrays, for `at_once` runs alive together, cannot fit in
 /// `available` bytes while cell grids' can: then cells, with a note saying so. Lists take
 /// ~200 B per particle and cells ~103 B at φ = 0.45; cells run about half as fast there at
 /// N = 10⁶ (docs/PERFORMANCE.md), but a run the memory cannot hold does not run at all.
@@ -34,7 +34,7 @@ pub fn fit_neighbours(
     at_once: usize,
     available: Option<u64>,
 ) -> (EngineOptions, Option<String>) {
-    let chosen = engine.neighbours.resolve(mix.phi());
+    let chosen = engine.neighbours.resolve(mix);
     let (Some(available), NeighbourMethod::Auto, NeighbourMethod::Lists) = (available, engine.neighbours, chosen)
     else {
         return (*engine, None);
@@ -50,7 +50,7 @@ pub fn fit_neighbours(
         return (*engine, None);
     }
     let note = format!(
-        "neighbour lists (the default from phi = 0.35) would need at least {:.1} GB and {:.1} GB is available \
+        "neighbour lists (the default at this density) would need at least {:.1} GB and {:.1} GB is available \
          (MemAvailable): running with cell grids, which need {:.1} GB and are slower at this density",
         lists as f64 / 1e9,
         available as f64 / 1e9,
@@ -100,7 +100,7 @@ pub fn check_engine_memory(
     };
     // Lists that do not fit where cells would: say so (`auto` makes that choice itself).
     let mut instead = String::new();
-    if engine.neighbours.resolve(mix.phi()) == NeighbourMethod::Lists {
+    if engine.neighbours.resolve(mix) == NeighbourMethod::Lists {
         let cells = EngineOptions {
             neighbours: NeighbourMethod::Cells,
             ..*engine

@@ -89,7 +89,7 @@ pub fn summary_json(cfg: &SimConfig, runs: &[RunResult], wall: f64) -> serde_jso
         "pair_types": pairs,
         "protocol": cfg.protocol,
         "velocities": cfg.velocities,
-        "neighbours": cfg.engine.neighbours.resolve(mix.phi()),
+        "neighbours": cfg.engine.neighbours.resolve(mix),
         "runs": runs,
     })
 }

@@ -29,13 +29,15 @@
 
 use super::particles::{prefetch_ahead_at, prefetch_at, Vec3};
 use super::wide_cache::{FlipLog, Key, Listing, WideCache};
+use crate::mixture::Mixture;
 
 /// Which neighbour structure a run uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum NeighbourMethod {
-    /// Cell grids below φ = 0.35, neighbour lists from there on (the faster of the two in
-    /// `granmix bench`; docs/PERFORMANCE.md).
+    /// Cell grids below the packing fraction `lists_from_phi` of the size ratio (0.35 for one
+    /// size), neighbour lists from there on (the faster of the two in `granmix bench`;
+    /// docs/PERFORMANCE.md).
     Auto,
     /// Per-particle neighbour lists with a shell, rebuilt as events (see `shell_lists.rs`).
     Lists,
@@ -46,13 +48,28 @@ pub enum NeighbourMethod {
 }
 
 impl NeighbourMethod {
-    /// Packing fraction from which `Auto` uses neighbour lists.
+    /// Packing fraction from which `Auto` uses neighbour lists for spheres of one size.
     pub const LISTS_FROM_PHI: f64 = 0.35;
 
-    /// The concrete method for a system at packing fraction `phi`.
-    pub fn resolve(self, phi: f64) -> NeighbourMethod {
+    /// Packing fraction from which `Auto` uses neighbour lists when the largest diameter is
+    /// r times the smallest: 0.35 up to r = 1.5, then 0.1 higher per unit of r, at most
+    /// 0.465. A fit to where the lists overtook the cells in `granmix bench` (in-process
+    /// alternation of both, m1/m2 = 1, φ1 = φ2, N = 3.2 × 10⁴ and 10⁶; docs/PERFORMANCE.md,
+    /// forty-eighth session): r = 1.5 lists faster from 0.35 (1.13), r = 2 at 0.35 cells
+    /// (lists 0.77–0.90), at 0.40 level (0.99–1.06), at 0.45 lists (1.40–1.53); r = 2.5 at 0.42
+    /// level (0.98), at 0.45 lists (1.29–1.45); r = 3 and 4 at 0.45 cells at N = 10⁶
+    /// (0.85, 0.88), at 0.48 lists (1.11–1.36). Where the two run level the cells are
+    /// chosen: they hold half the memory.
+    pub fn lists_from_phi(size_ratio: f64) -> f64 {
+        (Self::LISTS_FROM_PHI + 0.1 * (size_ratio - 1.5).max(0.0)).min(0.465)
+    }
+
+    /// The concrete method for the system `mix`.
+    pub fn resolve(self, mix: &Mixture) -> NeighbourMethod {
+        let d = mix.species.iter().map(|s| s.diameter);
+        let ratio = d.clone().fold(0.0, f64::max) / d.fold(f64::INFINITY, f64::min);
         match self {
-            NeighbourMethod::Auto if phi >= Self::LISTS_FROM_PHI - 1e-9 => NeighbourMethod::Lists,
+            NeighbourMethod::Auto if mix.phi() >= Self::lists_from_phi(ratio) - 1e-9 => NeighbourMethod::Lists,
             NeighbourMethod::Auto => NeighbourMethod::Cells,
             m => m,
         }
@@ -2202,6 +2219,37 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
     use std::collections::HashSet;
+
+    /// `auto` takes lists from φ = 0.35 for one size (and up to σ1/σ2 = 1.5), from 0.40 for
+    /// σ1/σ2 = 2 and from 0.465 for 3 and more, whichever species is the larger; an explicit
+    /// method is kept.
+    #[test]
+    fn auto_takes_lists_from_a_packing_fraction_that_rises_with_the_size_ratio() {
+        let mix = |r: f64, phi: f64| {
+            crate::mixture::Mixture::new(&crate::mixture::MixtureSpec::binary(
+                1.0, r, 1.0, phi, 20_000, 1.0, 1.0, 1.0,
+            ))
+            .unwrap()
+        };
+        let auto = |r: f64, phi: f64| NeighbourMethod::Auto.resolve(&mix(r, phi));
+        for (r, below, from) in [
+            (1.0, 0.34, 0.35),
+            (1.5, 0.34, 0.35),
+            (2.0, 0.39, 0.41),
+            (0.5, 0.39, 0.41),
+            (4.0, 0.46, 0.47),
+        ] {
+            assert_eq!(auto(r, below), NeighbourMethod::Cells, "r = {r}, phi = {below}");
+            assert_eq!(auto(r, from), NeighbourMethod::Lists, "r = {r}, phi = {from}");
+        }
+        for m in [
+            NeighbourMethod::Lists,
+            NeighbourMethod::Cells,
+            NeighbourMethod::AllPairs,
+        ] {
+            assert_eq!(m.resolve(&mix(4.0, 0.2)), m);
+        }
+    }
 
     /// A scan's runs of cells wrap and shift exactly as a division would, in the box, one
     /// cell out and far beyond it.

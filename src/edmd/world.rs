@@ -319,7 +319,7 @@ impl<C: Calendar> World<C> {
             // As `sort_spatially` with cells (lists fall back to them only in small boxes).
             let diameters: Vec<f64> = mix.species.iter().map(|sp| sp.diameter).collect();
             let several_sizes = diameters.iter().any(|&d| d != diameters[0]);
-            if several_sizes && opts.neighbours.resolve(mix.phi()) != NeighbourMethod::Lists {
+            if several_sizes && opts.neighbours.resolve(mix) != NeighbourMethod::Lists {
                 group_by_size(&mut order, |k| diameters[species[k] as usize]);
             }
             permute_in_place(&mut pos, &order, 1);
@@ -344,7 +344,7 @@ impl<C: Calendar> World<C> {
                 None => Space::AllPairs,
             }
         };
-        let space = match opts.neighbours.resolve(mix.phi()) {
+        let space = match opts.neighbours.resolve(mix) {
             NeighbourMethod::Lists => {
                 let d: Vec<f64> = mix.species.iter().map(|sp| sp.diameter).collect();
                 let shell = opts.shell.unwrap_or_else(|| default_shell(mix.phi()));
@@ -636,7 +636,7 @@ impl<C: Calendar> World<C> {
             } else {
                 0
             };
-        let total = match opts.neighbours.resolve(mix.phi()) {
+        let total = match opts.neighbours.resolve(mix) {
             NeighbourMethod::Lists => {
                 let shell = opts.shell.unwrap_or_else(|| default_shell(mix.phi()));
                 let sigma = PairTable::new(mix).sigma;
