@@ -41,10 +41,7 @@ pub fn fit_neighbours(
     };
     let k = at_once.max(1) as u64;
     let lists = World::<TournamentTree>::min_bytes(mix, engine).saturating_mul(k);
-    let cells_engine = EngineOptions {
-        neighbours: NeighbourMethod::Cells,
-        ..*engine
-    };
+    let cells_engine = with_cells(engine);
     let cells = World::<TournamentTree>::min_bytes(mix, &cells_engine).saturating_mul(k);
     if lists <= available || cells > available {
         return (*engine, None);
@@ -57,6 +54,14 @@ pub fn fit_neighbours(
         cells as f64 / 1e9
     );
     (cells_engine, Some(note))
+}
+
+/// `engine` with cell grids.
+fn with_cells(engine: &EngineOptions) -> EngineOptions {
+    EngineOptions {
+        neighbours: NeighbourMethod::Cells,
+        ..*engine
+    }
 }
 
 /// Refuse `at_once` worlds of `mix` with `engine` alive together if even the lower bound of
@@ -101,15 +106,11 @@ pub fn check_engine_memory(
     // Lists that do not fit where cells would: say so (`auto` makes that choice itself).
     let mut instead = String::new();
     if engine.neighbours.resolve(mix) == NeighbourMethod::Lists {
-        let cells = EngineOptions {
-            neighbours: NeighbourMethod::Cells,
-            ..*engine
-        };
-        let c = World::<TournamentTree>::min_bytes(mix, &cells);
-        if c.saturating_mul(k) <= available {
+        let c = World::<TournamentTree>::min_bytes(mix, &with_cells(engine)).saturating_mul(k);
+        if c <= available {
             instead = format!(
                 "; with --neighbours cells (slower at this density) it needs at least {:.1} GB, which fits",
-                gb(c.saturating_mul(k))
+                gb(c)
             );
         }
     }

@@ -183,8 +183,9 @@ impl ShellLists {
     /// shell width `shell`. None if the box is too small for the anchor grids (3 cells per
     /// edge) or for the nearest image to be unambiguous (L/2 > σ_ij + 2δ_i + 2δ_j), or if
     /// `shell` is not positive. The positions are read through `pos`, and the anchors from
-    /// the heads, so that a set-up holds no copy of either beside the records: the lists'
-    /// build was the peak of a dense run's memory, 213 B per particle against the engine's 202.
+    /// the heads, so that a set-up holds no copy of either beside the records: with copies
+    /// the lists' build was the peak of a dense run's memory (φ = 0.45, N = 10⁶: a peak RSS
+    /// of 228 B per particle against the engine's 202 B; 211 B without them).
     pub fn new(
         l: f64,
         species: Vec<u16>,
