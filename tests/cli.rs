@@ -143,6 +143,26 @@ fn bad_inputs_are_rejected_clearly() {
     rejects(&["-n", "4000000000", "--replicas", "1"], "MemAvailable");
 }
 
+/// Lists asked for at a size only cells fit: refused, the message saying cells would fit.
+/// The size is set from this machine's `MemAvailable` so that the lists' lower bound (~199 B
+/// per particle at φ = 0.45) is 1.3 times it and the cells' (~101 B) two thirds of it.
+#[test]
+fn lists_too_large_for_the_memory_are_refused_with_the_cells_figure() {
+    let meminfo = std::fs::read_to_string("/proc/meminfo").unwrap_or_default();
+    let Some(kb) = meminfo
+        .lines()
+        .find_map(|l| l.strip_prefix("MemAvailable:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+    else {
+        return; // a system that does not say: no check is made
+    };
+    let n = (kb * 1024 / 150).to_string();
+    rejects(
+        &["-n", &n, "--phi", "0.45", "--neighbours", "lists", "--replicas", "1"],
+        "with --neighbours cells (slower at this density) it needs at least",
+    );
+}
+
 #[test]
 fn bench_refuses_sizes_the_memory_cannot_hold() {
     for extra in [&[][..], &["--alternate"][..]] {
