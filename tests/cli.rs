@@ -148,15 +148,10 @@ fn bad_inputs_are_rejected_clearly() {
 /// per particle at φ = 0.45) is 1.3 times it and the cells' (~101 B) two thirds of it.
 #[test]
 fn lists_too_large_for_the_memory_are_refused_with_the_cells_figure() {
-    let meminfo = std::fs::read_to_string("/proc/meminfo").unwrap_or_default();
-    let Some(kb) = meminfo
-        .lines()
-        .find_map(|l| l.strip_prefix("MemAvailable:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
-    else {
+    let Some(available) = granmix::memory::available_memory() else {
         return; // a system that does not say: no check is made
     };
-    let n = (kb * 1024 / 150).to_string();
+    let n = (available / 150).to_string();
     rejects(
         &["-n", &n, "--phi", "0.45", "--neighbours", "lists", "--replicas", "1"],
         "with --neighbours cells (slower at this density) it needs at least",
