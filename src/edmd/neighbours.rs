@@ -52,16 +52,21 @@ impl NeighbourMethod {
     pub const LISTS_FROM_PHI: f64 = 0.35;
 
     /// Packing fraction from which `Auto` uses neighbour lists when the largest diameter is
-    /// r times the smallest: 0.35 up to r = 1.5, then 0.1 higher per unit of r, at most
-    /// 0.465. A fit to where the lists overtook the cells in `granmix bench` (in-process
-    /// alternation of both, m1/m2 = 1, φ1 = φ2, N = 3.2 × 10⁴ and 10⁶; docs/PERFORMANCE.md,
-    /// forty-eighth session): r = 1.5 lists faster from 0.35 (1.13), r = 2 at 0.35 cells
-    /// (lists 0.77–0.90), at 0.40 level (0.99–1.06), at 0.45 lists (1.40–1.53); r = 2.5 at 0.42
-    /// level (0.98), at 0.45 lists (1.29–1.45); r = 3 and 4 at 0.45 cells at N = 10⁶
-    /// (0.85, 0.88), at 0.48 lists (1.11–1.36). Where the two run level the cells are
-    /// chosen: they hold half the memory.
+    /// r times the smallest: 0.35 for one size (r = 1); for unequal sizes, whose lists find
+    /// their anchors in cell grids rather than the slot grid, 0.35 + 0.1 (r − 1.5) within
+    /// [0.40, 0.465]. A fit to where the lists overtook the cells in `granmix bench`
+    /// (in-process alternation of both, m1/m2 = 1, φ1 = φ2, N = 3.2 × 10⁴ and 10⁶;
+    /// docs/PERFORMANCE.md, forty-eighth session): r = 1.5 at 0.35 lists 1.13 at N = 3.2 × 10⁴
+    /// but 0.71 at 10⁶; r = 1.75 at 0.40 lists (1.09–1.25); r = 2 at 0.35 cells (lists
+    /// 0.77–0.92), at 0.40 level (0.99–1.06), from 0.42 lists (1.14–1.53); r = 2.5 at 0.42
+    /// level (0.98), at 0.45 lists (1.29–1.45); r = 3 and 4 at 0.45 cells at N = 10⁶ (0.85,
+    /// 0.88), at 0.48 lists (1.11–1.36). Where the two run level the cells are chosen: they
+    /// hold half the memory.
     pub fn lists_from_phi(size_ratio: f64) -> f64 {
-        (Self::LISTS_FROM_PHI + 0.1 * (size_ratio - 1.5).max(0.0)).min(0.465)
+        if size_ratio <= 1.0 {
+            return Self::LISTS_FROM_PHI;
+        }
+        (Self::LISTS_FROM_PHI + 0.1 * (size_ratio - 1.5)).clamp(0.40, 0.465)
     }
 
     /// The concrete method for the system `mix`.
@@ -2220,9 +2225,9 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use std::collections::HashSet;
 
-    /// `auto` takes lists from φ = 0.35 for one size (and up to σ1/σ2 = 1.5), from 0.40 for
-    /// σ1/σ2 = 2 and from 0.465 for 3 and more, whichever species is the larger; an explicit
-    /// method is kept.
+    /// `auto` takes lists from φ = 0.35 for one size, from 0.40 for σ1/σ2 up to 2, from
+    /// 0.45 for 2.5 and from 0.465 for 3 and more, whichever species is the larger; an
+    /// explicit method is kept.
     #[test]
     fn auto_takes_lists_from_a_packing_fraction_that_rises_with_the_size_ratio() {
         let mix = |r: f64, phi: f64| {
@@ -2234,8 +2239,10 @@ mod tests {
         let auto = |r: f64, phi: f64| NeighbourMethod::Auto.resolve(&mix(r, phi));
         for (r, below, from) in [
             (1.0, 0.34, 0.35),
-            (1.5, 0.34, 0.35),
+            (1.1, 0.39, 0.41),
+            (1.5, 0.39, 0.41),
             (2.0, 0.39, 0.41),
+            (2.5, 0.44, 0.46),
             (0.5, 0.39, 0.41),
             (4.0, 0.46, 0.47),
         ] {
