@@ -71,8 +71,8 @@ impl NeighbourMethod {
 
     /// The concrete method for the system `mix`.
     pub fn resolve(self, mix: &Mixture) -> NeighbourMethod {
-        let d = mix.species.iter().map(|s| s.diameter);
-        let ratio = d.clone().fold(0.0, f64::max) / d.fold(f64::INFINITY, f64::min);
+        let smallest = mix.species.iter().map(|s| s.diameter).fold(f64::INFINITY, f64::min);
+        let ratio = mix.max_diameter() / smallest;
         match self {
             NeighbourMethod::Auto if mix.phi() >= Self::lists_from_phi(ratio) - 1e-9 => NeighbourMethod::Lists,
             NeighbourMethod::Auto => NeighbourMethod::Cells,
