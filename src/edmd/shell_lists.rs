@@ -9,8 +9,10 @@
 //!
 //! so a pair not listed is at least σ_ij apart while both stay in their shells: it cannot
 //! collide before one of them is rebuilt, and a rebuild lists it again if needed. There are no
-//! cell crossings: the anchors sit in cell grids (the size-class grids of `neighbours.rs`, with
-//! each diameter widened to d + 2δ) that change only at rebuilds.
+//! cell crossings: the anchors sit in grids that change only at rebuilds, slot grids (a cell
+//! one cache line of anchors: `SlotGrid`), one for equal spheres, one per size class for
+//! several sizes (`ClassSlots`), or where those cannot be made the size-class cell grids of
+//! `neighbours.rs` with each diameter widened to d + 2δ.
 //!
 //! Rebuilding i removes i from its old neighbours' lists, moves its anchor, and adds i to the
 //! lists of the particles near the new anchor; nobody's trajectory changes, so no other
@@ -223,11 +225,17 @@ impl ShellLists {
         let index = if equal && n > 0 {
             AnchorIndex::Slots(SlotGrid::new(l, reach2[0].sqrt(), n, |i| head[i].anchor(), periodic_z)?)
         } else {
-            let widened: Vec<f64> = species.iter().map(|&sp| widened(sp)).collect();
-            AnchorIndex::Cells(CellList::new(l, &widened, |i| head[i].anchor(), periodic_z)?)
+            let by_species: Vec<f64> = (0..s as u16).map(widened).collect();
+            match ClassSlots::new(l, &species, &by_species, &reach2, |i| head[i].anchor(), periodic_z) {
+                Some(c) => AnchorIndex::Classes(c),
+                None => {
+                    let widened: Vec<f64> = species.iter().map(|&sp| widened(sp)).collect();
+                    AnchorIndex::Cells(CellList::new(l, &widened, |i| head[i].anchor(), periodic_z)?)
+                }
+            }
         };
         let anchor_class: Vec<u8> = match &index {
-            AnchorIndex::Slots(_) => Vec::new(),
+            AnchorIndex::Slots(_) | AnchorIndex::Classes(_) => Vec::new(),
             AnchorIndex::Cells(c) => (0..s)
                 .map(|sp| {
                     species
@@ -406,6 +414,14 @@ impl ShellLists {
                     }
                 }
             }
+            AnchorIndex::Classes(c) => {
+                for ln in c.grids.iter_mut().flat_map(|g| g.line.iter_mut().chain(&mut g.spill)) {
+                    let n = ln.count();
+                    for j in &mut ln.idx[..n] {
+                        *j = inv[*j as usize];
+                    }
+                }
+            }
             AnchorIndex::Cells(c) => c.renumber(order, inv),
         }
     }
@@ -446,7 +462,8 @@ impl ShellLists {
     }
 
     /// `prefetch_rebuild::<true>` for a particle of species `sp`, with several sizes too: the
-    /// heads, bits and `around` words of the size-class grids' cells its search covers. Asked
+    /// lines of the class slot grids' cells its search reads, or the heads, bits and `around`
+    /// words of the size-class cell grids' cells it covers (measured for the latter). Asked
     /// for an event ahead only (stage two, `world.rs`): a σ1/σ2 = 2 mixture at φ = 0.4,
     /// N = 10⁶ ran 1.015 ± 0.004 and 1.029 ± 0.003 times as fast so (σ1/σ2 = 4: 1.005 ±
     /// 0.007); asked again a stage later as well, 1.008 ± 0.003; and again at the rebuild
@@ -456,6 +473,7 @@ impl ShellLists {
     pub fn prefetch_rebuild_any(&self, sp: u16, x: Vec3) {
         match &self.index {
             AnchorIndex::Slots(g) => g.prefetch_near::<true>(x),
+            AnchorIndex::Classes(c) => c.prefetch_near::<true>(sp, x),
             AnchorIndex::Cells(c) => c.prefetch_search_near(self.anchor_class[sp as usize] as usize, x),
         }
     }
@@ -485,6 +503,12 @@ impl ShellLists {
                 g.remove(i, old_x);
                 self.found.extend_from_slice(g.near(x, &mut self.near));
                 g.insert(i, x);
+            }
+            AnchorIndex::Classes(c) => {
+                let sp = self.species[i];
+                c.grid_mut(sp).remove(i, old_x);
+                self.found.extend_from_slice(c.near(sp, x, &mut self.near));
+                c.grid_mut(sp).insert(i, x);
             }
             AnchorIndex::Cells(c) => {
                 c.relocate(i, x);
@@ -682,7 +706,11 @@ impl ShellLists {
 enum AnchorIndex {
     /// Equal spheres: cells of fixed capacity holding copies of the anchors.
     Slots(SlotGrid),
-    /// Several sizes: the nested size-class grids of `neighbours.rs` over the widened diameters.
+    /// Several sizes: a slot grid per size class.
+    Classes(ClassSlots),
+    /// Several sizes where `ClassSlots` cannot be made (a large sphere among much smaller
+    /// ones, or a small box): the nested size-class grids of `neighbours.rs` over the widened
+    /// diameters.
     Cells(CellList),
 }
 
@@ -706,6 +734,13 @@ impl AnchorIndex {
         match self {
             AnchorIndex::Slots(g) => {
                 for &j in g.near(x, near) {
+                    if j as usize != i {
+                        f(j as usize)
+                    }
+                }
+            }
+            AnchorIndex::Classes(c) => {
+                for &j in c.near(species[i], x, near) {
                     if j as usize != i {
                         f(j as usize)
                     }
@@ -740,6 +775,7 @@ impl AnchorIndex {
     fn memory_bytes(&self) -> usize {
         match self {
             AnchorIndex::Slots(g) => g.memory_bytes(),
+            AnchorIndex::Classes(c) => c.memory_bytes(),
             AnchorIndex::Cells(c) => c.memory_bytes(),
         }
     }
@@ -747,6 +783,161 @@ impl AnchorIndex {
 
 /// Anchors in one cache line of a slot-grid cell.
 const SLOTS: usize = 6;
+
+/// The most cells along an axis, each way, that a search of one size class's slot grid reaches
+/// (`ClassSlots`): beyond (a large sphere among much smaller ones) the anchors go to cell grids.
+const MAX_CELLS_OUT: i32 = 3;
+
+/// How a particle of one size class searches the slot grid of another (`ClassSlots`): the
+/// cells out along each axis, and the test and skip radii squared (the reach plus one and two
+/// margins of that grid, as for a grid's own search).
+#[derive(Clone, Copy, Debug)]
+struct Search {
+    r: i32,
+    r2: f32,
+    skip2: f64,
+}
+
+impl Search {
+    /// Entries of `out` a search of grid g may write: every slot of every cell it may read,
+    /// and the last line's full-width store.
+    fn room(&self, g: &SlotGrid) -> usize {
+        ((2 * self.r + 1) as usize).pow(3) * g.max_lines * SLOTS + 8
+    }
+}
+
+/// Anchors of several sizes: a slot grid per size class (the species of one widened diameter
+/// d + 2δ), its cells at least as wide as the widest reach to a class no larger and holding
+/// about `CLASS_OCCUPANCY` anchors each (wider if that takes fewer cells). A particle of class a
+/// reads, in class b's grid, the cells within R_ab = ⌈(reach_ab + 2 margins) / w_b⌉ of its own
+/// along each axis: 1 for b ≥ a (27 cells), more for smaller classes. In place of the nested
+/// cell grids, whose search walked each cell's linked list and read every candidate's head
+/// and species (52 % of a σ1/σ2 = 2 mixture's time at φ = 0.45, N = 3.2 × 10⁴, by perf): with
+/// these σ1/σ2 = 1.5, 2 and 3 at φ = 0.4–0.45 ran 1.38–1.78 times as fast at N = 10³, 1.48–1.59
+/// at 3.2 × 10⁴ and 1.51–1.80 at 10⁶, for ~20 B more per particle (in-process alternation,
+/// docs/PERFORMANCE.md, forty-ninth session).
+#[derive(Clone, Debug)]
+struct ClassSlots {
+    grids: Vec<SlotGrid>,
+    /// Size class of each species.
+    class: Vec<u8>,
+    /// Number of classes K.
+    k: usize,
+    /// How class a searches class b's grid, at a·K + b.
+    search: Vec<Search>,
+}
+
+/// Anchors per cell a size class's slot grid aims at where cells a reach wide would hold
+/// fewer: equal spheres at φ = 0.45 hold ~2 in cells a reach wide, and a search reads a line a
+/// cell however many it holds.
+const CLASS_OCCUPANCY: f64 = 2.0;
+
+impl ClassSlots {
+    /// The grids for the anchors at `pos(i)` of species `species`, species widened diameters
+    /// `widened` and squared reaches `reach2` (row-major over the species); None where a
+    /// grid would hold fewer than 3 cells per edge, or fewer than a search of it reads
+    /// (2R + 1), or a search would reach more than `MAX_CELLS_OUT` cells along an axis.
+    fn new(
+        l: f64,
+        species: &[u16],
+        widened: &[f64],
+        reach2: &[f64],
+        pos: impl Fn(usize) -> Vec3,
+        periodic_z: bool,
+    ) -> Option<Self> {
+        let s = widened.len();
+        let mut sizes = widened.to_vec();
+        sizes.sort_by(f64::total_cmp);
+        sizes.dedup();
+        let k = sizes.len();
+        let class: Vec<u8> = widened
+            .iter()
+            .map(|d| sizes.iter().position(|x| x == d).expect("size") as u8)
+            .collect();
+        let mut members = vec![0usize; k];
+        for &sp in species {
+            members[class[sp as usize] as usize] += 1;
+        }
+        // The reach between classes: the widest of their species' pairs.
+        let mut reach = vec![0.0f64; k * k];
+        for a in 0..s {
+            for b in 0..s {
+                let (ca, cb) = (class[a] as usize, class[b] as usize);
+                reach[ca * k + cb] = reach[ca * k + cb].max(reach2[a * s + b].sqrt());
+            }
+        }
+        let mut grids = Vec::with_capacity(k);
+        for b in 0..k {
+            let own = (0..=b).map(|a| reach[a * k + b]).fold(0.0, f64::max);
+            let fine = SlotGrid::cells_per_edge(l, own, usize::MAX / 4)?;
+            let few = ((members[b] as f64 / CLASS_OCCUPANCY).cbrt().floor() as i32).max(3);
+            grids.push(SlotGrid::empty(l, fine.min(few), own, periodic_z));
+        }
+        let mut search = Vec::with_capacity(k * k);
+        for a in 0..k {
+            for (b, g) in grids.iter().enumerate() {
+                let r = reach[a * k + b];
+                let margin = g.margin(r);
+                let cells = ((r + 2.0 * margin) / g.width).ceil() as i32;
+                if cells > MAX_CELLS_OUT || g.nc < 2 * cells + 1 {
+                    return None;
+                }
+                search.push(Search {
+                    r: cells,
+                    r2: ((r + margin) * (r + margin)) as f32,
+                    skip2: (r + 2.0 * margin) * (r + 2.0 * margin),
+                });
+            }
+        }
+        let mut c = ClassSlots {
+            grids,
+            class,
+            k,
+            search,
+        };
+        for (i, &sp) in species.iter().enumerate() {
+            c.grid_mut(sp).insert(i, pos(i));
+        }
+        Some(c)
+    }
+
+    fn grid_mut(&mut self, sp: u16) -> &mut SlotGrid {
+        &mut self.grids[self.class[sp as usize] as usize]
+    }
+
+    /// Every anchor within reach of x for a particle of species `sp` (and perhaps a few just
+    /// outside), in `out`.
+    fn near<'a>(&self, sp: u16, x: Vec3, out: &'a mut Vec<u32>) -> &'a [u32] {
+        let a = self.class[sp as usize] as usize;
+        let searches = &self.search[a * self.k..(a + 1) * self.k];
+        let room: usize = self.grids.iter().zip(searches).map(|(g, q)| q.room(g)).sum();
+        if out.len() < room {
+            out.resize(room, 0);
+        }
+        let mut cells = [Reach::default(); (2 * MAX_CELLS_OUT as usize + 1).pow(3)];
+        let mut m = 0;
+        for (g, q) in self.grids.iter().zip(searches) {
+            m = g.near_within(x, q, &mut cells, out, m);
+        }
+        &out[..m]
+    }
+
+    /// Ask for the lines of the cells a search around x of species `sp` reads.
+    fn prefetch_near<const AHEAD: bool>(&self, sp: u16, x: Vec3) {
+        let a = self.class[sp as usize] as usize;
+        let mut cells = [Reach::default(); (2 * MAX_CELLS_OUT as usize + 1).pow(3)];
+        for (g, q) in self.grids.iter().zip(&self.search[a * self.k..(a + 1) * self.k]) {
+            let m = g.reachable_within(x, q.r, q.skip2, &mut cells);
+            for c in &cells[..m] {
+                prefetch_to::<AHEAD, _>(&g.line[c.cell as usize]);
+            }
+        }
+    }
+
+    fn memory_bytes(&self) -> usize {
+        self.grids.iter().map(SlotGrid::memory_bytes).sum()
+    }
+}
 
 /// Steps of a slot's fixed-point position per cell width, per axis (`Line::off`).
 const STEPS: f64 = 65536.0;
@@ -934,32 +1125,44 @@ impl SlotGrid {
     /// The grid of n anchors at `pos(i)`.
     fn new(l: f64, reach: f64, n: usize, pos: impl Fn(usize) -> Vec3, periodic_z: bool) -> Option<Self> {
         let nc = Self::cells_per_edge(l, reach, n)?;
+        let mut g = Self::empty(l, nc, reach, periodic_z);
+        debug_assert!(reach + g.margin(reach) <= g.width);
+        for i in 0..n {
+            g.insert(i, pos(i));
+        }
+        Some(g)
+    }
+
+    /// An empty grid of nc³ cells whose own search (`near`) is for anchors within `reach`.
+    fn empty(l: f64, nc: i32, reach: f64, periodic_z: bool) -> Self {
         let width = l / nc as f64;
-        let step = width / STEPS;
-        // A slot's position is off by about half a step per axis (the centre of its step), so
-        // a distance by √3/2 steps; the single-precision arithmetic adds a few 10⁻⁷ of the
-        // cell width. A margin of 8 steps (1.2 × 10⁻⁴ w) and at least 10⁻⁴ of the reach covers
-        // both several times over, and leaves the cells at least reach + margin wide (w ≥
-        // reach·(1 + 2 × 10⁻⁴) above).
-        let margin = (1e-4 * reach).max(8.0 * step);
-        debug_assert!(reach + margin <= width);
         let cells = (nc as usize).pow(3);
         let mut g = SlotGrid {
             nc,
             width,
-            step,
+            step: width / STEPS,
             periodic_z,
-            reach2: ((reach + margin) * (reach + margin)) as f32,
-            skip2: (reach + 2.0 * margin) * (reach + 2.0 * margin),
+            reach2: 0.0,
+            skip2: 0.0,
             line: vec![Line::EMPTY; cells],
             spill: Vec::new(),
             free: Vec::new(),
             max_lines: 1,
         };
-        for i in 0..n {
-            g.insert(i, pos(i));
-        }
-        Some(g)
+        let margin = g.margin(reach);
+        g.reach2 = ((reach + margin) * (reach + margin)) as f32;
+        g.skip2 = (reach + 2.0 * margin) * (reach + 2.0 * margin);
+        g
+    }
+
+    /// The margin of a search for anchors within `reach`. A slot's position is off by about
+    /// half a step per axis (the centre of its step), so a distance by √3/2 steps; the
+    /// single-precision arithmetic adds a few 10⁻⁷ of the cell width. A margin of 8 steps
+    /// (1.2 × 10⁻⁴ w) and at least 10⁻⁴ of the reach covers both several times over, and
+    /// leaves the cells at least reach + margin wide (w ≥ reach·(1 + 2 × 10⁻⁴) in
+    /// `cells_per_edge`).
+    fn margin(&self, reach: f64) -> f64 {
+        (1e-4 * reach).max(8.0 * self.step)
     }
 
     #[inline]
@@ -1121,6 +1324,75 @@ impl SlotGrid {
         m
     }
 
+    /// `reachable` for a search whose reach (two margins included, `skip2` its square) may
+    /// span up to r cells: the cells of the (2r + 1)³ around x's whose nearest point is closer
+    /// than that, with the displacement of each one's origin as there; `out` must hold
+    /// (2r + 1)³ and the grid at least 2r + 1 cells per edge (`ClassSlots::new`).
+    fn reachable_within(&self, x: Vec3, r: i32, skip2: f64, out: &mut [Reach]) -> usize {
+        let nc = self.nc;
+        let (w, half) = (self.width, 0.5 * self.step);
+        let u = [self.coord(x[0]), self.coord(x[1]), self.coord(x[2])];
+        let side = (2 * r + 1) as usize;
+        debug_assert!(side <= 2 * MAX_CELLS_OUT as usize + 1 && nc > 2 * r);
+        // Per axis, for the offsets −r..=r: the wrapped coordinate, the base, and the squared
+        // gap from x to the cell's near face.
+        let mut axes = [[(0usize, 0f32, 0f64); 2 * MAX_CELLS_OUT as usize + 1]; 3];
+        for (a, axis) in axes.iter_mut().enumerate() {
+            let lo = (x[a] - u[a] as f64 * w).max(0.0);
+            let hi = ((u[a] + 1) as f64 * w - x[a]).max(0.0);
+            for (k, e) in axis[..side].iter_mut().enumerate() {
+                let d = k as i32 - r;
+                let gap = match d {
+                    0 => 0.0,
+                    d if d < 0 => lo + (-d - 1) as f64 * w,
+                    d => hi + (d - 1) as f64 * w,
+                };
+                let c = u[a] + d;
+                *e = (
+                    c.rem_euclid(nc) as usize,
+                    (c as f64 * w + half - x[a]) as f32,
+                    gap * gap,
+                );
+            }
+        }
+        let ncu = nc as usize;
+        let mut m = 0;
+        for (dz, &(wz, bz, gz)) in axes[2][..side].iter().enumerate() {
+            let inside = self.periodic_z || (0..nc).contains(&(u[2] + dz as i32 - r));
+            for &(wy, by, gy) in &axes[1][..side] {
+                let row = (wz * ncu + wy) * ncu;
+                for &(wx, bx, gx) in &axes[0][..side] {
+                    out[m] = Reach {
+                        cell: (row + wx) as u32,
+                        base: [bx, by, bz],
+                    };
+                    m += (inside & (gx + gy + gz < skip2)) as usize;
+                }
+            }
+        }
+        m
+    }
+
+    /// Append to `out` from position m the anchors within the reach of `search` from x (and
+    /// perhaps a few just outside); returns the new m. `out` must hold m plus
+    /// `search.room(self)` entries.
+    #[inline]
+    fn near_within(&self, x: Vec3, search: &Search, cells: &mut [Reach], out: &mut [u32], mut m: usize) -> usize {
+        let q = self.step as f32;
+        let kept = self.reachable_within(x, search.r, search.skip2, cells);
+        for c in &cells[..kept] {
+            let mut ln = &self.line[c.cell as usize];
+            loop {
+                m = ln.hits(c.base, q, search.r2, out, m);
+                if ln.next() == 0 {
+                    break;
+                }
+                ln = &self.spill[ln.next() - self.line.len()];
+            }
+        }
+        m
+    }
+
     /// Every anchor within reach of `x` (and perhaps a few just outside), collected in `out`.
     #[inline]
     fn near<'a>(&self, x: Vec3, out: &'a mut Vec<u32>) -> &'a [u32] {
@@ -1158,7 +1430,12 @@ mod tests {
 
     /// Every pair whose anchors are within reach must be listed, from both sides; pairs farther
     /// than reach + the slot grid's margin must not be.
-    fn check(nl: &ShellLists, reach: f64, l: f64) {
+    fn check(nl: &ShellLists, reach: f64) {
+        check_pairs(nl, |_, _| reach)
+    }
+
+    /// `check` with the reach of each pair (i, j).
+    fn check_pairs(nl: &ShellLists, reach_of: impl Fn(usize, usize) -> f64) {
         let n = nl.head.len();
         check_heads(nl);
         for i in 0..n {
@@ -1166,11 +1443,14 @@ mod tests {
                 if i == j {
                     continue;
                 }
-                let mut d = sub(nl.head[j].anchor(), nl.head[i].anchor());
-                for dk in &mut d {
-                    *dk += image_shift(*dk, l);
+                let (xi, xj) = (nl.head[i].anchor(), nl.head[j].anchor());
+                let mut d = sub(xj, xi);
+                // The nearest image along the periodic axes (none along z between walls).
+                for (dk, s) in d.iter_mut().zip(nl.image(xi, xj)) {
+                    *dk += s;
                 }
                 let r = dot(d, d).sqrt();
+                let reach = reach_of(i, j);
                 let listed = nl.of(i).contains(&(j as u32));
                 assert_eq!(listed, nl.of(j).contains(&(i as u32)), "lists are symmetric");
                 if r < reach {
@@ -1221,8 +1501,9 @@ mod tests {
 
     /// The slot grid's bookkeeping: every anchor once, in its own cell's chain, at the
     /// fixed-point place of its position; every line of a chain full but the last, no
-    /// overflow line empty; every line either in a chain or free, none in both.
-    fn check_grid(g: &SlotGrid, anchors: &[Vec3]) {
+    /// overflow line empty; every line either in a chain or free, none in both. Only the
+    /// anchors of the particles `own` holds are in the grid.
+    fn check_grid(g: &SlotGrid, anchors: &[Vec3], own: impl Fn(usize) -> bool) {
         let cells = (g.nc as usize).pow(3);
         let mut seen = vec![0u32; anchors.len()];
         let mut used = vec![false; g.line.len() + g.spill.len()];
@@ -1259,7 +1540,10 @@ mod tests {
             }
             assert!(lines <= g.max_lines, "cell {c}: {lines} lines, more than max_lines");
         }
-        assert!(seen.iter().all(|&k| k == 1), "every anchor once");
+        assert!(
+            seen.iter().enumerate().all(|(i, &k)| k == own(i) as u32),
+            "every anchor of the grid once, no other"
+        );
         for &f in &g.free {
             assert!(!used[f as usize], "free line {f} is in a chain");
             used[f as usize] = true;
@@ -1284,7 +1568,7 @@ mod tests {
             .collect();
         let mut nl = ShellLists::new(l, vec![0; n], &[1.0], &[1.0], shell, |i| pos[i], true).expect("lists");
         let reach = 1.0 + 2.0 * shell;
-        check(&nl, reach, l);
+        check(&nl, reach);
         assert!(nl.spill.stride > CHUNK, "the spill rows must have grown");
         let longest = (0..n).map(|i| nl.of(i).len()).max().unwrap();
         assert!(
@@ -1295,7 +1579,7 @@ mod tests {
         let AnchorIndex::Slots(g) = &nl.index else {
             panic!("equal spheres use the slot grid")
         };
-        check_grid(g, &anchors(&nl));
+        check_grid(g, &anchors(&nl), |_| true);
         assert!(g.max_lines > 2, "the crowded cell must chain lines: {}", g.max_lines);
         // Move anchors about (across the periodic boundary too) and rebuild: the corner
         // empties and the bottom layer of cells fills (~6 anchors a cell), so lines leave
@@ -1309,7 +1593,7 @@ mod tests {
                 assert!(nl.of(i).contains(&j));
             }
         }
-        check(&nl, reach, l);
+        check(&nl, reach);
         assert!(
             !nl.spill.free.is_empty(),
             "lists that shrank gave their spill rows back"
@@ -1331,11 +1615,119 @@ mod tests {
             assert_eq!(nl.of(k), &want[..], "particle {k}'s list after renumbering");
             assert_eq!(nl.head[k].x, before.head[o as usize].x);
         }
-        check(&nl, reach, l);
+        check(&nl, reach);
         let AnchorIndex::Slots(g) = &nl.index else {
             unreachable!()
         };
-        check_grid(g, &anchors(&nl));
+        check_grid(g, &anchors(&nl), |_| true);
+    }
+
+    /// Three sizes (1, 2, 3.5), shell 0.2: squared reaches per species pair, and the lists of
+    /// n particles at `pos`.
+    fn three_sizes(l: f64, pos: &[Vec3], periodic_z: bool) -> (ShellLists, impl Fn(usize, usize) -> f64) {
+        let d = [1.0, 2.0, 3.5];
+        let shell = 0.2;
+        let sigma: Vec<f64> = (0..9).map(|k| 0.5 * (d[k / 3] + d[k % 3])).collect();
+        let species: Vec<u16> = (0..pos.len()).map(|i| [0, 0, 0, 0, 1, 1, 2][i % 7]).collect();
+        let nl = ShellLists::new(l, species.clone(), &d, &sigma, shell, |i| pos[i], periodic_z).expect("lists");
+        let reach = move |i: usize, j: usize| {
+            let (a, b) = (species[i] as usize, species[j] as usize);
+            0.5 * (d[a] + d[b]) + shell * (d[a] + d[b])
+        };
+        (nl, reach)
+    }
+
+    #[test]
+    fn lists_of_three_sizes_hold_exactly_the_pairs_within_reach_through_rebuilds() {
+        // The class slot grids (a grid per size, searched 1 to 3 cells out along each axis):
+        // the lists must hold every pair within its reach and none beyond the margin, after
+        // the build, after rebuilds that move anchors across the box and crowd them into a
+        // layer (cells chain lines), and after renumbering; each grid holds its own class's
+        // anchors once each, in their cells. Periodic and between walls.
+        for periodic_z in [true, false] {
+            let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(13);
+            let (l, n) = (16.0, 2000);
+            let pos: Vec<Vec3> = (0..n).map(|_| [0; 3].map(|_: u8| rng.gen::<f64>() * l)).collect();
+            let (mut nl, reach) = three_sizes(l, &pos, periodic_z);
+            let AnchorIndex::Classes(c) = &nl.index else {
+                panic!("several sizes use the class slot grids here")
+            };
+            assert_eq!(c.grids.len(), 3);
+            let widest = c.search.iter().map(|q| q.r).max().unwrap();
+            assert!(
+                widest > 1,
+                "a large sphere's search of the small spheres' grid must reach beyond 27 cells"
+            );
+            check_pairs(&nl, &reach);
+            for _ in 0..3000 {
+                let i = rng.gen_range(0..n);
+                let x = [rng.gen::<f64>() * l, rng.gen::<f64>() * l, rng.gen::<f64>() * 2.0];
+                nl.rebuild(i, x);
+            }
+            check_pairs(&nl, &reach);
+            let mut order: Vec<u32> = (0..n as u32).collect();
+            for k in (1..n).rev() {
+                order.swap(k, rng.gen_range(0..=k));
+            }
+            let mut inv = vec![0u32; n];
+            for (k, &o) in order.iter().enumerate() {
+                inv[o as usize] = k as u32;
+            }
+            nl.renumber(&order, &inv);
+            let renumbered = |i: usize, j: usize| reach(order[i] as usize, order[j] as usize);
+            check_pairs(&nl, renumbered);
+            let anchors: Vec<Vec3> = nl.head.iter().map(Head::anchor).collect();
+            let AnchorIndex::Classes(c) = &nl.index else {
+                unreachable!()
+            };
+            assert!(
+                c.grids.iter().any(|g| g.max_lines > 1),
+                "the crowded layer must chain lines"
+            );
+            for (b, g) in c.grids.iter().enumerate() {
+                check_grid(g, &anchors, |i| c.class[nl.species[i] as usize] as usize == b);
+            }
+        }
+    }
+
+    #[test]
+    fn class_slot_grids_find_what_the_cell_grids_find() {
+        // The two indexes of several sizes over the same anchors: every anchor the cell grids'
+        // exact test finds within reach, the class slot grids must find (they may find a few
+        // more within the margin, never one beyond reach·(1 + 10⁻³)).
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(17);
+        let (l, n) = (16.0, 2000);
+        let pos: Vec<Vec3> = (0..n).map(|_| [0; 3].map(|_: u8| rng.gen::<f64>() * l)).collect();
+        let (nl, reach) = three_sizes(l, &pos, true);
+        let widened: Vec<f64> = nl.species.iter().map(|&sp| [1.4, 2.8, 4.9][sp as usize]).collect();
+        let cells = AnchorIndex::Cells(CellList::new(l, &widened, |i| nl.head[i].anchor(), true).expect("grids"));
+        let (mut near, mut found) = (Vec::new(), 0);
+        for i in 0..n {
+            let x = nl.head[i].anchor();
+            let mut want = Vec::new();
+            let mut got = Vec::new();
+            let args = (&nl.head, &nl.species, &nl.reach2[..], nl.s, l);
+            cells.for_each_within(i, x, args.0, args.1, args.2, args.3, args.4, &mut near, |j| {
+                want.push(j)
+            });
+            nl.index
+                .for_each_within(i, x, args.0, args.1, args.2, args.3, args.4, &mut near, |j| got.push(j));
+            for j in &want {
+                assert!(got.contains(j), "particle {i}: {j} is within reach but not found");
+            }
+            for &j in got.iter().filter(|j| !want.contains(j)) {
+                let mut d = sub(nl.head[j].anchor(), x);
+                for dk in &mut d {
+                    *dk += image_shift(*dk, l);
+                }
+                assert!(
+                    dot(d, d).sqrt() < reach(i, j) * 1.001,
+                    "particle {i}: {j} found beyond reach"
+                );
+            }
+            found += want.len();
+        }
+        assert!(found > 5 * n, "the anchors must have neighbours to find: {found}");
     }
 
     #[test]
@@ -1355,7 +1747,7 @@ mod tests {
         // Overflow leaves the cells' own lines where they were (a first version kept both in
         // one array, whose growth doubled the grid's memory).
         assert_eq!(g.line.capacity(), cells);
-        check_grid(&g, &pos);
+        check_grid(&g, &pos, |_| true);
         let mut near = Vec::new();
         let mut all = g.near([5.65; 3], &mut near).to_vec();
         all.sort_unstable();
@@ -1379,7 +1771,7 @@ mod tests {
             g.insert(i, x);
         }
         assert_eq!((g.spill.len(), g.free.len()), (2, 0), "freed lines are reused");
-        check_grid(&g, &pos);
+        check_grid(&g, &pos, |_| true);
     }
 
     #[test]
