@@ -825,6 +825,10 @@ struct ClassSlots {
     k: usize,
     /// How class a searches class b's grid, at a·K + b.
     search: Vec<Search>,
+    /// Scratch of a search: the cells it reads ((2R + 1)³ for the widest R), kept so that a
+    /// rebuild does not fill ~5 kB of stack first (a stack array of 7³ ran at 0.95 ± 0.01–0.02
+    /// of this, σ1/σ2 = 2 and 3 at φ = 0.45, N = 3.2 × 10⁴, in-process A/B).
+    cells: std::cell::RefCell<Vec<Reach>>,
 }
 
 /// Anchors per cell a size class's slot grid aims at where cells a reach wide would hold
@@ -869,6 +873,7 @@ impl ClassSlots {
         let mut grids = Vec::with_capacity(k);
         for b in 0..k {
             let own = (0..=b).map(|a| reach[a * k + b]).fold(0.0, f64::max);
+            // Cells at least `own` wide (no cap from the members here: `few` is the cap).
             let fine = SlotGrid::cells_per_edge(l, own, usize::MAX / 4)?;
             let few = ((members[b] as f64 / CLASS_OCCUPANCY).cbrt().floor() as i32).max(3);
             grids.push(SlotGrid::empty(l, fine.min(few), own, periodic_z));
@@ -889,11 +894,14 @@ impl ClassSlots {
                 });
             }
         }
+        let widest = search.iter().map(|q| q.r as usize).max().unwrap_or(1);
+        let cells = std::cell::RefCell::new(vec![Reach::default(); (2 * widest + 1).pow(3)]);
         let mut c = ClassSlots {
             grids,
             class,
             k,
             search,
+            cells,
         };
         for (i, &sp) in species.iter().enumerate() {
             c.grid_mut(sp).insert(i, pos(i));
@@ -914,7 +922,7 @@ impl ClassSlots {
         if out.len() < room {
             out.resize(room, 0);
         }
-        let mut cells = [Reach::default(); (2 * MAX_CELLS_OUT as usize + 1).pow(3)];
+        let mut cells = self.cells.borrow_mut();
         let mut m = 0;
         for (g, q) in self.grids.iter().zip(searches) {
             m = g.near_within(x, q, &mut cells, out, m);
@@ -925,7 +933,7 @@ impl ClassSlots {
     /// Ask for the lines of the cells a search around x of species `sp` reads.
     fn prefetch_near<const AHEAD: bool>(&self, sp: u16, x: Vec3) {
         let a = self.class[sp as usize] as usize;
-        let mut cells = [Reach::default(); (2 * MAX_CELLS_OUT as usize + 1).pow(3)];
+        let mut cells = self.cells.borrow_mut();
         for (g, q) in self.grids.iter().zip(&self.search[a * self.k..(a + 1) * self.k]) {
             let m = g.reachable_within(x, q.r, q.skip2, &mut cells);
             for c in &cells[..m] {
