@@ -52,21 +52,24 @@ impl NeighbourMethod {
     pub const LISTS_FROM_PHI: f64 = 0.35;
 
     /// Packing fraction from which `Auto` uses neighbour lists when the largest diameter is
-    /// r times the smallest: 0.35 for one size (r = 1); for unequal sizes, whose lists find
-    /// their anchors in cell grids rather than the slot grid, 0.35 + 0.1 (r − 1.5) within
-    /// [0.40, 0.465]. A fit to where the lists overtook the cells in `granmix bench`
-    /// (in-process alternation of both, m1/m2 = 1, φ1 = φ2, N = 3.2 × 10⁴ and 10⁶;
-    /// docs/PERFORMANCE.md, forty-eighth session): r = 1.5 at 0.35 lists 1.13 at N = 3.2 × 10⁴
-    /// but 0.71 at 10⁶; r = 1.75 at 0.40 lists (1.09–1.25); r = 2 at 0.35 cells (lists
-    /// 0.77–0.92), at 0.40 level (0.99–1.06), from 0.42 lists (1.14–1.53); r = 2.5 at 0.42
-    /// level (0.98), at 0.45 lists (1.29–1.45); r = 3 and 4 at 0.45 cells at N = 10⁶ (0.85,
-    /// 0.88), at 0.48 lists (1.11–1.36). Where the two run level the cells are chosen: they
-    /// hold half the memory.
+    /// r times the smallest: 0.35 for one size (r = 1); for unequal sizes 0.30 up to r = 2,
+    /// then 0.30 + 0.1 (r − 2), to 0.40 from r = 3 on. A fit to where the lists (with a slot
+    /// grid per size class since the forty-ninth session) overtook the cells in `granmix
+    /// bench` (in-process alternation of both, m1/m2 = 1, φ1 = φ2, elastic; docs/PERFORMANCE.md,
+    /// forty-ninth session), lists ÷ cells at N = 10³, 3.2 × 10⁴ and 10⁶: r = 1.1 at φ = 0.30
+    /// 1.39, 1.10; r = 1.25 at 0.25 1.22, 0.98 and at 0.30 1.56, 1.18; r = 1.5 at 0.30 1.77,
+    /// 1.32, 1.50; r = 2 at 0.25 1.29, 0.93 and at 0.30 1.59, 1.02–1.09, 1.22; r = 2.5 at 0.30
+    /// 1.31, 0.94–1.05 and at 0.35 1.42, 1.04, 1.34; r = 3 at 0.35 1.07, 0.86, 0.99 and at 0.40
+    /// 1.70, 1.29, 1.22; r = 4 at 0.35 0.82 (3.2 × 10⁴), 0.95 (10⁶) and at 0.40 1.34, 1.17.
+    /// Where the two run level the cells are chosen: they hold half the memory. (Equal spheres
+    /// keep the threshold of the second session, when the lists were made; at φ = 0.30 and
+    /// 0.33 their lists now run 1.28 and 1.50 times as fast as the cells at N = 10³, 1.02 and
+    /// 1.12 at 3.2 × 10⁴, not measured at 10⁶.)
     pub fn lists_from_phi(size_ratio: f64) -> f64 {
         if size_ratio <= 1.0 {
             return Self::LISTS_FROM_PHI;
         }
-        (Self::LISTS_FROM_PHI + 0.1 * (size_ratio - 1.5)).clamp(0.40, 0.465)
+        (0.30 + 0.1 * (size_ratio - 2.0)).clamp(0.30, 0.40)
     }
 
     /// The concrete method for the system `mix`.
@@ -2239,12 +2242,13 @@ mod tests {
         let auto = |r: f64, phi: f64| NeighbourMethod::Auto.resolve(&mix(r, phi));
         for (r, below, from) in [
             (1.0, 0.34, 0.35),
-            (1.1, 0.39, 0.41),
-            (1.5, 0.39, 0.41),
-            (2.0, 0.39, 0.41),
-            (2.5, 0.44, 0.46),
-            (0.5, 0.39, 0.41),
-            (4.0, 0.46, 0.47),
+            (1.1, 0.29, 0.31),
+            (1.5, 0.29, 0.31),
+            (2.0, 0.29, 0.31),
+            (2.5, 0.34, 0.36),
+            (0.5, 0.29, 0.31),
+            (3.0, 0.39, 0.41),
+            (4.0, 0.39, 0.41),
         ] {
             assert_eq!(auto(r, below), NeighbourMethod::Cells, "r = {r}, phi = {below}");
             assert_eq!(auto(r, from), NeighbourMethod::Lists, "r = {r}, phi = {from}");
