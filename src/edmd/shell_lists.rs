@@ -676,7 +676,7 @@ impl ShellLists {
     /// A lower bound on `memory_bytes` of the lists `new` would make for n particles in a box
     /// of edge `l` (species diameters `diameter`, contact distances `sigma`, relative shell
     /// `shell`), or None where `new` would make none: the heads and species, and for equal
-    /// spheres the slot grid's own lines exactly (with several sizes the anchor cells, and
+    /// spheres the slot grid's own lines exactly (with several sizes the anchor grids, and
     /// the spill rows of either, are left out).
     pub fn min_bytes(l: f64, n: usize, diameter: &[f64], sigma: &[f64], shell: f64) -> Option<usize> {
         if !(shell > 0.0 && shell.is_finite() && Self::box_holds(l, diameter, sigma, shell)) {
