@@ -462,8 +462,9 @@ impl ShellLists {
     }
 
     /// `prefetch_rebuild::<true>` for a particle of species `sp`, with several sizes too: the
-    /// lines of the class slot grids' cells its search reads, or the heads, bits and `around`
-    /// words of the size-class cell grids' cells it covers (measured for the latter). Asked
+    /// lines of the class slot grids' cells its search reads (without it σ1/σ2 = 2 at φ = 0.45,
+    /// N = 10⁶ ran at 0.74–0.82 of the speed, forty-ninth session), or the heads, bits and
+    /// `around` words of the size-class cell grids' cells it covers. Asked
     /// for an event ahead only (stage two, `world.rs`): a σ1/σ2 = 2 mixture at φ = 0.4,
     /// N = 10⁶ ran 1.015 ± 0.004 and 1.029 ± 0.003 times as fast so (σ1/σ2 = 4: 1.005 ±
     /// 0.007); asked again a stage later as well, 1.008 ± 0.003; and again at the rebuild
@@ -833,7 +834,9 @@ struct ClassSlots {
 
 /// Anchors per cell a size class's slot grid aims at where cells a reach wide would hold
 /// fewer: equal spheres at φ = 0.45 hold ~2 in cells a reach wide, and a search reads a line a
-/// cell however many it holds.
+/// cell however many it holds. Cells a reach wide (~1 each at σ1/σ2 = 2, φ = 0.45) ran at
+/// 0.96 of the speed with 23–26 B per particle more (N = 3.2 × 10⁴ and 10⁶, in-process
+/// alternation, docs/PERFORMANCE.md, forty-ninth session).
 const CLASS_OCCUPANCY: f64 = 2.0;
 
 impl ClassSlots {
