@@ -102,7 +102,7 @@ pub struct SimulateArgs {
     #[arg(long, allow_negative_numbers = true)]
     pub haff_tolerance: Option<f64>,
     /// Neighbour structure: cell grids, neighbour lists with a shell, or brute force
-    /// [default: auto = cells below φ = 0.35, lists from there on; for unequal sizes from
+    /// [default: auto = cells below φ = 0.32, lists from there on; for unequal sizes from
     /// φ = 0.30 to 0.40, rising with the size ratio (README.md)]
     #[arg(long, value_enum)]
     pub neighbours: Option<NeighbourMethod>,

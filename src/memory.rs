@@ -24,7 +24,7 @@ pub fn available_memory() -> Option<u64> {
 }
 
 /// The engine options a run gets: `engine` itself, except where `auto` would choose
-/// neighbour lists (φ ≥ 0.35 for one size) whose arrays, for `at_once` runs alive together, cannot fit in
+/// neighbour lists (φ ≥ 0.32 for one size) whose arrays, for `at_once` runs alive together, cannot fit in
 /// `available` bytes while cell grids' can: then cells, with a note saying so. Lists take
 /// ~200 B per particle and cells ~103 B at φ = 0.45; cells run about half as fast there at
 /// N = 10⁶ (docs/PERFORMANCE.md), but a run the memory cannot hold does not run at all.

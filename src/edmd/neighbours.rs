@@ -35,7 +35,7 @@ use crate::mixture::Mixture;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum NeighbourMethod {
-    /// Cell grids below the packing fraction `lists_from_phi` of the size ratio (0.35 for one
+    /// Cell grids below the packing fraction `lists_from_phi` of the size ratio (0.32 for one
     /// size), neighbour lists from there on (the faster of the two in `granmix bench`;
     /// docs/PERFORMANCE.md).
     Auto,
@@ -48,11 +48,15 @@ pub enum NeighbourMethod {
 }
 
 impl NeighbourMethod {
-    /// Packing fraction from which `Auto` uses neighbour lists for spheres of one size.
-    pub const LISTS_FROM_PHI: f64 = 0.35;
+    /// Packing fraction from which `Auto` uses neighbour lists for spheres of one size: between
+    /// φ = 0.30, where the two ran level (lists ÷ cells 1.28 at N = 10³, 1.02 at 3.2 × 10⁴,
+    /// 1.04 at 10⁶), and 0.33, where the lists won (1.50, 1.12, 1.18–1.20; in-process
+    /// alternation, docs/PERFORMANCE.md, forty-ninth session). 0.35 before, from the second
+    /// session's lists.
+    pub const LISTS_FROM_PHI: f64 = 0.32;
 
     /// Packing fraction from which `Auto` uses neighbour lists when the largest diameter is
-    /// r times the smallest: 0.35 for one size (r = 1); for unequal sizes 0.30 up to r = 2,
+    /// r times the smallest: 0.32 for one size (r = 1); for unequal sizes 0.30 up to r = 2,
     /// then 0.30 + 0.1 (r − 2), to 0.40 from r = 3 on. A fit to where the lists (with a slot
     /// grid per size class since the forty-ninth session) overtook the cells in `granmix
     /// bench` (in-process alternation of both, m1/m2 = 1, φ1 = φ2, elastic; docs/PERFORMANCE.md,
@@ -61,10 +65,7 @@ impl NeighbourMethod {
     /// 1.32, 1.50; r = 2 at 0.25 1.29, 0.93 and at 0.30 1.59, 1.02–1.09, 1.22; r = 2.5 at 0.30
     /// 1.31, 0.94–1.05 and at 0.35 1.42, 1.04, 1.34; r = 3 at 0.35 1.07, 0.86, 0.99 and at 0.40
     /// 1.70, 1.29, 1.22; r = 4 at 0.35 0.82 (3.2 × 10⁴), 0.95 (10⁶) and at 0.40 1.34, 1.17.
-    /// Where the two run level the cells are chosen: they hold half the memory. (Equal spheres
-    /// keep the threshold of the second session, when the lists were made; at φ = 0.30 and
-    /// 0.33 their lists now run 1.28 and 1.50 times as fast as the cells at N = 10³, 1.02 and
-    /// 1.12 at 3.2 × 10⁴, not measured at 10⁶.)
+    /// Where the two run level the cells are chosen: they hold half the memory.
     pub fn lists_from_phi(size_ratio: f64) -> f64 {
         if size_ratio <= 1.0 {
             return Self::LISTS_FROM_PHI;
@@ -2228,8 +2229,8 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use std::collections::HashSet;
 
-    /// `auto` takes lists from φ = 0.35 for one size, from 0.40 for σ1/σ2 up to 2, from
-    /// 0.45 for 2.5 and from 0.465 for 3 and more, whichever species is the larger; an
+    /// `auto` takes lists from φ = 0.32 for one size, from 0.30 for σ1/σ2 up to 2, from
+    /// 0.35 for 2.5 and from 0.40 for 3 and more, whichever species is the larger; an
     /// explicit method is kept.
     #[test]
     fn auto_takes_lists_from_a_packing_fraction_that_rises_with_the_size_ratio() {
@@ -2241,7 +2242,7 @@ mod tests {
         };
         let auto = |r: f64, phi: f64| NeighbourMethod::Auto.resolve(&mix(r, phi));
         for (r, below, from) in [
-            (1.0, 0.34, 0.35),
+            (1.0, 0.31, 0.32),
             (1.1, 0.29, 0.31),
             (1.5, 0.29, 0.31),
             (2.0, 0.29, 0.31),
