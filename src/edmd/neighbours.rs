@@ -120,6 +120,22 @@ fn contact_in_cells(da: f64, db: f64, w: f64) -> f64 {
     0.5 * (da + db) * (1.0 + 1e-9) / w
 }
 
+/// The distinct diameters of `diameters` in increasing order (the size classes) and the class
+/// of each entry; None for none, or for more than 255 classes.
+pub(crate) fn size_classes(diameters: &[f64]) -> Option<(Vec<f64>, Vec<u8>)> {
+    let mut sizes: Vec<f64> = diameters.to_vec();
+    sizes.sort_by(f64::total_cmp);
+    sizes.dedup();
+    if sizes.is_empty() || sizes.len() > u8::MAX as usize {
+        return None;
+    }
+    let class = diameters
+        .iter()
+        .map(|d| sizes.iter().position(|s| s == d).expect("size") as u8)
+        .collect();
+    Some((sizes, class))
+}
+
 /// Cells per edge of a periodic grid whose cells must be at least `width` wide, with at most
 /// about `per_member` cells per member: the cells are made a hair wider than `width`, so that
 /// rounding in L/nc never makes one too narrow. None below 3 cells per edge (then the 27 cells
@@ -658,17 +674,8 @@ impl CellList {
     /// distances); None if the fine grid cannot hold 3 cells per edge.
     pub fn new(l: f64, diameters: &[f64], position: impl Fn(usize) -> Vec3, periodic_z: bool) -> Option<Self> {
         let n = diameters.len();
-        let mut sizes: Vec<f64> = diameters.to_vec();
-        sizes.sort_by(f64::total_cmp);
-        sizes.dedup();
-        if sizes.is_empty() || sizes.len() > u8::MAX as usize {
-            return None;
-        }
+        let (sizes, class) = size_classes(diameters)?;
         let k = sizes.len();
-        let class: Vec<u8> = diameters
-            .iter()
-            .map(|d| sizes.iter().position(|s| s == d).expect("size") as u8)
-            .collect();
         let mut per_class = vec![0usize; k];
         for &c in &class {
             per_class[c as usize] += 1;

@@ -24,7 +24,7 @@
 //! it exactly as for the unrounded one, and the particle starts 10⁻⁵ σ or less from the
 //! centre of a shell of radius ~0.2 σ.
 
-use super::neighbours::{cells_per_edge, CellList, PREFETCH_ABOVE};
+use super::neighbours::{cells_per_edge, size_classes, CellList, PREFETCH_ABOVE};
 use super::particles::{dot, image_shift, prefetch, prefetch_to, select_f64, sub, Vec3};
 use super::predict::{LANES, TAIL_LANES};
 
@@ -853,14 +853,8 @@ impl ClassSlots {
         periodic_z: bool,
     ) -> Option<Self> {
         let s = widened.len();
-        let mut sizes = widened.to_vec();
-        sizes.sort_by(f64::total_cmp);
-        sizes.dedup();
+        let (sizes, class) = size_classes(widened)?;
         let k = sizes.len();
-        let class: Vec<u8> = widened
-            .iter()
-            .map(|d| sizes.iter().position(|x| x == d).expect("size") as u8)
-            .collect();
         let mut members = vec![0usize; k];
         for &sp in species {
             members[class[sp as usize] as usize] += 1;
@@ -1388,13 +1382,20 @@ impl SlotGrid {
     /// perhaps a few just outside); returns the new m. `out` must hold m plus
     /// `search.room(self)` entries.
     #[inline]
-    fn near_within(&self, x: Vec3, search: &Search, cells: &mut [Reach], out: &mut [u32], mut m: usize) -> usize {
-        let q = self.step as f32;
+    fn near_within(&self, x: Vec3, search: &Search, cells: &mut [Reach], out: &mut [u32], m: usize) -> usize {
         let kept = self.reachable_within(x, search.r, search.skip2, cells);
-        for c in &cells[..kept] {
+        self.hits_in(&cells[..kept], search.r2, out, m)
+    }
+
+    /// Append to `out` from position m the anchors of the chains of `cells` whose squared
+    /// distance from the query is below r2 (`Line::hits`); returns the new m.
+    #[inline(always)]
+    fn hits_in(&self, cells: &[Reach], r2: f32, out: &mut [u32], mut m: usize) -> usize {
+        let q = self.step as f32;
+        for c in cells {
             let mut ln = &self.line[c.cell as usize];
             loop {
-                m = ln.hits(c.base, q, search.r2, out, m);
+                m = ln.hits(c.base, q, r2, out, m);
                 if ln.next() == 0 {
                     break;
                 }
@@ -1407,7 +1408,6 @@ impl SlotGrid {
     /// Every anchor within reach of `x` (and perhaps a few just outside), collected in `out`.
     #[inline]
     fn near<'a>(&self, x: Vec3, out: &'a mut Vec<u32>) -> &'a [u32] {
-        let q = self.step as f32;
         // Room for every slot of the 27 cells, and for the last line's full-width store.
         let room = 27 * self.max_lines * SLOTS + 8;
         if out.len() < room {
@@ -1415,17 +1415,7 @@ impl SlotGrid {
         }
         let mut cells = [Reach::default(); 27];
         let kept = self.reachable(x, &mut cells);
-        let mut m = 0;
-        for c in &cells[..kept] {
-            let mut ln = &self.line[c.cell as usize];
-            loop {
-                m = ln.hits(c.base, q, self.reach2, out, m);
-                if ln.next() == 0 {
-                    break;
-                }
-                ln = &self.spill[ln.next() - self.line.len()];
-            }
-        }
+        let m = self.hits_in(&cells[..kept], self.reach2, out, 0);
         &out[..m]
     }
 
