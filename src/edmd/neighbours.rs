@@ -61,9 +61,10 @@ impl NeighbourMethod {
     /// grid per size class since the forty-ninth session) overtook the cells in `granmix
     /// bench` (in-process alternation of both, m1/m2 = 1, φ1 = φ2, elastic; docs/PERFORMANCE.md,
     /// forty-ninth session), lists ÷ cells at N = 10³, 3.2 × 10⁴ and 10⁶: r = 1.1 at φ = 0.30
-    /// 1.39, 1.10; r = 1.25 at 0.25 1.22, 0.98 and at 0.30 1.56, 1.18; r = 1.5 at 0.30 1.77,
-    /// 1.32, 1.50; r = 2 at 0.25 1.29, 0.93 and at 0.30 1.59, 1.02–1.09, 1.22; r = 2.5 at 0.30
-    /// 1.31, 0.94–1.05 and at 0.35 1.42, 1.04, 1.34; r = 3 at 0.35 1.07, 0.86, 0.99 and at 0.40
+    /// 1.39, 1.10; r = 1.25 at 0.25 1.22, 0.98 and at 0.30 1.56, 1.18; r = 1.5 at 0.30
+    /// 1.65–1.77, 1.32–1.33, 1.50; r = 2 at 0.25 1.29, 0.93 and at 0.30 1.48–1.59, 1.02–1.09,
+    /// 1.22; r = 2.5 at 0.30 1.18–1.31, 0.94–1.05 and at 0.35 1.42, 1.04, 1.34; r = 3 at 0.35
+    /// 1.07, 0.86, 0.99 and at 0.40
     /// 1.70, 1.29, 1.22; r = 4 at 0.35 0.82 (3.2 × 10⁴), 0.95 (10⁶) and at 0.40 1.34, 1.17.
     /// Where the two run level the cells are chosen: they hold half the memory.
     pub fn lists_from_phi(size_ratio: f64) -> f64 {
