@@ -1601,14 +1601,7 @@ mod tests {
         );
         // New numbers (a random order): each list is its old one under the new numbers, in
         // the same order, and the rooms and spill rows follow their owners.
-        let mut order: Vec<u32> = (0..n as u32).collect();
-        for k in (1..n).rev() {
-            order.swap(k, rng.gen_range(0..=k));
-        }
-        let mut inv = vec![0u32; n];
-        for (k, &o) in order.iter().enumerate() {
-            inv[o as usize] = k as u32;
-        }
+        let (order, inv) = random_order(&mut rng, n);
         let before = nl.clone();
         nl.renumber(&order, &inv);
         for (k, &o) in order.iter().enumerate() {
@@ -1621,6 +1614,19 @@ mod tests {
             unreachable!()
         };
         check_grid(g, &anchors(&nl), |_| true);
+    }
+
+    /// A random order of n particles (a Fisher–Yates shuffle) and its inverse, for `renumber`.
+    fn random_order(rng: &mut impl Rng, n: usize) -> (Vec<u32>, Vec<u32>) {
+        let mut order: Vec<u32> = (0..n as u32).collect();
+        for k in (1..n).rev() {
+            order.swap(k, rng.gen_range(0..=k));
+        }
+        let mut inv = vec![0u32; n];
+        for (k, &o) in order.iter().enumerate() {
+            inv[o as usize] = k as u32;
+        }
+        (order, inv)
     }
 
     /// Three sizes (1, 2, 3.5), shell 0.2: squared reaches per species pair, and the lists of
@@ -1666,14 +1672,7 @@ mod tests {
                 nl.rebuild(i, x);
             }
             check_pairs(&nl, &reach);
-            let mut order: Vec<u32> = (0..n as u32).collect();
-            for k in (1..n).rev() {
-                order.swap(k, rng.gen_range(0..=k));
-            }
-            let mut inv = vec![0u32; n];
-            for (k, &o) in order.iter().enumerate() {
-                inv[o as usize] = k as u32;
-            }
+            let (order, inv) = random_order(&mut rng, n);
             nl.renumber(&order, &inv);
             let renumbered = |i: usize, j: usize| reach(order[i] as usize, order[j] as usize);
             check_pairs(&nl, renumbered);
