@@ -106,7 +106,8 @@ pub struct SimulateArgs {
     /// φ = 0.30 to 0.40, rising with the size ratio (README.md)]
     #[arg(long, value_enum)]
     pub neighbours: Option<NeighbourMethod>,
-    /// Neighbour-list shell width relative to the diameter, > 0 [default: 0.08/φ within 0.1–0.5]
+    /// Neighbour-list shell width relative to the smallest diameter, the same for every sphere,
+    /// > 0 [default: 0.08/φ within 0.1–0.5, times 1 + min(r − 1, 0.5) for a size ratio r > 1]
     #[arg(long)]
     pub shell: Option<f64>,
     /// Initial velocity distribution [default: uniform]
@@ -165,7 +166,8 @@ pub struct BenchArgs {
     /// Neighbour structure [default: the engine's choice for each state]
     #[arg(long, value_enum)]
     pub neighbours: Option<NeighbourMethod>,
-    /// Shell width of the neighbour lists relative to the diameter [default: the engine's choice]
+    /// Shell width of the neighbour lists relative to the smallest diameter [default: the
+    /// engine's choice]
     #[arg(long)]
     pub shell: Option<f64>,
     /// Print {"results": [...]} as JSON.

@@ -33,7 +33,7 @@
 //!
 //! [engine]
 //! neighbours = "auto"   # or "cells", "lists", "all-pairs"
-//! shell = 0.2           # neighbour-list shell / diameter [default: 0.08/φ within 0.1–0.5]
+//! shell = 0.2           # neighbour-list shell / smallest diameter [default: 0.08/φ within 0.1–0.5, ×1.5 for unequal sizes]
 //! velocities = "uniform" # or "maxwell"
 //! rescale = true
 //! ```
@@ -123,7 +123,7 @@ pub fn check_shell(shell: Option<f64>) -> Result<(), InputError> {
         Some(sh) if !(sh > 0.0 && sh.is_finite()) => Err(InputError::range(
             "shell",
             sh,
-            "a positive number (shell width / diameter)",
+            "a positive number (shell width / smallest diameter)",
         )),
         _ => Ok(()),
     }

@@ -278,6 +278,15 @@ impl Mixture {
     pub fn max_diameter(&self) -> f64 {
         self.species.iter().map(|s| s.diameter).fold(0.0, f64::max)
     }
+
+    pub fn min_diameter(&self) -> f64 {
+        self.species.iter().map(|s| s.diameter).fold(f64::INFINITY, f64::min)
+    }
+
+    /// The largest diameter over the smallest (1 for one size).
+    pub fn size_ratio(&self) -> f64 {
+        self.max_diameter() / self.min_diameter()
+    }
 }
 
 /// Split `total` into integers proportional to `weights`, each rounded to nearest, the last

@@ -316,13 +316,7 @@ fn walls_match_brute_force(size_ratio: f64) {
     let (l0, p0, v0, o0) = start(make(NeighbourMethod::AllPairs));
     let mut slow: World<SortedVec> = World::new(&mix, l0, p0, v0, o0);
     let b = sequence(&mut slow, 8_000);
-    // (The box of 300 spheres with σ1/σ2 = 3 is too small for lists with this shell.)
-    let methods: &[NeighbourMethod] = if size_ratio == 1.0 {
-        &[NeighbourMethod::Cells, NeighbourMethod::Lists]
-    } else {
-        &[NeighbourMethod::Cells]
-    };
-    for &method in methods {
+    for method in [NeighbourMethod::Cells, NeighbourMethod::Lists] {
         let (l1, p1, v1, o1) = start(make(method));
         let mut fast: World<TournamentTree> = World::new(&mix, l1, p1, v1, o1);
         assert_eq!(fast.neighbour_method(), method);

@@ -76,21 +76,31 @@ impl NeighbourMethod {
 
     /// The concrete method for the system `mix`.
     pub fn resolve(self, mix: &Mixture) -> NeighbourMethod {
-        let smallest = mix.species.iter().map(|s| s.diameter).fold(f64::INFINITY, f64::min);
-        let ratio = mix.max_diameter() / smallest;
         match self {
-            NeighbourMethod::Auto if mix.phi() >= Self::lists_from_phi(ratio) - 1e-9 => NeighbourMethod::Lists,
+            NeighbourMethod::Auto if mix.phi() >= Self::lists_from_phi(mix.size_ratio()) - 1e-9 => {
+                NeighbourMethod::Lists
+            }
             NeighbourMethod::Auto => NeighbourMethod::Cells,
             m => m,
         }
     }
 }
 
-/// Default relative shell width of the neighbour lists at packing fraction φ: 0.08/φ within
-/// [0.1, 0.5] (best widths measured with `granmix bench --shell`: ≈ 0.15–0.2 at φ = 0.45,
-/// ≈ 0.25 at φ = 0.35; wider shells mean fewer rebuilds but longer lists).
-pub fn default_shell(phi: f64) -> f64 {
-    (0.08 / phi).clamp(0.1, 0.5)
+/// Default shell width of the neighbour lists, relative to the smallest diameter, at packing
+/// fraction φ when the largest diameter is r times the smallest: 0.08/φ within [0.1, 0.5]
+/// for one size (best widths measured with `granmix bench --shell`: ≈ 0.15–0.2 at φ = 0.45,
+/// ≈ 0.25 at φ = 0.35, and in the fiftieth session 0.18–0.23 and 0.23–0.28; wider shells
+/// mean fewer rebuilds but longer lists), times 1 + min(r − 1, 0.5) for unequal sizes.
+///
+/// Every sphere of a mixture has the same shell (`ShellLists::new`). Measured in the fiftieth
+/// session (docs/PERFORMANCE.md), in-process over a grid of widths, at N = 10³ and 3.2 × 10⁴:
+/// σ1/σ2 = 1.5–4 (m1/m2 = 1 and ∝ σ³, φ1 = φ2) at φ = 0.30–0.49 ran best with widths of
+/// 1.5 (1.25–1.75) times the one-size default, where that default ran at 0.72–0.94 of the
+/// best; σ1/σ2 = 1.1 and 1.25 at φ = 0.45 ran best at 1–1.25 times it. (A shell in proportion
+/// to each diameter, as before, gave the big spheres lists of tens of neighbours: up to 20 %
+/// slower and, at widths past the best, 2–3 times the memory.)
+pub fn default_shell(phi: f64, size_ratio: f64) -> f64 {
+    (0.08 / phi).clamp(0.1, 0.5) * (1.0 + (size_ratio - 1.0).clamp(0.0, 0.5))
 }
 
 const NIL: u32 = u32::MAX;
@@ -2268,6 +2278,22 @@ mod tests {
             NeighbourMethod::AllPairs,
         ] {
             assert_eq!(m.resolve(&mix(4.0, 0.2)), m);
+        }
+    }
+
+    /// The lists' default shell: 0.08/φ within [0.1, 0.5] for one size, the widths measured
+    /// best for unequal sizes (fiftieth session): r times that up to r = 1.5, 1.5 times it on.
+    #[test]
+    fn the_default_shell_widens_with_the_size_ratio_to_one_and_a_half_times() {
+        for (phi, one) in [(0.05, 0.5), (0.2, 0.08 / 0.2), (0.45, 0.08 / 0.45), (0.49, 0.08 / 0.49)] {
+            assert_eq!(default_shell(phi, 1.0), one, "phi = {phi}");
+            for (r, k) in [(1.1, 1.1), (1.25, 1.25), (1.5, 1.5), (2.0, 1.5), (4.0, 1.5)] {
+                let want = one * k;
+                assert!(
+                    (default_shell(phi, r) - want).abs() < 1e-12 * want,
+                    "phi = {phi}, r = {r}"
+                );
+            }
         }
     }
 

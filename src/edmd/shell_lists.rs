@@ -1,11 +1,13 @@
 //! Per-particle neighbour lists with a shell (Smallenburg, Eur. Phys. J. E 45, 22 (2022)).
 //!
 //! Each particle i has an *anchor* a_i, its position when its list was last built, and a shell
-//! radius δ_i = s·d_i (s the relative shell width, d_i its diameter). Until its next rebuild
-//! the particle stays within δ_i of a_i; leaving that sphere is an event (`Rebuild`). The lists
-//! are symmetric and hold every pair with
+//! of radius δ = s·d_min about it (s the relative shell width, d_min the smallest diameter: the
+//! same δ for every sphere, which served mixtures better than δ in proportion to each
+//! diameter, `neighbours::default_shell`). Until its next rebuild the particle stays within δ
+//! of a_i; leaving that sphere is an event (`Rebuild`). The lists are symmetric and hold every
+//! pair with
 //!
-//!   |a_j − a_i| < σ_ij + δ_i + δ_j,
+//!   |a_j − a_i| < σ_ij + 2δ,
 //!
 //! so a pair not listed is at least σ_ij apart while both stay in their shells: it cannot
 //! collide before one of them is rebuilt, and a rebuild lists it again if needed. There are no
@@ -78,10 +80,15 @@ fn round_anchor(x: Vec3, l: f64) -> [f32; 3] {
     })
 }
 
-/// How far apart two anchors may be for their particles to be listed: σ_ij + δ_i + δ_j, a
-/// hair wider than the bound, so that round-off never drops a needed pair.
-fn reach(sigma: f64, delta_i: f64, delta_j: f64) -> f64 {
-    (sigma + delta_i + delta_j) * (1.0 + 1e-9)
+/// How far apart two anchors may be for their particles to be listed: σ_ij + 2δ, a hair
+/// wider than the bound, so that round-off never drops a needed pair.
+fn reach(sigma: f64, delta: f64) -> f64 {
+    (sigma + delta + delta) * (1.0 + 1e-9)
+}
+
+/// The shell radius δ = s·d_min of relative width `shell` for species of diameters `diameter`.
+fn shell_radius(diameter: &[f64], shell: f64) -> f64 {
+    shell * diameter.iter().copied().fold(f64::INFINITY, f64::min)
 }
 
 /// Rows of `stride` entries (a multiple of `CHUNK`) for the lists longer than `IN_HEAD`, each
@@ -144,13 +151,11 @@ pub struct ShellLists {
     head: Vec<Head>,
     /// The lists longer than `IN_HEAD`.
     spill: Spill,
-    /// Species per particle (what the several sizes' anchor search reads, and the shell).
+    /// Species per particle (what the several sizes' anchor search reads).
     species: Vec<u16>,
-    /// Shell radius δ per species.
-    delta: Vec<f64>,
-    /// Every species has the same δ (then no species is looked up).
-    one_delta: bool,
-    /// (σ_ij + δ_i + δ_j)² per species pair, row-major.
+    /// Shell radius δ, the same for every sphere.
+    delta: f64,
+    /// (σ_ij + 2δ)² per species pair, row-major.
     reach2: Vec<f64>,
     s: usize,
     index: AnchorIndex,
@@ -183,7 +188,7 @@ impl ShellLists {
     /// Lists for the n particles at `pos(i)` (wrapped, t = 0) with species `species` (kept),
     /// species diameters `diameter`, contact distances `sigma` (row-major s × s) and relative
     /// shell width `shell`. None if the box is too small for the anchor grids (3 cells per
-    /// edge) or for the nearest image to be unambiguous (L/2 > σ_ij + 2δ_i + 2δ_j), or if
+    /// edge) or for the nearest image to be unambiguous (L/2 > σ_ij + 4δ), or if
     /// `shell` is not positive. The positions are read through `pos`, and the anchors from
     /// the heads, so that a set-up holds no copy of either beside the records: with copies
     /// the lists' build was the peak of a dense run's memory (φ = 0.45, N = 10⁶: a peak RSS
@@ -201,18 +206,12 @@ impl ShellLists {
             return None;
         }
         let s = diameter.len();
-        let delta: Vec<f64> = diameter.iter().map(|d| shell * d).collect();
+        let delta = shell_radius(diameter, shell);
         if !Self::box_holds(l, diameter, sigma, shell) {
             return None;
         }
-        let mut reach2 = vec![0.0; s * s];
-        for a in 0..s {
-            for b in 0..s {
-                let r = reach(sigma[a * s + b], delta[a], delta[b]);
-                reach2[a * s + b] = r * r;
-            }
-        }
-        let widened = |sp: u16| diameter[sp as usize] + 2.0 * delta[sp as usize];
+        let reach2: Vec<f64> = sigma.iter().map(|&sg| reach(sg, delta).powi(2)).collect();
+        let widened = |sp: u16| diameter[sp as usize] + 2.0 * delta;
         let n = species.len();
         let head: Vec<Head> = (0..n)
             .map(|i| Head {
@@ -245,13 +244,11 @@ impl ShellLists {
                 })
                 .collect(),
         };
-        let one_delta = delta.iter().all(|&d| d == delta[0]);
         let mut nl = ShellLists {
             head,
             spill: Spill::new(),
             species,
             delta,
-            one_delta,
             reach2,
             s,
             index,
@@ -342,7 +339,7 @@ impl ShellLists {
 
     /// Periodic image displacement to add to particle j's position (at `xj`) to bring it next to
     /// i (at `xi`), both taken at the same time. Exact for listed pairs, which are never more
-    /// than σ_ij + 2(δ_i + δ_j) < L/2 apart.
+    /// than σ_ij + 4δ < L/2 apart.
     #[inline]
     pub fn image(&self, xi: Vec3, xj: Vec3) -> Vec3 {
         let l = self.l;
@@ -367,11 +364,7 @@ impl ShellLists {
         for k in 0..3 {
             d[k] += shift[k];
         }
-        let delta = if self.one_delta {
-            self.delta[0]
-        } else {
-            self.delta[self.species[i] as usize]
-        };
+        let delta = self.delta;
         let v2 = dot(v, v);
         if v2 == 0.0 {
             return f64::INFINITY;
@@ -667,11 +660,10 @@ impl ShellLists {
 
     /// Whether a box of edge `l` holds lists of relative shell `shell` for species of
     /// diameters `diameter` and contact distances `sigma` (row-major): the nearest image must
-    /// be unambiguous, L/2 > σ_ij + 2δ_i + 2δ_j (`new` is None otherwise).
+    /// be unambiguous, L/2 > σ_ij + 4δ (`new` is None otherwise).
     fn box_holds(l: f64, diameter: &[f64], sigma: &[f64], shell: f64) -> bool {
-        let s = diameter.len();
-        let delta = |a: usize| shell * diameter[a];
-        (0..s).all(|a| (0..s).all(|b| sigma[a * s + b] + 2.0 * (delta(a) + delta(b)) < 0.5 * l))
+        let delta = shell_radius(diameter, shell);
+        sigma.iter().all(|&sg| sg + 4.0 * delta < 0.5 * l)
     }
 
     /// A lower bound on `memory_bytes` of the lists `new` would make for n particles in a box
@@ -688,8 +680,7 @@ impl ShellLists {
             return Some(own);
         }
         // As `new` passes it: the square root of the squared reach.
-        let d = shell * diameter[0];
-        let r = reach(sigma[0], d, d);
+        let r = reach(sigma[0], shell_radius(diameter, shell));
         let nc = SlotGrid::cells_per_edge(l, (r * r).sqrt(), n)? as usize;
         Some(own + nc.pow(3) * std::mem::size_of::<Line>())
     }
@@ -1629,8 +1620,8 @@ mod tests {
         (order, inv)
     }
 
-    /// Three sizes (1, 2, 3.5), shell 0.2: squared reaches per species pair, and the lists of
-    /// n particles at `pos`.
+    /// Three sizes (1, 2, 3.5), shell 0.2 (δ = 0.2 for all): reaches per particle pair, and
+    /// the lists of n particles at `pos`.
     fn three_sizes(l: f64, pos: &[Vec3], periodic_z: bool) -> (ShellLists, impl Fn(usize, usize) -> f64) {
         let d = [1.0, 2.0, 3.5];
         let shell = 0.2;
@@ -1639,7 +1630,7 @@ mod tests {
         let nl = ShellLists::new(l, species.clone(), &d, &sigma, shell, |i| pos[i], periodic_z).expect("lists");
         let reach = move |i: usize, j: usize| {
             let (a, b) = (species[i] as usize, species[j] as usize);
-            0.5 * (d[a] + d[b]) + shell * (d[a] + d[b])
+            0.5 * (d[a] + d[b]) + 2.0 * shell
         };
         (nl, reach)
     }
@@ -1699,7 +1690,7 @@ mod tests {
         let (l, n) = (16.0, 2000);
         let pos: Vec<Vec3> = (0..n).map(|_| [0; 3].map(|_: u8| rng.gen::<f64>() * l)).collect();
         let (nl, reach) = three_sizes(l, &pos, true);
-        let widened: Vec<f64> = nl.species.iter().map(|&sp| [1.4, 2.8, 4.9][sp as usize]).collect();
+        let widened: Vec<f64> = nl.species.iter().map(|&sp| [1.4, 2.4, 3.9][sp as usize]).collect();
         let cells = AnchorIndex::Cells(CellList::new(l, &widened, |i| nl.head[i].anchor(), true).expect("grids"));
         let (mut near, mut found) = (Vec::new(), 0);
         for i in 0..n {

@@ -123,8 +123,8 @@ pub enum Outcome {
 #[derive(Clone, Copy, Debug)]
 pub struct EngineOptions {
     pub neighbours: NeighbourMethod,
-    /// Shell width of the neighbour lists relative to each diameter (δ_i = shell·d_i);
-    /// None: `default_shell(φ)`.
+    /// Shell width of the neighbour lists relative to the smallest diameter, the same for
+    /// every sphere (δ = shell·d_min); None: `default_shell(φ, σ_max/σ_min)`.
     pub shell: Option<f64>,
     /// Rescale velocities by powers of two as the system cools (on by default; always off
     /// for driven runs).
@@ -347,7 +347,7 @@ impl<C: Calendar> World<C> {
         let space = match opts.neighbours.resolve(mix) {
             NeighbourMethod::Lists => {
                 let d: Vec<f64> = mix.species.iter().map(|sp| sp.diameter).collect();
-                let shell = opts.shell.unwrap_or_else(|| default_shell(mix.phi()));
+                let shell = opts.shell.unwrap_or_else(|| default_shell(mix.phi(), mix.size_ratio()));
                 let species: Vec<u16> = rec.iter().map(|r| r.species).collect();
                 // A box too small for lists of this shell may still hold cell grids.
                 match ShellLists::new(l, species, &d, &pairs.sigma, shell, |i| rec[i].pos, periodic_z) {
@@ -638,7 +638,7 @@ impl<C: Calendar> World<C> {
             };
         let total = match opts.neighbours.resolve(mix) {
             NeighbourMethod::Lists => {
-                let shell = opts.shell.unwrap_or_else(|| default_shell(mix.phi()));
+                let shell = opts.shell.unwrap_or_else(|| default_shell(mix.phi(), mix.size_ratio()));
                 let sigma = PairTable::new(mix).sigma;
                 match ShellLists::min_bytes(l, n, &diameter, &sigma, shell) {
                     Some(lists) => n * (rec + 2 * cand + time) + lists,
