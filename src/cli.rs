@@ -103,7 +103,7 @@ pub struct SimulateArgs {
     pub haff_tolerance: Option<f64>,
     /// Neighbour structure: cell grids, neighbour lists with a shell, or brute force
     /// [default: auto = cells below φ = 0.32, lists from there on; for unequal sizes from
-    /// φ = 0.30 to 0.40, rising with the size ratio (README.md)]
+    /// φ = 0.25 to 0.30 by the size ratio (README.md)]
     #[arg(long, value_enum)]
     pub neighbours: Option<NeighbourMethod>,
     /// Neighbour-list shell width relative to the smallest diameter, the same for every sphere,

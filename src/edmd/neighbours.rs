@@ -56,22 +56,24 @@ impl NeighbourMethod {
     pub const LISTS_FROM_PHI: f64 = 0.32;
 
     /// Packing fraction from which `Auto` uses neighbour lists when the largest diameter is
-    /// r times the smallest: 0.32 for one size (r = 1); for unequal sizes 0.30 up to r = 2,
-    /// then 0.30 + 0.1 (r − 2), to 0.40 from r = 3 on. A fit to where the lists (with a slot
-    /// grid per size class since the forty-ninth session) overtook the cells in `granmix
-    /// bench` (in-process alternation of both, m1/m2 = 1, φ1 = φ2, elastic; docs/PERFORMANCE.md,
-    /// forty-ninth session), lists ÷ cells at N = 10³, 3.2 × 10⁴ and 10⁶: r = 1.1 at φ = 0.30
-    /// 1.39, 1.10; r = 1.25 at 0.25 1.22, 0.98 and at 0.30 1.56, 1.18; r = 1.5 at 0.30
-    /// 1.65–1.77, 1.32–1.33, 1.50; r = 2 at 0.25 1.29, 0.93 and at 0.30 1.48–1.59, 1.02–1.09,
-    /// 1.22; r = 2.5 at 0.30 1.18–1.31, 0.94–1.05 and at 0.35 1.42, 1.04, 1.34; r = 3 at 0.35
-    /// 1.07, 0.86, 0.99 and at 0.40
-    /// 1.70, 1.29, 1.22; r = 4 at 0.35 0.82 (3.2 × 10⁴), 0.95 (10⁶) and at 0.40 1.34, 1.17.
-    /// Where the two run level the cells are chosen: they hold half the memory.
+    /// r times the smallest: 0.32 for one size (r = 1); for unequal sizes 0.30 − 0.1 (r − 1)
+    /// up to r = 1.5, 0.25 from there to r = 2, then 0.25 + 0.05 (r − 2), to 0.30 from r = 3
+    /// on. A fit to where the lists (a slot grid per size class since the forty-ninth session,
+    /// one shell width for all since the fiftieth) overtook the cells in `granmix bench`
+    /// (in-process alternation of both, m1/m2 = 1, φ1 = φ2, elastic; docs/PERFORMANCE.md,
+    /// fiftieth session), lists ÷ cells at N = 10³, 3.2 × 10⁴ and 10⁶: r = 1.1 at φ = 0.25
+    /// 1.10, 0.92 (at 0.30 1.39, 1.10 in the forty-ninth); r = 1.25 at 0.25 1.27, 1.04;
+    /// r = 1.5 at 0.25 1.71–1.73, 1.11–1.15; r = 2 at 0.25 1.49, 1.08, 1.35; r = 2.5 at 0.25
+    /// 1.42, 0.99 and at 0.30 1.60, 1.26; r = 3 at 0.25 1.20, 0.83, 0.97 and at 0.30 1.35,
+    /// 1.07, 1.17; r = 4 at 0.25 1.27, 0.86, 0.98 and at 0.30 1.38, 1.07, 1.19. Where the two
+    /// run level the cells are chosen: they hold half the memory.
     pub fn lists_from_phi(size_ratio: f64) -> f64 {
         if size_ratio <= 1.0 {
             return Self::LISTS_FROM_PHI;
         }
-        (0.30 + 0.1 * (size_ratio - 2.0)).clamp(0.30, 0.40)
+        let near_one = 0.1 * (1.5 - size_ratio).max(0.0);
+        let large = 0.05 * (size_ratio - 2.0).max(0.0);
+        (0.25 + near_one + large).min(0.30)
     }
 
     /// The concrete method for the system `mix`.
@@ -2247,9 +2249,9 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use std::collections::HashSet;
 
-    /// `auto` takes lists from φ = 0.32 for one size, from 0.30 for σ1/σ2 up to 2, from
-    /// 0.35 for 2.5 and from 0.40 for 3 and more, whichever species is the larger; an
-    /// explicit method is kept.
+    /// `auto` takes lists from φ = 0.32 for one size, from 0.29 for σ1/σ2 = 1.1, from 0.25
+    /// for 1.5 to 2, from 0.275 for 2.5 and from 0.30 for 3 and more, whichever species is
+    /// the larger; an explicit method is kept.
     #[test]
     fn auto_takes_lists_from_a_packing_fraction_that_rises_with_the_size_ratio() {
         let mix = |r: f64, phi: f64| {
@@ -2261,13 +2263,13 @@ mod tests {
         let auto = |r: f64, phi: f64| NeighbourMethod::Auto.resolve(&mix(r, phi));
         for (r, below, from) in [
             (1.0, 0.31, 0.32),
-            (1.1, 0.29, 0.31),
-            (1.5, 0.29, 0.31),
-            (2.0, 0.29, 0.31),
-            (2.5, 0.34, 0.36),
-            (0.5, 0.29, 0.31),
-            (3.0, 0.39, 0.41),
-            (4.0, 0.39, 0.41),
+            (1.1, 0.28, 0.30),
+            (1.5, 0.24, 0.26),
+            (2.0, 0.24, 0.26),
+            (2.5, 0.265, 0.285),
+            (0.5, 0.24, 0.26),
+            (3.0, 0.29, 0.31),
+            (4.0, 0.29, 0.31),
         ] {
             assert_eq!(auto(r, below), NeighbourMethod::Cells, "r = {r}, phi = {below}");
             assert_eq!(auto(r, from), NeighbourMethod::Lists, "r = {r}, phi = {from}");
