@@ -96,11 +96,12 @@ impl NeighbourMethod {
 ///
 /// Every sphere of a mixture has the same shell (`ShellLists::new`). Measured in the fiftieth
 /// session (docs/PERFORMANCE.md), in-process over a grid of widths, at N = 10³ and 3.2 × 10⁴:
-/// σ1/σ2 = 1.5–4 (m1/m2 = 1 and ∝ σ³, φ1 = φ2) at φ = 0.30–0.49 ran best with widths of
-/// 1.5 (1.25–1.75) times the one-size default, where that default ran at 0.72–0.94 of the
-/// best; σ1/σ2 = 1.1 and 1.25 at φ = 0.45 ran best at 1–1.25 times it. (A shell in proportion
-/// to each diameter, as before, gave the big spheres lists of tens of neighbours: up to 20 %
-/// slower and, at widths past the best, 2–3 times the memory.)
+/// σ1/σ2 = 1.5–4 (m1/m2 = 1 and ∝ σ³, φ1 = φ2) at φ = 0.30–0.49 ran best, or within 3 % of
+/// it, with widths 1.5 times the one-size default, where the old rule (that default times
+/// each diameter) ran at 0.77–0.94 of the best; σ1/σ2 = 1.1 and 1.25 at φ = 0.45 ran best
+/// at 1–1.25 times it. New ÷ old at N = 10⁶: 1.14–1.40. (A shell in proportion to each
+/// diameter gave the big spheres lists of tens of neighbours: at the same width mostly
+/// 0.8–0.95 of the speed, 1/1.26 at N = 10⁶, and up to twice the memory.)
 pub fn default_shell(phi: f64, size_ratio: f64) -> f64 {
     (0.08 / phi).clamp(0.1, 0.5) * (1.0 + (size_ratio - 1.0).clamp(0.0, 0.5))
 }
