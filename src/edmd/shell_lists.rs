@@ -207,7 +207,7 @@ impl ShellLists {
         }
         let s = diameter.len();
         let delta = shell_radius(diameter, shell);
-        if !Self::box_holds(l, diameter, sigma, shell) {
+        if !Self::box_holds(l, sigma, delta) {
             return None;
         }
         let reach2: Vec<f64> = sigma.iter().map(|&sg| reach(sg, delta).powi(2)).collect();
@@ -658,11 +658,10 @@ impl ShellLists {
         self.head[j].len = n as u32 - 1;
     }
 
-    /// Whether a box of edge `l` holds lists of relative shell `shell` for species of
-    /// diameters `diameter` and contact distances `sigma` (row-major): the nearest image must
-    /// be unambiguous, L/2 > σ_ij + 4δ (`new` is None otherwise).
-    fn box_holds(l: f64, diameter: &[f64], sigma: &[f64], shell: f64) -> bool {
-        let delta = shell_radius(diameter, shell);
+    /// Whether a box of edge `l` holds lists of shell radius `delta` for species of contact
+    /// distances `sigma` (row-major): the nearest image must be unambiguous, L/2 > σ_ij + 4δ
+    /// (`new` is None otherwise).
+    fn box_holds(l: f64, sigma: &[f64], delta: f64) -> bool {
         sigma.iter().all(|&sg| sg + 4.0 * delta < 0.5 * l)
     }
 
@@ -672,7 +671,8 @@ impl ShellLists {
     /// spheres the slot grid's own lines exactly (with several sizes the anchor grids, and
     /// the spill rows of either, are left out).
     pub fn min_bytes(l: f64, n: usize, diameter: &[f64], sigma: &[f64], shell: f64) -> Option<usize> {
-        if !(shell > 0.0 && shell.is_finite() && Self::box_holds(l, diameter, sigma, shell)) {
+        let delta = shell_radius(diameter, shell);
+        if !(shell > 0.0 && shell.is_finite() && Self::box_holds(l, sigma, delta)) {
             return None;
         }
         let own = n * (std::mem::size_of::<Head>() + 2);
@@ -680,7 +680,7 @@ impl ShellLists {
             return Some(own);
         }
         // As `new` passes it: the square root of the squared reach.
-        let r = reach(sigma[0], shell_radius(diameter, shell));
+        let r = reach(sigma[0], delta);
         let nc = SlotGrid::cells_per_edge(l, (r * r).sqrt(), n)? as usize;
         Some(own + nc.pow(3) * std::mem::size_of::<Line>())
     }
