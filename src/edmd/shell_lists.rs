@@ -1353,9 +1353,9 @@ impl SlotGrid {
         }
         let ncu = nc as usize;
         let mut m = 0;
-        // Whole layers and rows out of reach are passed over (up to 7 cells a row: the writes
-        // of the corners' rows, not their tests, were the cost; 1.006–1.016 for σ1/σ2 = 2 at
-        // φ = 0.3–0.45, fiftieth session); within a row the test is branch-free.
+        // Whole layers and rows out of reach are passed over, not written and tested cell by
+        // cell (up to 7 cells a row; 1.006–1.016 for σ1/σ2 = 2 at φ = 0.3–0.45, fiftieth
+        // session); within a row the test is branch-free.
         for (dz, &(wz, bz, gz)) in axes[2][..side].iter().enumerate() {
             let inside = self.periodic_z || (0..nc).contains(&(u[2] + dz as i32 - r));
             if !inside || gz >= skip2 {
