@@ -424,6 +424,50 @@ fn dense_monodisperse_start_is_made_and_stays_overlap_free() {
     assert!(w.max_overlap() < 1e-10);
 }
 
+/// How far from contact the pair of a collision is, |r|/σ − 1, just after it collided (the
+/// positions are at the collision's time, the velocities changed).
+fn contact_error<C: Calendar>(w: &World<C>, mix: &Mixture, i: usize, j: usize) -> f64 {
+    let l = mix.box_length;
+    let (xi, xj) = (w.position(i), w.position(j));
+    let d: Vec<f64> = (0..3)
+        .map(|k| {
+            let dk = xj[k] - xi[k];
+            dk - l * (dk / l).round()
+        })
+        .collect();
+    let (si, sj) = (w.p.rec[i].species as usize, w.p.rec[j].species as usize);
+    let sigma = 0.5 * (mix.species[si].diameter + mix.species[sj].diameter);
+    (d.iter().map(|x| x * x).sum::<f64>()).sqrt() / sigma - 1.0
+}
+
+#[test]
+fn dense_lists_collide_every_pair_at_contact() {
+    // A missed collision shows as a pair that overlaps when it next collides ("collides at
+    // once"). Lists at φ = 0.45 missed about 1.5 in 10⁶ collisions (N = 2000, elastic) when a
+    // rebuild filled a second place left unknown by a stale first (`World::predict_after_
+    // rebuild`): 4 × 10⁶ collisions then show ~6 such overlaps (that code showed 5 here, the
+    // worst 19 % of σ deep), and none with probability ~e⁻⁶. Round-off alone puts a colliding
+    // pair within ~10⁻¹⁴ σ of contact.
+    let mix = Mixture::new(&MixtureSpec::binary(1.0, 1.0, 1.0, 0.45, 2000, 1.0, 1.0, 1.0)).unwrap();
+    let opts = EngineOptions {
+        neighbours: NeighbourMethod::Lists,
+        ..EngineOptions::default()
+    };
+    let mut w: World = world(&mix, opts, 2, VelocityInit::Maxwell);
+    let (mut worst, mut off) = (0.0f64, 0u32);
+    while w.collisions < 4_000_000 {
+        if let Outcome::Collision(r) = w.step() {
+            let e = contact_error(&w, &mix, r.i as usize, r.j as usize).abs();
+            worst = worst.max(e);
+            off += (e > 1e-9) as u32;
+        }
+    }
+    assert!(
+        off == 0,
+        "{off} collisions away from contact, the worst at |r|/σ − 1 = {worst:e}"
+    );
+}
+
 #[test]
 fn large_systems_are_numbered_along_one_curve_for_every_species_and_give_positions_back_by_species() {
     // From N = 50 000 on (here 60 000) the engine numbers the particles along the Morton curve of all

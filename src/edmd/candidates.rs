@@ -32,9 +32,25 @@ impl Candidate {
         count: 0,
     };
 
+    /// A second place whose candidate is not known: the last scan's second was promoted to
+    /// first (`World::predict_after_stale`), and the scan's later pairs, one of which is now
+    /// the second earliest, were not kept. Unlike `NONE` (the scan had no second pair), it
+    /// cannot stand for the second place of a ranking it is merged into (`is_some` is false,
+    /// so `Ranking::merge` passes over it).
+    pub const UNKNOWN: Candidate = Candidate {
+        t: f64::NEG_INFINITY,
+        partner: NO_PARTNER,
+        count: 0,
+    };
+
     #[inline]
     pub fn is_some(&self) -> bool {
         self.partner != NO_PARTNER
+    }
+
+    #[inline]
+    pub fn is_unknown(&self) -> bool {
+        self.partner == NO_PARTNER && self.t == f64::NEG_INFINITY
     }
 }
 

@@ -806,6 +806,15 @@ impl<C: Calendar> World<C> {
     /// After i's list was rebuilt: i's trajectory is unchanged, so the candidates of its last
     /// scan stay valid as lower bounds for the neighbours it keeps (as after a cell crossing);
     /// only the neighbours the rebuild added need testing.
+    ///
+    /// If i's second place is unknown (its last scan's second was promoted), the old pairs
+    /// known are the first alone, and every other old pair is at least as late: when that
+    /// first keeps first place, the second place stays unknown (the pairs added cannot fill
+    /// it, an unknown old pair may be earlier); when an added pair takes first place, the old
+    /// first bounds every unknown old pair and the merged second is exact. (Before this, the
+    /// added pairs filled it: a later stale first then promoted an added pair over an earlier
+    /// old one, a missed collision about once in 10⁶ at φ = 0.45, found as an overlapping
+    /// pair at its next contact: docs/PERFORMANCE.md, fifty-first session.)
     fn predict_after_rebuild(&mut self, i: usize) {
         let t_now = self.time;
         let p = &self.p;
@@ -816,8 +825,16 @@ impl<C: Calendar> World<C> {
             let (js, n) = nl.added_padded();
             best.consider_listed(nl, xi, js, n, self.prefetch);
             let mut coll = best.c;
-            coll.merge(self.cands.first(i));
-            coll.merge(&self.cands.second(i));
+            let (first, second) = (*self.cands.first(i), self.cands.second(i));
+            coll.merge(&first);
+            coll.merge(&second);
+            debug_assert!(
+                !second.is_unknown() || first.is_some(),
+                "an unknown second follows a promoted first"
+            );
+            if second.is_unknown() && coll.first.partner == first.partner {
+                coll.second = Candidate::UNKNOWN;
+            }
             let exit = (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild.pack());
             self.cands.set_second(i, coll.second);
             self.schedule(i, coll.first, exit);
@@ -840,7 +857,7 @@ impl<C: Calendar> World<C> {
         let rec = &self.p.rec[i];
         let xi = axpy(t_now - rec.time, rec.vel, rec.pos);
         let exit = (nl.exit_time(i, xi, rec.vel, t_now), EventKind::Rebuild.pack());
-        self.cands.set_second(i, Candidate::NONE);
+        self.cands.set_second(i, Candidate::UNKNOWN);
         self.schedule(i, c, exit);
     }
 
@@ -1209,6 +1226,13 @@ impl<C: Calendar> World<C> {
         let (si, sj) = (self.p.rec[i].species, self.p.rec[j].species);
         let (vi0, vj0) = (self.p.rec[i].vel, self.p.rec[j].vel);
         let pair = self.pairs.index(si, sj);
+        // A pair meets at contact: a missed collision shows as a pair that overlaps at its next
+        // one (round-off alone puts it within ~10⁻¹⁴ σ).
+        debug_assert!(
+            (dot(r, r).sqrt() / self.pairs.sigma[pair] - 1.0).abs() < 1e-9,
+            "particles {i} and {j} collide at |r|/σ = {} (t = {t})",
+            dot(r, r).sqrt() / self.pairs.sigma[pair]
+        );
         let (mut vi, mut vj) = (self.p.rec[i].vel, self.p.rec[j].vel);
         let (ei0, ej0) = (dot(vi, vi), dot(vj, vj));
         let impact = collide::apply(&self.pairs, pair, r, &mut vi, &mut vj);
