@@ -424,6 +424,20 @@ fn dense_monodisperse_start_is_made_and_stays_overlap_free() {
     assert!(w.max_overlap() < 1e-10);
 }
 
+#[test]
+fn dense_start_is_made_for_a_count_whose_lattice_is_too_dense() {
+    // 300 spheres at φ = 0.45: the fcc lattice of 4·5³ = 500 sites has its neighbours 0.996 σ
+    // apart, so the start is relaxed random positions (it was an error before).
+    let mix = Mixture::new(&MixtureSpec::binary(1.0, 1.0, 1.0, 0.45, 300, 1.0, 1.0, 1.0)).unwrap();
+    let mut w: World = world(&mix, EngineOptions::default(), 1, VelocityInit::Maxwell);
+    assert_eq!(w.len(), 300);
+    assert!(w.max_overlap() < 1e-10);
+    while w.collisions < 30_000 {
+        w.step();
+    }
+    assert!(w.max_overlap() < 1e-10);
+}
+
 /// How far from contact the pair of a collision is, |r|/σ − 1, just after it collided (the
 /// positions are at the collision's time, the velocities changed).
 fn contact_error<C: Calendar>(w: &World<C>, mix: &Mixture, i: usize, j: usize) -> f64 {

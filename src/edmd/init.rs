@@ -1,8 +1,9 @@
 //! Initial states: non-overlapping positions and velocities, from a seeded RNG.
 //!
 //! Positions: random sequential insertion, largest spheres first, with a grid for the overlap
-//! test. Where insertion fails (dense monodisperse fluids), the spheres are put on an fcc
-//! lattice and melted by an elastic EDMD run before the real run starts.
+//! test. Above φ = 0.3 equal spheres are put on an fcc lattice, or where their number's
+//! lattice is too dense at relaxed random positions, as unequal spheres are; either is melted
+//! by an elastic EDMD run before the real run starts.
 //!
 //! Velocities (paper Sec. IV): each Cartesian component uniform about zero with the same
 //! distribution for every species, so that γ starts at m1/m2; or Maxwellian at equal
@@ -66,9 +67,16 @@ pub fn positions_for<R: Rng + Clone>(
     // φ = 0.4, N = 10⁶ took 130 s with it against 96 s so).
     let dense = mix.phi() > DENSE_ABOVE_PHI;
     let inserted = if dense { None } else { random_insertion(mix, rng, false) };
+    if inserted.is_none() && equal {
+        // An fcc lattice of n spheres fits up to φ = 0.74 when n = 4m³, but holds 4⌈(n/4)^⅓⌉³
+        // sites otherwise: N = 300 at φ = 0.45 is too dense for it (500 sites). Such runs
+        // start from relaxed random positions, as unequal sizes do.
+        if let Some(sites) = lattice(mix, rng) {
+            return Ok(melted(mix, rng, sites, melt));
+        }
+    }
     match inserted {
         Some(p) => Ok(spatially_ordered(mix, p)),
-        None if equal => lattice_melted(mix, rng, melt),
         None => match relaxed(mix, rng) {
             Some(p) => Ok(melted(mix, rng, p, melt)),
             None => Err(InputError::InitialState(format!(
@@ -295,19 +303,15 @@ fn random_insertion_with<R: Rng + Clone>(mix: &Mixture, rng: &mut R, walls: bool
 }
 
 /// Equal spheres on an fcc lattice (sites picked at random when there are more sites than
-/// spheres), then melted by an elastic run of 20 collisions per particle.
-fn lattice_melted<R: Rng>(mix: &Mixture, rng: &mut R, neighbours: NeighbourMethod) -> Result<Vec<Vec3>, InputError> {
+/// spheres), in space order; None (the random number generator untouched) if the lattice's
+/// nearest-neighbour distance is below the diameter.
+fn lattice<R: Rng>(mix: &Mixture, rng: &mut R) -> Option<Vec<Vec3>> {
     let n = mix.total_particles();
     let l = mix.box_length;
     let m = ((n as f64 / 4.0).cbrt().ceil() as usize).max(1);
     let a = l / m as f64;
-    let d = mix.max_diameter();
-    if a / 2f64.sqrt() < d * (1.0 + 1e-9) {
-        return Err(InputError::InitialState(format!(
-            "phi = {:.3} is too dense for an fcc start with {n} spheres (nearest-neighbour distance {:.4} < diameter {d})",
-            mix.phi(),
-            a / 2f64.sqrt()
-        )));
+    if a / 2f64.sqrt() < mix.max_diameter() * (1.0 + 1e-9) {
+        return None;
     }
     let basis = [[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [0.5, 0.0, 0.5], [0.0, 0.5, 0.5]];
     let mut sites = Vec::with_capacity(4 * m * m * m);
@@ -331,7 +335,7 @@ fn lattice_melted<R: Rng>(mix: &Mixture, rng: &mut R, neighbours: NeighbourMetho
     }
     sites.truncate(n);
     // In space order from the start, so that the melt runs at full speed too.
-    Ok(melted(mix, rng, spatially_ordered(mix, sites), neighbours))
+    Some(spatially_ordered(mix, sites))
 }
 
 /// Pairs closer than their contact distance × (1 + `RELAX_MARGIN`) are pushed apart, so that
