@@ -285,7 +285,21 @@ pub fn resolve_spec(file: &FileConfig, args: &MixtureArgs) -> Result<MixtureSpec
 
 /// The s × s restitution matrix: `alpha` for every pair, then single-pair overrides.
 fn alpha_matrix(s: usize, m: &MixtureToml, args: &MixtureArgs) -> Result<Vec<f64>, InputError> {
+    // Each value is checked under the name it was given by (`Mixture::new` checks the matrix
+    // again, naming pairs by their place in it).
+    let check = |name: &str, v: f64| {
+        if v > 0.0 && v <= 1.0 {
+            Ok(())
+        } else {
+            Err(InputError::range(
+                name,
+                v,
+                "restitution coefficients must satisfy 0 < alpha <= 1",
+            ))
+        }
+    };
     let base = args.alpha.or(m.alpha).unwrap_or(0.8);
+    check("alpha", base)?;
     let mut a = vec![base; s * s];
     if let Some(mat) = &m.alpha_matrix {
         if args.alpha.is_some() || m.alpha.is_some() {
@@ -318,6 +332,7 @@ fn alpha_matrix(s: usize, m: &MixtureToml, args: &MixtureArgs) -> Result<Vec<f64
             if s < 2 && (i == 1 || j == 1) {
                 return Err(InputError::range(name, v, "needs at least two species"));
             }
+            check(name, v)?;
             a[i * s + j] = v;
             a[j * s + i] = v;
         }

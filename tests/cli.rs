@@ -71,6 +71,24 @@ fn simulate_writes_series_and_summary() {
 }
 
 #[test]
+fn replicas_stopped_before_any_gamma_sample_are_explained() {
+    // A tolerance no cooling meets stops every replica at its first sample: γ is NaN, and the
+    // text says why and what to change.
+    let o = simulate(&["--replicas", "2", "--haff-tolerance", "1e-9"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("gamma = T1/T2 = NaN"), "{text}");
+    assert!(
+        text.contains("2 of 2 replicas stopped before their first gamma sample"),
+        "{text}"
+    );
+    assert!(text.contains("--haff-collisions"), "{text}");
+    // A normal run has no such note.
+    let o = simulate(&["--replicas", "1"]);
+    assert!(!String::from_utf8_lossy(&o.stdout).contains("before their first gamma sample"));
+}
+
+#[test]
 fn same_seed_same_result_bit_for_bit() {
     let a = simulate(&["--seed", "99", "--json"]);
     let b = simulate(&["--seed", "99", "--json"]);
@@ -124,7 +142,7 @@ fn rejects(args: &[&str], needle: &str) {
 
 #[test]
 fn bad_inputs_are_rejected_clearly() {
-    rejects(&["--alpha", "0"], "alpha11 = 0");
+    rejects(&["--alpha", "0"], "alpha = 0");
     rejects(&["--alpha", "1.2"], "0 < alpha <= 1");
     rejects(&["--alpha12", "-0.5"], "alpha12 = -0.5");
     rejects(&["--phi", "0"], "phi = 0");
@@ -244,7 +262,7 @@ fn theory_prints_json_and_sweeps() {
 #[test]
 fn theory_rejects_bad_input() {
     for (args, needle) in [
-        (vec!["theory", "--alpha", "0"], "alpha11 = 0"),
+        (vec!["theory", "--alpha", "0"], "alpha = 0"),
         (vec!["theory", "--phi", "0.6"], "phi = 0.6"),
         (vec!["theory", "--mass-ratio", "0"], "mass-ratio = 0"),
         (vec!["theory", "--sweep", "colour=1:2:3"], "sweep = colour=1:2:3"),

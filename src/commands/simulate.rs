@@ -287,6 +287,17 @@ fn human(cfg: &SimConfig, runs: &[RunResult], wall: f64) -> String {
             r.seed, r.gamma_mean, r.gamma_sem, r.samples, r.haff_slope, stop
         );
     }
+    let unsampled = runs.iter().filter(|r| r.samples == 0).count();
+    if unsampled > 0 {
+        let p = &cfg.protocol;
+        let _ = writeln!(
+            o,
+            "  note: {unsampled} of {} replicas stopped before their first gamma sample: ln T left the Haff line fitted over the first {} collisions per particle by more than haff-tolerance = {}; a longer --haff-collisions (the paper's 10) or a larger --haff-tolerance lets the cooling settle first",
+            runs.len(),
+            p.haff_collisions,
+            p.haff_tolerance
+        );
+    }
     let _ = writeln!(
         o,
         "gamma = T1/T2 = {:.4}  (std over {} replicas {:.4}; {} stopped early)",
