@@ -483,6 +483,27 @@ fn dense_lists_collide_every_pair_at_contact() {
 }
 
 #[test]
+fn cells_and_lists_make_the_same_collisions_over_a_long_dense_run() {
+    // A pair's contact time is a function of its two records alone, so the two neighbour
+    // structures, which only choose the pairs to test, make the same collisions at the same
+    // times, bit for bit, however long the run: the brute-force cross-checks cover 10⁴–10⁵
+    // collisions, this 10⁶ at φ = 0.45 (with ~0.36 list rebuilds a collision). A missed or
+    // spurious collision in either shows as the first difference (the lists' missed
+    // collisions, ~1.5 in 10⁶ before the fifty-first session, docs/PERFORMANCE.md).
+    let mix = Mixture::new(&MixtureSpec::binary(1.0, 1.0, 1.0, 0.45, 2000, 1.0, 1.0, 1.0)).unwrap();
+    let engine = |neighbours| EngineOptions {
+        neighbours,
+        ..EngineOptions::default()
+    };
+    let mut a: World = world(&mix, engine(NeighbourMethod::Cells), 4, VelocityInit::Maxwell);
+    let mut b: World = world(&mix, engine(NeighbourMethod::Lists), 4, VelocityInit::Maxwell);
+    for k in 0..1_000_000 {
+        let (x, y) = (sequence(&mut a, 1)[0], sequence(&mut b, 1)[0]);
+        assert_eq!(x, y, "collision {k}: cells and lists differ");
+    }
+}
+
+#[test]
 fn large_systems_are_numbered_along_one_curve_for_every_species_and_give_positions_back_by_species() {
     // From N = 50 000 on (here 60 000) the engine numbers the particles along the Morton curve of all
     // species together (`World::new`), though the set-up gives each species' positions in a
