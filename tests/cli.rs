@@ -89,6 +89,54 @@ fn replicas_stopped_before_any_gamma_sample_are_explained() {
 }
 
 #[test]
+fn the_neighbour_structure_does_not_change_the_results() {
+    // Cells, lists and all pairs only choose which pairs are tested; every contact time is a
+    // function of the pair's records, and the running sums do not depend on which particle
+    // held an event. So the outputs agree to the last digit, but for the timings, the count of
+    // events (crossings and rebuilds are events) and the structure's name. φ = 0.35: a dense
+    // fluid, melted from relaxed random positions, with a size ratio and unequal masses.
+    // (Before the sums took a collision's two energy changes together, the temperatures
+    // here differed in their last digits.)
+    let strip = |o: Output| {
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let mut v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let m = v.as_object_mut().unwrap();
+        for key in ["collisions_per_second", "wall_seconds", "neighbours"] {
+            assert!(m.remove(key).is_some(), "missing {key}");
+        }
+        for r in m["runs"].as_array_mut().unwrap() {
+            assert!(r.as_object_mut().unwrap().remove("events").is_some());
+        }
+        v
+    };
+    let run = |nb: &str, n: &str| {
+        strip(granmix(&[
+            "simulate",
+            "-n",
+            n,
+            "--phi",
+            "0.35",
+            "--size-ratio",
+            "1.5",
+            "--mass-ratio",
+            "3",
+            "--replicas",
+            "2",
+            "--haff-collisions",
+            "10",
+            "--gamma-collisions",
+            "30",
+            "--neighbours",
+            nb,
+            "--json",
+        ]))
+    };
+    // (All pairs test 27 images of every pair: at N = 400 only.)
+    assert_eq!(run("cells", "2000"), run("lists", "2000"), "lists against cells");
+    assert_eq!(run("cells", "400"), run("all-pairs", "400"), "all pairs against cells");
+}
+
+#[test]
 fn same_seed_same_result_bit_for_bit() {
     let a = simulate(&["--seed", "99", "--json"]);
     let b = simulate(&["--seed", "99", "--json"]);

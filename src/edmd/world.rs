@@ -1239,8 +1239,16 @@ impl<C: Calendar> World<C> {
         self.p.rec[i].vel = vi;
         self.p.rec[j].vel = vj;
         let (mi, mj) = (self.pairs.mass[si as usize], self.pairs.mass[sj as usize]);
-        self.ke[si as usize] += 0.5 * mi * (dot(vi, vi) - ei0);
-        self.ke[sj as usize] += 0.5 * mj * (dot(vj, vj) - ej0);
+        let (dei, dej) = (0.5 * mi * (dot(vi, vi) - ei0), 0.5 * mj * (dot(vj, vj) - ej0));
+        if si == sj {
+            // One sum, dei + dej (= dej + dei exactly), so that the running sums do not depend
+            // on which of the two held the event, which the neighbour structure decides: cells
+            // and lists then report the same temperatures to the last bit.
+            self.ke[si as usize] += dei + dej;
+        } else {
+            self.ke[si as usize] += dei;
+            self.ke[sj as usize] += dej;
+        }
         if si != sj {
             // Momentum moves between species (the total is conserved).
             for k in 0..3 {
