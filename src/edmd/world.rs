@@ -21,7 +21,7 @@ use super::drivers::{Drive, DriveRecord};
 use super::lookahead::Lookahead;
 use super::neighbours::{default_shell, CellList, NeighbourMethod, ScanPlan, Space, PREFETCH_ABOVE};
 use super::particles::{
-    axpy, dot, image_shift, prefetch, prefetch_ahead, prefetch_ahead_at, prefetch_at, sub, Particles, Vec3,
+    axpy, dot, image_shift, prefetch, prefetch_ahead, prefetch_ahead_at, prefetch_at, select_f64, sub, Particles, Vec3,
 };
 use super::predict::{contact_time, contact_times_nearest, crossing_time, Partners, LANES, TAIL_LANES};
 use super::shell_lists::ShellLists;
@@ -1240,15 +1240,13 @@ impl<C: Calendar> World<C> {
         self.p.rec[j].vel = vj;
         let (mi, mj) = (self.pairs.mass[si as usize], self.pairs.mass[sj as usize]);
         let (dei, dej) = (0.5 * mi * (dot(vi, vi) - ei0), 0.5 * mj * (dot(vj, vj) - ej0));
-        if si == sj {
-            // One sum, dei + dej (= dej + dei exactly), so that the running sums do not depend
-            // on which of the two held the event, which the neighbour structure decides: cells
-            // and lists then report the same temperatures to the last bit.
-            self.ke[si as usize] += dei + dej;
-        } else {
-            self.ke[si as usize] += dei;
-            self.ke[sj as usize] += dej;
-        }
+        // A like pair adds one sum, dei + dej (= dej + dei exactly), and then 0: the running
+        // sums do not depend on which of the two held the event, which the neighbour structure
+        // decides, and cells and lists report the same temperatures to the last bit. (Selects,
+        // not a branch: in an equimolar mixture like and unlike pairs alternate at random.)
+        let same = si == sj;
+        self.ke[si as usize] += select_f64(same, dei + dej, dei);
+        self.ke[sj as usize] += select_f64(same, 0.0, dej);
         if si != sj {
             // Momentum moves between species (the total is conserved).
             for k in 0..3 {
