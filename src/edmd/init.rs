@@ -65,7 +65,9 @@ pub fn positions_for<R: Rng + Clone>(
     // 2·10⁹ failed attempts first). Unequal spheres above φ = 0.3 start from relaxed random
     // positions, melted likewise (insertion fails between φ = 0.4 and 0.45 for σ1/σ2 = 2, and a run at
     // φ = 0.4, N = 10⁶ took 130 s with it against 96 s so).
-    let dense = mix.phi() > DENSE_ABOVE_PHI;
+    // φ computed from the counts and the box is off the asked-for value by round-off
+    // (0.30000000000000004 for `--phi 0.3`): φ = 0.3 itself is inserted, as documented.
+    let dense = mix.phi() > DENSE_ABOVE_PHI + 1e-9;
     let inserted = if dense { None } else { random_insertion(mix, rng, false) };
     if inserted.is_none() && equal {
         // An fcc lattice of n spheres fits up to φ = 0.74 when n = 4m³, but holds 4⌈(n/4)^⅓⌉³
