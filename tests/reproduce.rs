@@ -161,7 +161,10 @@ fn bad_sweep_files_are_rejected_clearly() {
         ("kind = \"simulate\"\n", "missing field `grid`"),
         ("kind = \"dance\"\n[grid]\nalpha = [1.0]\n", "line 1"),
         ("kind = \"simulate\"\n[grid]\ncolour = [1.0]\n", "grid = colour"),
-        ("kind = \"simulate\"\n[grid]\nalpha = [0.5, 1.5]\n", "invalid alpha = 1.5"),
+        (
+            "kind = \"simulate\"\n[grid]\nalpha = [0.5, 1.5]\n",
+            "invalid alpha = 1.5",
+        ),
         (
             "kind = \"simulate\"\n[grid]\nphi = { from = 0.1, to = 0.2, steps = 0 }\n",
             "grid.phi = 0",
