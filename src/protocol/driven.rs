@@ -314,16 +314,22 @@ pub fn run(
     let mut hist_n = vec![vec![0.0; s]; bins];
     let mut hist_e = vec![vec![0.0; s]; bins];
     let mut profile_samples = 0usize;
-    let profile_every = (protocol.gamma_samples / 500).max(1);
+    // Samples actually taken: at most one per collision of the window.
+    let window_collisions = (protocol.gamma_collisions * n as f64).ceil() as usize;
+    let profile_every = (protocol.gamma_samples.min(window_collisions) / 500).max(1);
     let first = series.len();
     for k in 1..=protocol.gamma_samples {
         let target =
             c0 + (k as f64 * protocol.gamma_collisions * n as f64 / protocol.gamma_samples as f64).ceil() as u64;
+        // At most one sample per collision (as in `hcs::run`): a repeated target is skipped.
+        if target <= world.collisions {
+            continue;
+        }
         if !run_to(&mut world, target, &mut energy) {
             break;
         }
         series.push(sample(&world, n, t0, 2, world.time(), 1.0));
-        if mode == Mode::Wall && k % profile_every == 0 {
+        if mode == Mode::Wall && (series.len() - first) % profile_every == 0 {
             profile_samples += 1;
             for i in 0..n {
                 let z = world.position(i)[2];

@@ -7,7 +7,8 @@
 //! `gamma_collisions` = 200 more collisions per particle; sampling stops early when the measured
 //! ln(T/T0) departs from the fitted line by more than `haff_tolerance` = 5 % of the line's value.
 //! With α = 1 for every pair nothing cools, the check has nothing to test, and γ is sampled over
-//! the full window.
+//! the full window. Both phases sample at most once per collision: a window holding fewer
+//! collisions than samples is sampled after each of its collisions.
 //!
 //! "Collisions per particle" is the total number of collisions divided by N (the paper's
 //! convention: 10 per particle = 10 000 collisions for N = 1000).
@@ -212,6 +213,10 @@ pub fn run(
     let haff_end = (protocol.haff_collisions * n as f64).ceil() as u64;
     for k in 1..=protocol.haff_samples {
         let target = (k as f64 * protocol.haff_collisions * n as f64 / protocol.haff_samples as f64).ceil() as u64;
+        // At most one sample per collision: with fewer collisions than samples, targets repeat.
+        if target <= world.collisions {
+            continue;
+        }
         if !run_to(&mut world, target, &mut all) {
             break;
         }
@@ -234,7 +239,11 @@ pub fn run(
     for k in 1..=protocol.gamma_samples {
         let target =
             haff_end + (k as f64 * protocol.gamma_collisions * n as f64 / protocol.gamma_samples as f64).ceil() as u64;
-        let before = world.collisions;
+        // A repeated target (fewer collisions in the window than samples) would sample the same
+        // state again: skip it, so a short window is sampled after every collision.
+        if target <= world.collisions {
+            continue;
+        }
         let ok = run_to(&mut world, target, &mut window);
         // The whole-run statistics see the window's collisions too.
         let smp = sample(&world, n, t0, 2);
@@ -247,7 +256,7 @@ pub fn run(
         }
         series.push(smp);
         tick(world.collisions);
-        if !ok || world.collisions == before {
+        if !ok {
             break;
         }
     }

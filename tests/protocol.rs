@@ -1,0 +1,60 @@
+//! The measurement protocol's sampling (paper Sec. IV): how many samples a window holds.
+
+use granmix::edmd::init::VelocityInit;
+use granmix::edmd::EngineOptions;
+use granmix::mixture::{Mixture, MixtureSpec};
+use granmix::protocol::driven::{self, DriveParams, Mode};
+use granmix::protocol::hcs::{self, HcsProtocol};
+
+#[test]
+fn a_window_shorter_than_its_samples_is_sampled_after_every_collision() {
+    // N = 100 with the paper's protocol: 10 + 200 collisions per particle, i.e. 1000 + 20 000
+    // collisions, against 1000 + 50 000 samples. Until the fifty-second session a repeated
+    // sample target ended phase two after one collision (2 samples, "full window"). Elastic,
+    // so the Haff check cannot stop the window: both counts are exact.
+    let mix = Mixture::new(&MixtureSpec::binary(8.0, 1.0, 1.0, 0.1, 100, 1.0, 1.0, 1.0)).unwrap();
+    let p = HcsProtocol::default();
+    let r = hcs::run(&mix, &p, VelocityInit::Uniform, EngineOptions::default(), 5, None).unwrap();
+    assert_eq!(r.collisions, 21_000);
+    assert_eq!(r.samples, 20_000, "one γ sample per collision of the window");
+    let phase1 = r.series.iter().filter(|s| s.phase == 1).count();
+    assert_eq!(phase1, 1000, "one Haff sample per collision of phase one");
+    // Every sample is of a distinct state: collisions per particle strictly increase.
+    assert!(r
+        .series
+        .windows(2)
+        .all(|w| w[1].collisions_per_particle > w[0].collisions_per_particle));
+    // A longer window keeps the requested number, equally spaced.
+    let mix = Mixture::new(&MixtureSpec::binary(8.0, 1.0, 1.0, 0.1, 1000, 1.0, 1.0, 1.0)).unwrap();
+    let p = HcsProtocol {
+        gamma_collisions: 20.0,
+        gamma_samples: 5000,
+        ..HcsProtocol::default()
+    };
+    let r = hcs::run(&mix, &p, VelocityInit::Uniform, EngineOptions::default(), 5, None).unwrap();
+    assert_eq!((r.collisions, r.samples), (30_000, 5000));
+}
+
+#[test]
+fn a_driven_window_shorter_than_its_samples_is_sampled_after_every_collision() {
+    // White noise, N = 100: 20 collisions per particle (2000) against 5000 samples.
+    let mix = Mixture::new(&MixtureSpec::binary(2.0, 1.0, 1.0, 0.05, 100, 0.9, 0.9, 0.9)).unwrap();
+    let p = HcsProtocol {
+        gamma_collisions: 20.0,
+        gamma_samples: 5000,
+        ..HcsProtocol::default()
+    };
+    for mode in [Mode::Stochastic, Mode::Wall] {
+        let r = driven::run(
+            &mix,
+            mode,
+            &DriveParams::default(),
+            &p,
+            VelocityInit::Maxwell,
+            EngineOptions::default(),
+            3,
+        )
+        .unwrap();
+        assert_eq!(r.samples, 2000, "{mode:?}");
+    }
+}
