@@ -54,6 +54,7 @@ fn simulate_writes_series_and_summary() {
         "samples",
         "haff_slope",
         "stopped_early",
+        "setup_seconds",
     ] {
         assert!(runs[0].get(key).is_some(), "missing runs[].{key}");
     }
@@ -105,7 +106,9 @@ fn the_neighbour_structure_does_not_change_the_results() {
             assert!(m.remove(key).is_some(), "missing {key}");
         }
         for r in m["runs"].as_array_mut().unwrap() {
-            assert!(r.as_object_mut().unwrap().remove("events").is_some());
+            for key in ["events", "setup_seconds"] {
+                assert!(r.as_object_mut().unwrap().remove(key).is_some(), "missing {key}");
+            }
         }
         v
     };

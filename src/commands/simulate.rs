@@ -213,7 +213,13 @@ fn execute_driven(args: &SimulateArgs, cfg: &SimConfig) -> anyhow::Result<String
         runs.len(),
         std_dev(&g)
     );
-    let _ = writeln!(o, "{} collisions in {:.2} s", collisions, wall);
+    let _ = writeln!(
+        o,
+        "{} collisions in {:.2} s{}",
+        collisions,
+        wall,
+        setup_note(runs.iter().map(|r| r.setup_seconds), wall)
+    );
     Ok(o)
 }
 
@@ -305,10 +311,22 @@ fn human(cfg: &SimConfig, runs: &[RunResult], wall: f64) -> String {
     );
     let _ = writeln!(
         o,
-        "{} collisions in {:.2} s ({:.3e} collisions/s)",
+        "{} collisions in {:.2} s ({:.3e} collisions/s){}",
         s.collisions,
         wall,
-        s.collisions as f64 / wall
+        s.collisions as f64 / wall,
+        setup_note(runs.iter().map(|r| r.setup_seconds), wall)
     );
     o
+}
+
+/// Where the set-up (a dense start's melt above all) is a noticeable part of the wall time,
+/// say so: its collisions are not the protocol's, and the rate above counts it as time.
+fn setup_note(setups: impl Iterator<Item = f64>, wall: f64) -> String {
+    let v: Vec<f64> = setups.collect();
+    let m = mean(&v);
+    if v.is_empty() || m < 0.1 * wall {
+        return String::new();
+    }
+    format!("; of the wall time, the set-up of the initial state took {m:.2} s a replica")
 }

@@ -112,6 +112,8 @@ pub struct DrivenResult {
     pub steady_at_collisions_per_particle: f64,
     pub collisions: u64,
     pub events: u64,
+    /// Wall time of the set-up (as `RunResult::setup_seconds`).
+    pub setup_seconds: f64,
     /// Noise strength used (white noise) and kicks per particle per unit time.
     pub noise: Option<f64>,
     pub kick_rate: Option<f64>,
@@ -264,7 +266,9 @@ pub fn run(
         rescale: false,
         ..engine
     };
+    let setup = std::time::Instant::now();
     let mut world = hcs::initial_world(mix, velocities, engine, seed)?;
+    let setup_seconds = setup.elapsed().as_secs_f64();
     let t0 = world.temperature();
     let elastic = mix.is_elastic();
     let mut energy = Energy::default();
@@ -359,6 +363,7 @@ pub fn run(
         steady_at_collisions_per_particle: steady_at,
         collisions: world.collisions,
         events: world.events_processed,
+        setup_seconds,
         noise,
         kick_rate: rate,
         energy_input: energy.input / n as f64,

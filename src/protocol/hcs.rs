@@ -118,6 +118,9 @@ pub struct RunResult {
     pub stopped_at_collisions_per_particle: Option<f64>,
     pub collisions: u64,
     pub events: u64,
+    /// Wall time of the set-up (positions, velocities, the engine; a dense start's melt):
+    /// not in the protocol's collisions.
+    pub setup_seconds: f64,
     /// Mean over the γ window of T_i / T_s (the last species), for every species.
     pub temperature_ratios: Vec<f64>,
     /// P/(nT) over the γ window (time-weighted for a cooling state).
@@ -193,7 +196,9 @@ pub fn run(
     seed: u64,
     progress: Option<&AtomicU64>,
 ) -> Result<RunResult, InputError> {
+    let setup = std::time::Instant::now();
     let mut world = initial_world(mix, velocities, engine, seed)?;
+    let setup_seconds = setup.elapsed().as_secs_f64();
     let n = world.len();
     let s = mix.num_species();
     let t0 = world.temperature();
@@ -293,6 +298,7 @@ pub fn run(
         stopped_at_collisions_per_particle: stopped_at,
         collisions: world.collisions,
         events: world.events_processed,
+        setup_seconds,
         temperature_ratios: ratios,
         compressibility: window.compressibility(),
         collisions_by_pair,
