@@ -58,3 +58,59 @@ fn a_driven_window_shorter_than_its_samples_is_sampled_after_every_collision() {
         assert_eq!(r.samples, 2000, "{mode:?}");
     }
 }
+
+#[test]
+fn inelastic_collapse_is_detected_and_nothing_after_it_is_sampled() {
+    // α = 0.2, the Fig. 1 mixture otherwise: within a few collisions per particle a handful
+    // of spheres collide without end while the clock stands still (McNamara and Young 1994).
+    // Until the fifty-second session the run went on and reported the frozen γ (7.5–8.0
+    // "± 0.0000") as a measurement.
+    let mix = Mixture::new(&MixtureSpec::binary(8.0, 1.0, 1.0, 0.1, 1000, 0.2, 0.2, 0.2)).unwrap();
+    let mut w = hcs::initial_world(&mix, VelocityInit::Uniform, EngineOptions::default(), 5).unwrap();
+    let run = |w: &mut granmix::edmd::World, c: u64| {
+        while w.collisions < c {
+            w.step();
+        }
+        w.time()
+    };
+    // The collapse itself, seen directly: 10⁴ collisions more advance the clock by less than
+    // a millionth of the 2 × 10⁴/(N ν(T)) the Enskog collision frequency gives them.
+    let t1 = run(&mut w, 5_000);
+    let t2 = run(&mut w, 15_000);
+    let enskog = 2.0 * 10_000.0 / (1000.0 * driven::collision_frequency(&mix, w.temperature()));
+    assert!(t2 - t1 < 1e-6 * enskog, "clock advanced {} against {enskog}", t2 - t1);
+    let r = hcs::run(
+        &mix,
+        &HcsProtocol::default(),
+        VelocityInit::Uniform,
+        EngineOptions::default(),
+        5,
+        None,
+    )
+    .unwrap();
+    let at = r.collapsed_at_collisions_per_particle.expect("collapse detected");
+    assert!(r.stopped_early && at < 5.0, "collapsed from {at}");
+    assert!(r.series.iter().all(|s| s.collisions_per_particle <= at));
+    assert!(r.collisions < 20_000, "the run stops at the collapse: {}", r.collisions);
+
+    // No false alarm in the paper's states, whose clusters raise the collision rate by a few
+    // times at most: Fig. 1's α = 0.8, and α = 0.5 at φ = 0.2, each over the full protocol.
+    for (alpha, phi) in [(0.8, 0.1), (0.5, 0.2)] {
+        let mix = Mixture::new(&MixtureSpec::binary(8.0, 1.0, 1.0, phi, 1000, alpha, alpha, alpha)).unwrap();
+        for seed in 0..2 {
+            let r = hcs::run(
+                &mix,
+                &HcsProtocol::default(),
+                VelocityInit::Uniform,
+                EngineOptions::default(),
+                seed,
+                None,
+            )
+            .unwrap();
+            assert!(
+                r.collapsed_at_collisions_per_particle.is_none(),
+                "alpha {alpha}, phi {phi}, seed {seed}"
+            );
+        }
+    }
+}

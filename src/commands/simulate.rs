@@ -73,6 +73,7 @@ pub fn summary_json(cfg: &SimConfig, runs: &[RunResult], wall: f64) -> serde_jso
         "gamma_sem": s.gamma_sem,
         "replicas": s.replicas,
         "stopped_early": s.stopped_early,
+        "collapsed": s.collapsed,
         "collisions": s.collisions,
         "wall_seconds": wall,
         "collisions_per_second": s.collisions as f64 / wall,
@@ -163,6 +164,7 @@ fn execute_driven(args: &SimulateArgs, cfg: &SimConfig) -> anyhow::Result<String
     summary["gamma_sem"] = json!(sem);
     summary["replicas"] = json!(runs.len());
     summary["stopped_early"] = json!(0);
+    summary["collapsed"] = json!(0);
     summary["collisions"] = json!(collisions);
     summary["collisions_per_second"] = json!(collisions as f64 / wall);
     summary["haff_check"] = json!("not applicable: a steady state, detected when T is stationary");
@@ -283,9 +285,13 @@ fn human(cfg: &SimConfig, runs: &[RunResult], wall: f64) -> String {
         );
     }
     for r in runs {
-        let stop = match r.stopped_at_collisions_per_particle {
-            Some(c) => format!("stopped early at {c:.1} collisions/particle"),
-            None => "full window".into(),
+        let stop = match (
+            r.stopped_at_collisions_per_particle,
+            r.collapsed_at_collisions_per_particle,
+        ) {
+            (_, Some(c)) => format!("inelastic collapse from {c:.1} collisions/particle"),
+            (Some(c), None) => format!("stopped early at {c:.1} collisions/particle"),
+            (None, None) => "full window".into(),
         };
         let _ = writeln!(
             o,
@@ -293,7 +299,18 @@ fn human(cfg: &SimConfig, runs: &[RunResult], wall: f64) -> String {
             r.seed, r.gamma_mean, r.gamma_sem, r.samples, r.haff_slope, stop
         );
     }
-    let unsampled = runs.iter().filter(|r| r.samples == 0).count();
+    if s.collapsed > 0 {
+        let _ = writeln!(
+            o,
+            "  note: {} of {} replicas fell into inelastic collapse: a few particles collided again and again while the clock stood still (N collisions in under a thousandth of their Enskog time), as hard spheres of a constant restitution coefficient do when it is small; each stopped there, its samples from one collision per particle before dropped",
+            s.collapsed,
+            runs.len()
+        );
+    }
+    let unsampled = runs
+        .iter()
+        .filter(|r| r.samples == 0 && r.collapsed_at_collisions_per_particle.is_none())
+        .count();
     if unsampled > 0 {
         let p = &cfg.protocol;
         let _ = writeln!(
@@ -320,12 +337,13 @@ fn human(cfg: &SimConfig, runs: &[RunResult], wall: f64) -> String {
     o
 }
 
-/// Where the set-up (a dense start's melt above all) is a noticeable part of the wall time,
+/// Where the set-up (a dense start's melt above all) is a noticeable part of the wall time
+/// (at least half a second and a tenth of it),
 /// say so: its collisions are not the protocol's, and the rate above counts it as time.
 fn setup_note(setups: impl Iterator<Item = f64>, wall: f64) -> String {
     let v: Vec<f64> = setups.collect();
     let m = mean(&v);
-    if v.is_empty() || m < 0.1 * wall {
+    if v.is_empty() || m < 0.1 * wall || m < 0.5 {
         return String::new();
     }
     format!("; of the wall time, the set-up of the initial state took {m:.2} s a replica")

@@ -116,6 +116,9 @@ pub struct RunResult {
     pub stopped_early: bool,
     /// Collisions per particle at which the Haff check stopped sampling.
     pub stopped_at_collisions_per_particle: Option<f64>,
+    /// Collisions per particle from which the run was in inelastic collapse (`CollapseWatch`):
+    /// it stopped there, and the samples after it were dropped.
+    pub collapsed_at_collisions_per_particle: Option<f64>,
     pub collisions: u64,
     pub events: u64,
     /// Wall time of the set-up (positions, velocities, the engine; a dense start's melt):
@@ -131,6 +134,47 @@ pub struct RunResult {
     pub energy_lost_by_pair: Vec<f64>,
     #[serde(skip)]
     pub series: Vec<Sample>,
+}
+
+/// Inelastic collapse (McNamara and Young, Phys. Rev. E 50, R28 (1994)): with a constant α
+/// small enough, a few particles collide infinitely often in a finite time. EDMD follows that
+/// sequence until its clock no longer advances, and T, γ freeze at whatever they were. It is
+/// seen when a span of N collisions took less than a thousandth of the time the Enskog
+/// collision frequency ν(T) gives them, 2/ν (each collision is two particles' collision);
+/// clusters of the HCS raise the collision rate by factors of a few, not by 10³. The span
+/// before may have collapsed in part, so the run is taken as collapsed from that span's start.
+pub struct CollapseWatch {
+    /// ν at T = 1 (ν ∝ √T).
+    nu_unit: f64,
+    n: u64,
+    span_start: (u64, f64),
+    previous_start: u64,
+}
+
+impl CollapseWatch {
+    pub fn new(mix: &Mixture, world: &World) -> Self {
+        CollapseWatch {
+            nu_unit: super::driven::collision_frequency(mix, 1.0),
+            n: world.len() as u64,
+            span_start: (world.collisions, world.time()),
+            previous_start: world.collisions,
+        }
+    }
+
+    /// After a span of at least N collisions: `Some(collisions per particle at the previous
+    /// span's start)` if this one collapsed; then a new span starts.
+    pub fn check(&mut self, world: &World) -> Option<f64> {
+        let (c0, t0) = self.span_start;
+        let dc = world.collisions - c0;
+        if dc < self.n {
+            return None;
+        }
+        let from = self.previous_start;
+        self.previous_start = c0;
+        self.span_start = (world.collisions, world.time());
+        let expected = 2.0 * dc as f64 / (self.n as f64 * self.nu_unit * world.temperature().sqrt());
+        (world.time() - t0 < 1e-3 * expected).then(|| from as f64 / self.n as f64)
+    }
 }
 
 /// Seed of replica r from the base seed (SplitMix64 finaliser: neighbouring bases give
@@ -214,6 +258,9 @@ pub fn run(
         done = c;
     };
 
+    let mut watch = CollapseWatch::new(mix, &world);
+    let mut collapsed = None;
+
     // Phase one: the Haff fit.
     let haff_end = (protocol.haff_collisions * n as f64).ceil() as u64;
     for k in 1..=protocol.haff_samples {
@@ -227,6 +274,13 @@ pub fn run(
         }
         series.push(sample(&world, n, t0, 1));
         tick(world.collisions);
+        if cooling && collapsed.is_none() {
+            if let Some(from) = watch.check(&world) {
+                collapsed = Some(from);
+                series.retain(|x| x.collisions_per_particle <= from);
+                break;
+            }
+        }
     }
     let xs: Vec<f64> = series.iter().map(|s| s.collisions_per_particle).collect();
     let ys: Vec<f64> = series.iter().map(|s| s.ln_t_over_t0).collect();
@@ -235,13 +289,16 @@ pub fn run(
     } else {
         (f64::NAN, f64::NAN)
     };
-    run_to(&mut world, haff_end, &mut all);
+    if collapsed.is_none() {
+        run_to(&mut world, haff_end, &mut all);
+    }
 
     // Phase two: γ sampling under the Haff check.
     let mut window = CollisionStats::start(&world);
     let mut stopped_at = None;
     let first_gamma = series.len();
-    for k in 1..=protocol.gamma_samples {
+    let gamma_samples = if collapsed.is_some() { 0 } else { protocol.gamma_samples };
+    for k in 1..=gamma_samples {
         let target =
             haff_end + (k as f64 * protocol.gamma_collisions * n as f64 / protocol.gamma_samples as f64).ceil() as u64;
         // A repeated target (fewer collisions in the window than samples) would sample the same
@@ -261,6 +318,14 @@ pub fn run(
         }
         series.push(smp);
         tick(world.collisions);
+        if cooling {
+            if let Some(from) = watch.check(&world) {
+                collapsed = Some(from);
+                let keep = first_gamma + series[first_gamma..].partition_point(|x| x.collisions_per_particle <= from);
+                series.truncate(keep);
+                break;
+            }
+        }
         if !ok {
             break;
         }
@@ -294,8 +359,9 @@ pub fn run(
         haff_slope: slope,
         haff_intercept: intercept,
         haff_checked: cooling,
-        stopped_early: stopped_at.is_some(),
+        stopped_early: stopped_at.is_some() || collapsed.is_some(),
         stopped_at_collisions_per_particle: stopped_at,
+        collapsed_at_collisions_per_particle: collapsed,
         collisions: world.collisions,
         events: world.events_processed,
         setup_seconds,
@@ -317,6 +383,8 @@ pub struct Summary {
     pub gamma_sem: f64,
     pub replicas: usize,
     pub stopped_early: usize,
+    /// Replicas that fell into inelastic collapse (counted in `stopped_early` too).
+    pub collapsed: usize,
     pub collisions: u64,
 }
 
@@ -329,6 +397,10 @@ pub fn summarise(runs: &[RunResult]) -> Summary {
         gamma_sem: sem,
         replicas: runs.len(),
         stopped_early: runs.iter().filter(|r| r.stopped_early).count(),
+        collapsed: runs
+            .iter()
+            .filter(|r| r.collapsed_at_collisions_per_particle.is_some())
+            .count(),
         collisions: runs.iter().map(|r| r.collisions).sum(),
     }
 }

@@ -339,6 +339,7 @@ impl Sweep {
                     r.haff_slope.to_string(),
                     r.stopped_early.to_string(),
                     r.stopped_at_collisions_per_particle
+                        .or(r.collapsed_at_collisions_per_particle)
                         .map_or(String::new(), |v| v.to_string()),
                     r.collisions.to_string(),
                     r.compressibility.to_string(),
