@@ -93,6 +93,26 @@ fn inelastic_collapse_is_detected_and_nothing_after_it_is_sampled() {
     assert!(r.series.iter().all(|s| s.collisions_per_particle <= at));
     assert!(r.collisions < 20_000, "the run stops at the collapse: {}", r.collisions);
 
+    // A driven state fell into the same collapse and its frozen T passed for a steady state
+    // (γ 7.61 "± 0.0000"): now it is an error naming α.
+    for mode in [Mode::Stochastic, Mode::Wall] {
+        let e = driven::run(
+            &mix,
+            mode,
+            &DriveParams::default(),
+            &HcsProtocol::default(),
+            VelocityInit::Maxwell,
+            EngineOptions::default(),
+            5,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("alpha = 0.2") && e.contains("inelastic collapse"),
+            "{mode:?}: {e}"
+        );
+    }
+
     // No false alarm in the paper's states, whose clusters raise the collision rate by a few
     // times at most: Fig. 1's α = 0.8, and α = 0.5 at φ = 0.2, each over the full protocol.
     for (alpha, phi) in [(0.8, 0.1), (0.5, 0.2)] {

@@ -273,6 +273,19 @@ pub fn run(
     let elastic = mix.is_elastic();
     let mut energy = Energy::default();
     let mut series = Vec::new();
+    // A collapse freezes T, which would pass for a steady state: watch for it throughout.
+    let mut watch = hcs::CollapseWatch::new(mix, &world);
+    let collapsed = |at: f64| {
+        let s = mix.num_species();
+        let alpha = (0..s * s).map(|k| mix.alpha_ij(k / s, k % s)).fold(1.0, f64::min);
+        InputError::range(
+            "alpha",
+            alpha,
+            &format!(
+                "the run fell into inelastic collapse from {at:.1} collisions per particle (a few spheres colliding without end while the clock stands still); no steady state can be measured: a larger restitution coefficient avoids it"
+            ),
+        )
+    };
     // Warm-up: windows until T is stationary.
     let per_window = 100usize;
     let win = (params.window * n as f64).ceil() as u64;
@@ -286,6 +299,11 @@ pub fn run(
                 return Err(InputError::InitialState(
                     "the system ran out of events during warm-up".into(),
                 ));
+            }
+            if !elastic {
+                if let Some(at) = watch.check(&world) {
+                    return Err(collapsed(at));
+                }
             }
             let smp = sample(&world, n, t0, 1, world.time(), 1.0);
             // With elastic collisions nothing balances the heating and T grows for ever: test
@@ -331,6 +349,11 @@ pub fn run(
         }
         if !run_to(&mut world, target, &mut energy) {
             break;
+        }
+        if !elastic {
+            if let Some(at) = watch.check(&world) {
+                return Err(collapsed(at));
+            }
         }
         series.push(sample(&world, n, t0, 2, world.time(), 1.0));
         if mode == Mode::Wall && (series.len() - first) % profile_every == 0 {
@@ -416,6 +439,8 @@ pub fn run(
                 phi.min(0.5),
                 alpha,
             );
+            // The appendix's large-v_w estimate (Eqs. A11–A12, giving 5.3); README.md says why
+            // a wall of negligible amplitude need not approach it.
             res.bulk_gamma_theory = theory::solve(&k, Driving::Stochastic, Approx::Sonine)
                 .ok()
                 .map(|st| st.gamma);
