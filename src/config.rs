@@ -201,7 +201,14 @@ pub fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, Input
     let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
     toml::from_str::<T>(&text).map_err(|e| {
         let msg = e.message().replace('\n', " ");
-        match e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1)) {
+        // Line of the span's start: one more than the line breaks before it.
+        match e.span().map(|s| {
+            text.as_bytes()[..s.start.min(text.len())]
+                .iter()
+                .filter(|&&b| b == b'\n')
+                .count()
+                + 1
+        }) {
             Some(l) => err(format!("line {l}: {msg}")),
             None => err(msg),
         }

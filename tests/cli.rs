@@ -245,6 +245,8 @@ fn bad_config_files_are_rejected_clearly() {
     let dir = tempfile::tempdir().unwrap();
     let cases = [
         ("[mixture]\nphi = 0.1\nbogus = 3\n", "unknown field `bogus`"),
+        // The line of a key that starts a line (this said "line 2" until the fifty-second session).
+        ("[mixture]\nphi = 0.1\nbogus = 3\n", "line 3: unknown field"),
         ("[mixture\nphi = 0.1\n", "line 1"),
         ("[mixture]\nphi = \"dense\"\n", "line 2"),
         ("colour = 1\n", "unknown field `colour`"),
