@@ -70,6 +70,34 @@ fn cell_engine_matches_brute_force_collision_sequence() {
 }
 
 #[test]
+fn brute_force_collides_every_pair_at_contact_when_flights_cross_the_box() {
+    // A dilute gas in a small box: φ = 0.02, N = 50 (box 12.6 small diameters), free paths of
+    // about a box, and with all pairs no event but collisions. A prediction takes each partner
+    // in the 27 images around its nearest one, which holds every image the pair can meet in
+    // only while it has moved less than about a box since; until the fifty-second session a
+    // longer flight missed a collision and the pair "collided" later 6 σ apart. The brute force
+    // now predicts again after each flight of 0.45 (1.5 L − σ_max) (`all_pairs_horizon`). A
+    // missed collision shows both as a collision away from contact and as a difference from
+    // the cells, which follow a flight cell by cell.
+    for (size_ratio, seed) in [(3.0, 73), (1.0, 5), (2.0, 9)] {
+        let mix = Mixture::new(&MixtureSpec::binary(0.5, size_ratio, 0.3, 0.02, 50, 0.95, 0.95, 0.95)).unwrap();
+        let engine = |neighbours| EngineOptions {
+            neighbours,
+            ..EngineOptions::default()
+        };
+        let mut a: World<SortedVec> = world(&mix, engine(NeighbourMethod::AllPairs), seed, VelocityInit::Uniform);
+        let mut b: World = world(&mix, engine(NeighbourMethod::Cells), seed, VelocityInit::Uniform);
+        assert!(b.uses_cells() && !a.uses_cells());
+        for k in 0..20_000 {
+            let x = sequence(&mut a, 1)[0];
+            let e = contact_error(&a, &mix, x.0 as usize, x.1 as usize).abs();
+            assert!(e < 1e-9, "σ1/σ2 = {size_ratio}, collision {k} at |r|/σ − 1 = {e}");
+            assert_eq!(x, sequence(&mut b, 1)[0], "σ1/σ2 = {size_ratio}, collision {k}");
+        }
+    }
+}
+
+#[test]
 fn size_class_grids_match_brute_force_for_disparate_sizes() {
     // σ1/σ2 = 3 (two size classes, big spheres in a coarse grid) and three sizes (three classes).
     let binary = MixtureSpec::binary(2.0, 3.0, 1.0, 0.15, 400, 0.9, 0.9, 0.9);

@@ -778,8 +778,29 @@ impl<C: Calendar> World<C> {
                     }
                 }
                 let coll = best.c;
-                self.schedule(i, coll, (f64::INFINITY, EventKind::None.pack()));
+                let horizon = Self::all_pairs_horizon(&self.pairs, p, i, l, t_now);
+                self.schedule(i, coll, (horizon, EventKind::Rebuild.pack()));
             }
+        }
+    }
+
+    /// When all pairs' 27 images may no longer hold every image through which i can meet a
+    /// partner: i predicts again then (a `Rebuild` event). A prediction takes each partner in
+    /// the 27 images around the nearest one, complete while the pair's displacement since,
+    /// along each periodic axis, stays below 1.5 L − σ_max (an image two boxes out is then
+    /// further than σ_max). Of any pair, the later of its two predictions saw the other; since
+    /// then each has moved less than its own horizon's reach D, so the pair less than 2D, and
+    /// D = 0.45 (1.5 L − σ_max) keeps a margin. Without it, a flight of a box or more (a dilute
+    /// gas in a small box) missed collisions.
+    fn all_pairs_horizon(pairs: &PairTable, p: &Particles, i: usize, l: f64, t_now: f64) -> f64 {
+        let sigma_max = pairs.sigma.iter().copied().fold(0.0, f64::max);
+        let reach = 0.45 * (1.5 * l - sigma_max);
+        let v = p.rec[i].vel;
+        let speed = dot(v, v).sqrt();
+        if speed > 0.0 {
+            t_now + reach / speed
+        } else {
+            f64::INFINITY
         }
     }
 
@@ -1178,6 +1199,10 @@ impl<C: Calendar> World<C> {
                     cells.set_coord(i, u);
                 }
                 self.predict_after_crossing(i, a, up);
+                Outcome::Internal
+            }
+            EventKind::Rebuild if matches!(self.space, Space::AllPairs) => {
+                self.predict(i);
                 Outcome::Internal
             }
             EventKind::Rebuild => {
