@@ -426,10 +426,11 @@ pub fn resolve_simulate_from(file: &FileConfig, args: &SimulateArgs) -> Result<S
             "white noise with elastic collisions has no steady temperature to aim at: give --noise D",
         ));
     }
-    if mode == Mode::Wall && mixture.phi() > 0.3 {
+    // φ as computed from the counts and box carries round-off (0.30000000000000004 for 0.3).
+    if mode == Mode::Wall && mixture.phi() > 0.3 + 1e-9 {
         return Err(InputError::range(
             "phi",
-            mixture.phi(),
+            (mixture.phi() * 1e12).round() / 1e12,
             "wall runs are supported up to phi = 0.3",
         ));
     }

@@ -210,6 +210,44 @@ fn bad_inputs_are_rejected_clearly() {
     // at once, before any set-up, rather than killed by the kernel mid-way.
     rejects(&["-n", "5000000000"], "particles = 5000000000: at most 4294967294");
     rejects(&["-n", "4000000000", "--replicas", "1"], "MemAvailable");
+    // The computed φ is named as given, without its round-off (0.4500000000000001).
+    rejects(
+        &[
+            "--driving",
+            "wall",
+            "--phi",
+            "0.45",
+            "--size-ratio",
+            "2",
+            "--phi-ratio",
+            "0.3",
+        ],
+        "phi = 0.45: wall runs are supported up to phi = 0.3",
+    );
+}
+
+#[test]
+fn walls_take_phi_0_3_whatever_its_round_off() {
+    // This mixture's φ computes to 0.30000000000000004, which walls refused until the
+    // fifty-second session.
+    let o = granmix(&[
+        "simulate",
+        "--driving",
+        "wall",
+        "--phi",
+        "0.3",
+        "--size-ratio",
+        "1.5",
+        "-n",
+        "999",
+        "--replicas",
+        "1",
+        "--gamma-collisions",
+        "2",
+        "--gamma-samples",
+        "100",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
 /// Lists asked for at a size only cells fit: refused, the message saying cells would fit.
