@@ -158,7 +158,14 @@ impl SimConfig {
         progress: Option<&std::sync::atomic::AtomicU64>,
     ) -> Result<crate::protocol::hcs::RunResult, InputError> {
         if self.mode == Mode::Gaussian {
-            driven::run_gaussian(&self.mixture, &self.protocol, self.velocities, self.engine, seed)
+            driven::run_gaussian(
+                &self.mixture,
+                &self.protocol,
+                self.velocities,
+                self.engine,
+                seed,
+                progress,
+            )
         } else {
             crate::protocol::hcs::run(
                 &self.mixture,
@@ -172,8 +179,12 @@ impl SimConfig {
     }
 
     /// One replica of a steady driven state.
-    pub fn run_steady(&self, seed: u64) -> Result<driven::DrivenResult, InputError> {
-        driven::run(
+    pub fn run_steady(
+        &self,
+        seed: u64,
+        progress: Option<&std::sync::atomic::AtomicU64>,
+    ) -> Result<driven::DrivenResult, InputError> {
+        driven::run_with_progress(
             &self.mixture,
             self.mode,
             &self.drive,
@@ -181,6 +192,7 @@ impl SimConfig {
             self.velocities,
             self.engine,
             seed,
+            progress,
         )
     }
 }

@@ -99,7 +99,7 @@ fn gaussian_thermostat_gives_the_hcs_gamma_at_constant_temperature() {
     let p = protocol(60.0, 6000);
     let opts = EngineOptions::default();
     let h = hcs::run(&mix, &p, VelocityInit::Uniform, opts, 5, None).unwrap();
-    let g = driven::run_gaussian(&mix, &p, VelocityInit::Uniform, opts, 5).unwrap();
+    let g = driven::run_gaussian(&mix, &p, VelocityInit::Uniform, opts, 5, None).unwrap();
     // The same collision sequence (DHGD02 Sec. V): the same γ, sample by sample.
     assert_eq!(h.gamma_mean, g.gamma_mean);
     assert!(h

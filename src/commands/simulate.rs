@@ -14,21 +14,29 @@ use std::io::IsTerminal;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-/// Run all replicas; a progress bar on a terminal.
-pub fn run_replicas(cfg: &SimConfig) -> anyhow::Result<(Vec<RunResult>, f64)> {
-    let n = cfg.mixture.total_particles() as f64;
-    let expected =
-        ((cfg.protocol.haff_collisions + cfg.protocol.gamma_collisions) * n).ceil() as u64 * cfg.replicas as u64;
+/// Run `job` (every replica, counting their collisions in its argument) with a progress
+/// display on a terminal: a bar towards `expected` collisions, or with `None` (a steady
+/// state, whose warm-up ends when it is found steady) a running count.
+fn with_progress<T>(expected: Option<u64>, job: impl FnOnce(&AtomicU64) -> T + Send) -> T
+where
+    T: Send,
+{
     let done = AtomicU64::new(0);
     let finished = AtomicBool::new(false);
-    let start = Instant::now();
-    let results = std::thread::scope(|scope| {
+    std::thread::scope(|scope| {
         if std::io::stderr().is_terminal() {
-            let bar = ProgressBar::new(expected);
-            bar.set_style(
-                ProgressStyle::with_template("{bar:40} {percent:>3}% collisions {human_pos}/{human_len} ETA {eta}")
+            let bar = match expected {
+                Some(len) => ProgressBar::new(len).with_style(
+                    ProgressStyle::with_template("{bar:40} {percent:>3}% collisions {human_pos}/{human_len} ETA {eta}")
+                        .expect("valid template"),
+                ),
+                None => ProgressBar::new_spinner().with_style(
+                    ProgressStyle::with_template(
+                        "{spinner} collisions {human_pos} (warm-up until steady, then the window), {elapsed}",
+                    )
                     .expect("valid template"),
-            );
+                ),
+            };
             let (done, finished) = (&done, &finished);
             scope.spawn(move || {
                 while !finished.load(Ordering::Relaxed) {
@@ -38,12 +46,23 @@ pub fn run_replicas(cfg: &SimConfig) -> anyhow::Result<(Vec<RunResult>, f64)> {
                 bar.finish_and_clear();
             });
         }
-        let r: Result<Vec<RunResult>, _> = (0..cfg.replicas)
-            .into_par_iter()
-            .map(|r| cfg.run_cooling(hcs::replica_seed(cfg.seed, r), Some(&done)))
-            .collect();
+        let r = job(&done);
         finished.store(true, Ordering::Relaxed);
         r
+    })
+}
+
+/// Run all replicas; a progress bar on a terminal.
+pub fn run_replicas(cfg: &SimConfig) -> anyhow::Result<(Vec<RunResult>, f64)> {
+    let n = cfg.mixture.total_particles() as f64;
+    let expected =
+        ((cfg.protocol.haff_collisions + cfg.protocol.gamma_collisions) * n).ceil() as u64 * cfg.replicas as u64;
+    let start = Instant::now();
+    let results = with_progress(Some(expected), |done| {
+        (0..cfg.replicas)
+            .into_par_iter()
+            .map(|r| cfg.run_cooling(hcs::replica_seed(cfg.seed, r), Some(done)))
+            .collect::<Result<Vec<RunResult>, _>>()
     });
     Ok((results?, start.elapsed().as_secs_f64()))
 }
@@ -122,10 +141,12 @@ fn write_samples(path: &std::path::Path, series: &[Sample], ns: usize) -> anyhow
 /// Driven replicas (white noise or walls), in parallel.
 pub fn run_driven_replicas(cfg: &SimConfig) -> anyhow::Result<(Vec<DrivenResult>, f64)> {
     let start = Instant::now();
-    let runs: Result<Vec<DrivenResult>, _> = (0..cfg.replicas)
-        .into_par_iter()
-        .map(|r| cfg.run_steady(hcs::replica_seed(cfg.seed, r)))
-        .collect();
+    let runs = with_progress(None, |done| {
+        (0..cfg.replicas)
+            .into_par_iter()
+            .map(|r| cfg.run_steady(hcs::replica_seed(cfg.seed, r), Some(done)))
+            .collect::<Result<Vec<DrivenResult>, _>>()
+    });
     Ok((runs?, start.elapsed().as_secs_f64()))
 }
 

@@ -24,6 +24,7 @@ use crate::mixture::Mixture;
 use crate::theory::{self, Approx, Driving, Kinetic};
 use serde::Serialize;
 use std::f64::consts::PI;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// The four states `simulate --driving` offers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, serde::Deserialize, clap::ValueEnum)]
@@ -230,6 +231,28 @@ pub fn run(
     engine: EngineOptions,
     seed: u64,
 ) -> Result<DrivenResult, InputError> {
+    run_with_progress(mix, mode, params, protocol, velocities, engine, seed, None)
+}
+
+/// `run`, counting the collisions done in `progress` (for a progress display).
+#[allow(clippy::too_many_arguments)]
+pub fn run_with_progress(
+    mix: &Mixture,
+    mode: Mode,
+    params: &DriveParams,
+    protocol: &HcsProtocol,
+    velocities: VelocityInit,
+    engine: EngineOptions,
+    seed: u64,
+    progress: Option<&AtomicU64>,
+) -> Result<DrivenResult, InputError> {
+    let mut done = 0u64;
+    let mut tick = |c: u64| {
+        if let Some(p) = progress {
+            p.fetch_add(c - done, Ordering::Relaxed);
+        }
+        done = c;
+    };
     let n = mix.total_particles();
     let s = mix.num_species();
     let (drive, noise, rate) = match mode {
@@ -310,6 +333,7 @@ pub fn run(
             // γ for stationarity instead.
             temps.push(if elastic { smp.gamma } else { smp.temperature });
             series.push(smp);
+            tick(world.collisions);
         }
         let cur = (mean(&temps), block_sem(&temps));
         if let Some(p) = prev {
@@ -356,6 +380,7 @@ pub fn run(
             }
         }
         series.push(sample(&world, n, t0, 2, world.time(), 1.0));
+        tick(world.collisions);
         if mode == Mode::Wall && (series.len() - first) % profile_every == 0 {
             profile_samples += 1;
             for i in 0..n {
@@ -460,8 +485,9 @@ pub fn run_gaussian(
     velocities: VelocityInit,
     engine: EngineOptions,
     seed: u64,
+    progress: Option<&AtomicU64>,
 ) -> Result<RunResult, InputError> {
-    let mut r = hcs::run(mix, protocol, velocities, engine, seed, None)?;
+    let mut r = hcs::run(mix, protocol, velocities, engine, seed, progress)?;
     // dt_G = dt √(T(t)/T0): integrate over the samples (T changes only at collisions; the
     // trapezoid rule on the sampled √T is accurate to the sample spacing).
     let t0 = 1.0;

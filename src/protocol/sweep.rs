@@ -315,7 +315,7 @@ impl Sweep {
                 let cfg = config::resolve_simulate_from(&self.base, &self.simulate_args(&t.params))?;
                 let seed = self.task_seed(t);
                 if cfg.is_steady() {
-                    let r = cfg.run_steady(seed)?;
+                    let r = cfg.run_steady(seed, None)?;
                     // A steady state: no Haff fit, never stopped early, no compressibility kept.
                     row.extend([
                         seed.to_string(),
