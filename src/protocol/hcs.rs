@@ -366,7 +366,13 @@ pub fn run(
         events: world.events_processed,
         setup_seconds,
         temperature_ratios: ratios,
-        compressibility: window.compressibility(),
+        // A collapse's endless collisions at a standing clock make the collisional pressure
+        // meaningless: none is reported then.
+        compressibility: if collapsed.is_some() {
+            f64::NAN
+        } else {
+            window.compressibility()
+        },
         collisions_by_pair,
         energy_lost_by_pair,
         series,
