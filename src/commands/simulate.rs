@@ -17,10 +17,7 @@ use std::time::{Duration, Instant};
 /// Run `job` (every replica, counting their collisions in its argument) with a progress
 /// display on a terminal: a bar towards `expected` collisions, or with `None` (a steady
 /// state, whose warm-up ends when it is found steady) a running count.
-fn with_progress<T>(expected: Option<u64>, job: impl FnOnce(&AtomicU64) -> T + Send) -> T
-where
-    T: Send,
-{
+fn with_progress<T>(expected: Option<u64>, job: impl FnOnce(&AtomicU64) -> T) -> T {
     let done = AtomicU64::new(0);
     let finished = AtomicBool::new(false);
     std::thread::scope(|scope| {

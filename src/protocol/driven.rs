@@ -24,7 +24,7 @@ use crate::mixture::Mixture;
 use crate::theory::{self, Approx, Driving, Kinetic};
 use serde::Serialize;
 use std::f64::consts::PI;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::AtomicU64;
 
 /// The four states `simulate --driving` offers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, serde::Deserialize, clap::ValueEnum)]
@@ -246,13 +246,7 @@ pub fn run_with_progress(
     seed: u64,
     progress: Option<&AtomicU64>,
 ) -> Result<DrivenResult, InputError> {
-    let mut done = 0u64;
-    let mut tick = |c: u64| {
-        if let Some(p) = progress {
-            p.fetch_add(c - done, Ordering::Relaxed);
-        }
-        done = c;
-    };
+    let mut tick = hcs::progress_counter(progress);
     let n = mix.total_particles();
     let s = mix.num_species();
     let (drive, noise, rate) = match mode {

@@ -177,6 +177,18 @@ impl CollapseWatch {
     }
 }
 
+/// A function to call with a replica's collisions so far, which adds what is new to
+/// `progress` (shared by the replicas, read by a progress display).
+pub fn progress_counter(progress: Option<&AtomicU64>) -> impl FnMut(u64) + '_ {
+    let mut done = 0u64;
+    move |c: u64| {
+        if let Some(p) = progress {
+            p.fetch_add(c - done, Ordering::Relaxed);
+        }
+        done = c;
+    }
+}
+
 /// Seed of replica r from the base seed (SplitMix64 finaliser: neighbouring bases give
 /// unrelated streams).
 pub fn replica_seed(base: u64, r: usize) -> u64 {
@@ -250,13 +262,7 @@ pub fn run(
     let cooling = !mix.is_elastic();
     let mut all = CollisionStats::start(&world);
     let mut series = Vec::with_capacity(protocol.haff_samples + protocol.gamma_samples);
-    let mut done = 0u64;
-    let mut tick = |c: u64| {
-        if let Some(p) = progress {
-            p.fetch_add(c - done, Ordering::Relaxed);
-        }
-        done = c;
-    };
+    let mut tick = progress_counter(progress);
 
     let mut watch = CollapseWatch::new(mix, &world);
     let mut collapsed = None;
