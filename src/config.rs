@@ -184,7 +184,7 @@ impl SimConfig {
         seed: u64,
         progress: Option<&std::sync::atomic::AtomicU64>,
     ) -> Result<driven::DrivenResult, InputError> {
-        driven::run_with_progress(
+        driven::run(
             &self.mixture,
             self.mode,
             &self.drive,

@@ -27,6 +27,7 @@ fn white_noise(mix: &Mixture, params: &DriveParams, seeds: std::ops::Range<u64>)
                 VelocityInit::Maxwell,
                 EngineOptions::default(),
                 s,
+                None,
             )
             .unwrap()
         })
@@ -132,6 +133,7 @@ fn wall_driven_run_is_steady_closed_and_balances_energy() {
         VelocityInit::Maxwell,
         EngineOptions::default(),
         3,
+        None,
     )
     .unwrap();
     // Energy bookkeeping is exact: input − loss = change, to round-off.

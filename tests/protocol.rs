@@ -53,6 +53,7 @@ fn a_driven_window_shorter_than_its_samples_is_sampled_after_every_collision() {
             VelocityInit::Maxwell,
             EngineOptions::default(),
             3,
+            None,
         )
         .unwrap();
         assert_eq!(r.samples, 2000, "{mode:?}");
@@ -104,6 +105,7 @@ fn inelastic_collapse_is_detected_and_nothing_after_it_is_sampled() {
             VelocityInit::Maxwell,
             EngineOptions::default(),
             5,
+            None,
         )
         .unwrap_err()
         .to_string();

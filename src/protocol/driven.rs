@@ -221,22 +221,10 @@ fn run_to(world: &mut World, target: u64, energy: &mut Energy) -> bool {
     true
 }
 
-/// Run one driven replica (`Mode::Stochastic` or `Mode::Wall`).
-pub fn run(
-    mix: &Mixture,
-    mode: Mode,
-    params: &DriveParams,
-    protocol: &HcsProtocol,
-    velocities: VelocityInit,
-    engine: EngineOptions,
-    seed: u64,
-) -> Result<DrivenResult, InputError> {
-    run_with_progress(mix, mode, params, protocol, velocities, engine, seed, None)
-}
-
-/// `run`, counting the collisions done in `progress` (for a progress display).
+/// Run one driven replica (`Mode::Stochastic` or `Mode::Wall`). `progress` counts collisions
+/// done (for a progress display), as in `hcs::run`.
 #[allow(clippy::too_many_arguments)]
-pub fn run_with_progress(
+pub fn run(
     mix: &Mixture,
     mode: Mode,
     params: &DriveParams,
