@@ -18,6 +18,13 @@ pub enum InputError {
     /// An initial state that cannot be made for the requested mixture.
     #[error("cannot make the initial state: {0}")]
     InitialState(String),
+    /// A driven run fell into inelastic collapse (McNamara and Young 1994): no steady state
+    /// can be measured. `alpha` is the smallest restitution coefficient, `at` where the
+    /// collapse began (collisions per particle). A sweep records the point as collapsed.
+    #[error(
+        "invalid alpha = {alpha}: the run fell into inelastic collapse from {at:.1} collisions per particle (a few spheres colliding without end while the clock stands still); no steady state can be measured: a larger restitution coefficient avoids it"
+    )]
+    Collapse { alpha: f64, at: f64 },
 }
 
 impl InputError {

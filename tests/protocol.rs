@@ -58,6 +58,37 @@ fn a_driven_window_shorter_than_its_samples_is_sampled_after_every_collision() {
         .unwrap();
         assert_eq!(r.samples, 2000, "{mode:?}");
     }
+    // N = 8: a warm-up window of 10 collisions per particle is 80 collisions against 100
+    // samples. Until the fifty-third session the repeated targets were sampled again, and
+    // the steady-state test saw duplicates as independent data.
+    let mix = Mixture::new(&MixtureSpec::binary(2.0, 1.0, 1.0, 0.05, 8, 0.9, 0.9, 0.9)).unwrap();
+    let r = driven::run(
+        &mix,
+        Mode::Stochastic,
+        &DriveParams::default(),
+        &p,
+        VelocityInit::Maxwell,
+        EngineOptions::default(),
+        3,
+        None,
+    )
+    .unwrap();
+    let warm: Vec<f64> = r
+        .series
+        .iter()
+        .filter(|s| s.phase == 1)
+        .map(|s| s.collisions_per_particle)
+        .collect();
+    assert!(
+        warm.len() >= 160,
+        "two windows of 80 collisions at least: {}",
+        warm.len()
+    );
+    assert!(
+        warm.windows(2).all(|w| w[1] > w[0]),
+        "every warm-up sample is of a distinct state"
+    );
+    assert_eq!(r.samples, 160, "20 collisions per particle of N = 8");
 }
 
 #[test]

@@ -138,6 +138,39 @@ fn shards_merge_into_the_whole_sweep() {
 }
 
 #[test]
+fn a_driven_point_that_collapses_is_recorded_and_the_sweep_goes_on() {
+    // White noise at α = 0.2 falls into inelastic collapse (tests/protocol.rs). Until the
+    // fifty-third session that error ended the whole sweep; now its rows say where the
+    // collapse began and carry no γ, and the other points run.
+    let dir = tempfile::tempdir().unwrap();
+    let s = write_sweep(
+        dir.path(),
+        "c.toml",
+        "kind = \"simulate\"\nreplicas = 2\nseed = 9\n[mixture]\nparticles = 1000\nmass_ratio = 8.0\n\
+         [protocol]\ngamma_collisions = 4.0\ngamma_samples = 100\n[drive]\nmode = \"stochastic\"\n\
+         [grid]\nalpha = [0.2, 0.9]\n",
+    );
+    run_ok(&["sweep", s.to_str().unwrap()]);
+    let mut rdr = csv::Reader::from_path(dir.path().join("c.csv")).unwrap();
+    let h = rdr.headers().unwrap().clone();
+    let col = |n: &str| h.iter().position(|x| x == n).unwrap();
+    let rows: Vec<csv::StringRecord> = rdr.records().map(|r| r.unwrap()).collect();
+    assert_eq!(rows.len(), 4);
+    for r in &rows {
+        if &r[col("alpha")] == "0.2" {
+            assert_eq!(&r[col("stopped_early")], "true");
+            assert!(r[col("stopped_at")].parse::<f64>().unwrap() >= 0.0);
+            assert_eq!(&r[col("gamma_mean")], "");
+            assert_eq!(&r[col("samples")], "0");
+        } else {
+            // White noise, m1/m2 = 8, α = 0.9: the Enskog γ is ~1.8; a measured one is finite.
+            assert!(r[col("gamma_mean")].parse::<f64>().unwrap() > 1.0);
+            assert_eq!(&r[col("stopped_early")], "false");
+        }
+    }
+}
+
+#[test]
 fn theory_sweeps_run_too() {
     let dir = tempfile::tempdir().unwrap();
     let t = write_sweep(

@@ -283,13 +283,7 @@ pub fn run(
     let collapsed = |at: f64| {
         let s = mix.num_species();
         let alpha = (0..s * s).map(|k| mix.alpha_ij(k / s, k % s)).fold(1.0, f64::min);
-        InputError::range(
-            "alpha",
-            alpha,
-            &format!(
-                "the run fell into inelastic collapse from {at:.1} collisions per particle (a few spheres colliding without end while the clock stands still); no steady state can be measured: a larger restitution coefficient avoids it"
-            ),
-        )
+        InputError::Collapse { alpha, at }
     };
     // Warm-up: windows until T is stationary.
     let per_window = 100usize;
@@ -300,7 +294,13 @@ pub fn run(
         let start = world.collisions;
         let mut temps = Vec::with_capacity(per_window);
         for k in 1..=per_window as u64 {
-            if !run_to(&mut world, start + k * win / per_window as u64, &mut energy) {
+            // At most one sample per collision, as in the measurement below: with fewer than
+            // 100 collisions a window (N < 10) a target would repeat and duplicate a sample.
+            let target = start + k * win / per_window as u64;
+            if target <= world.collisions {
+                continue;
+            }
+            if !run_to(&mut world, target, &mut energy) {
                 return Err(InputError::InitialState(
                     "the system ran out of events during warm-up".into(),
                 ));

@@ -315,7 +315,25 @@ impl Sweep {
                 let cfg = config::resolve_simulate_from(&self.base, &self.simulate_args(&t.params))?;
                 let seed = self.task_seed(t);
                 if cfg.is_steady() {
-                    let r = cfg.run_steady(seed, None)?;
+                    let r = match cfg.run_steady(seed, None) {
+                        // No steady state to measure: the row says where the collapse began,
+                        // as a cooling run's does, and the sweep goes on.
+                        Err(InputError::Collapse { at, .. }) => {
+                            row.extend([
+                                seed.to_string(),
+                                String::new(),
+                                String::new(),
+                                "0".to_string(),
+                                String::new(),
+                                true.to_string(),
+                                at.to_string(),
+                                String::new(),
+                                String::new(),
+                            ]);
+                            return Ok(row);
+                        }
+                        r => r?,
+                    };
                     // A steady state: no Haff fit, never stopped early, no compressibility kept.
                     row.extend([
                         seed.to_string(),
