@@ -705,3 +705,68 @@ fn bench_records_the_machine_the_date_and_the_command() {
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.lines().nth(2).is_some_and(|l| l.starts_with("case ")), "{text}");
 }
+
+#[test]
+fn a_window_that_ends_in_the_approach_to_the_hcs_is_noted_and_a_longer_haff_phase_reaches_it() {
+    // m1/m2 = 1/16 from uniform velocities: γ starts at 1/16 and is still rising at the end of
+    // the paper's 10-collision Haff phase, so ln T bends off the fitted line and the run stops
+    // within a collision per particle, its γ (≈ 0.52) from the approach. Found by
+    // scripts/random_physics.py in the fifty-third session, when nothing in the output said so.
+    let state = [
+        "simulate",
+        "--mass-ratio",
+        "0.0625",
+        "--alpha11",
+        "0.98",
+        "--alpha12",
+        "0.87",
+        "--alpha22",
+        "0.99",
+        "--phi",
+        "0.05",
+        "--phi-ratio",
+        "1.25",
+        "-n",
+        "2000",
+        "--replicas",
+        "2",
+    ];
+    let theory = granmix(&[
+        "theory",
+        "--mass-ratio",
+        "0.0625",
+        "--alpha11",
+        "0.98",
+        "--alpha12",
+        "0.87",
+        "--alpha22",
+        "0.99",
+        "--phi",
+        "0.05",
+        "--phi-ratio",
+        "1.25",
+        "--json",
+    ]);
+    let sonine = serde_json::from_slice::<serde_json::Value>(&theory.stdout).unwrap()["gamma"]
+        .as_f64()
+        .unwrap();
+    let o = granmix(&state);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("2 of 2 replicas stopped within 10 collisions per particle of the Haff phase's end"),
+        "{text}"
+    );
+    let o = granmix(&[&state[..], &["--json"]].concat());
+    let paper: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(paper["gamma_mean"].as_f64().unwrap() < 0.97 * sonine, "{paper}");
+    // A 40-collision Haff phase lets γ settle; the window is then full and γ within 1.5 % of
+    // the Sonine value: 3 standard errors of the mean of two replicas (~0.3 % each) and the
+    // Sonine approximation's own error here (0.56 % below DSMC, `granmix dsmc -n 50000`).
+    let o = granmix(&[&state[..], &["--haff-collisions", "40", "--json"]].concat());
+    let long: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(long["stopped_early"], 0, "{long}");
+    let g = long["gamma_mean"].as_f64().unwrap();
+    assert!((g / sonine - 1.0).abs() < 0.015, "MD {g} against Sonine {sonine}");
+    let o = granmix(&[&state[..], &["--haff-collisions", "40"]].concat());
+    assert!(!String::from_utf8_lossy(&o.stdout).contains("short window"));
+}

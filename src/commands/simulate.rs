@@ -339,6 +339,20 @@ fn human(cfg: &SimConfig, runs: &[RunResult], wall: f64) -> String {
             p.haff_tolerance
         );
     }
+    // Stopped soon after the Haff phase: γ comes from the approach to the HCS if it was still
+    // settling (e.g. m1/m2 = 1/16, uniform start: 0.53 against 0.59 after a 40-collision phase).
+    let haff = cfg.protocol.haff_collisions;
+    let short = runs
+        .iter()
+        .filter(|r| r.samples > 0 && r.stopped_at_collisions_per_particle.is_some_and(|c| c < 2.0 * haff))
+        .count();
+    if short > 0 {
+        let _ = writeln!(
+            o,
+            "  note: {short} of {} replicas stopped within {haff} collisions per particle of the Haff phase's end, so their gamma comes from a short window; if gamma was still settling from its start (m1/m2 for uniform velocities, 1 for maxwell), that window holds the approach, not the HCS: a longer --haff-collisions lets it settle first (compare the replicas' series, --out)",
+            runs.len()
+        );
+    }
     let _ = writeln!(
         o,
         "gamma = T1/T2 = {:.4}  (std over {} replicas {:.4}; {} stopped early)",

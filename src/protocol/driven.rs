@@ -109,6 +109,9 @@ pub struct DrivenResult {
     pub temperature_sem: f64,
     pub species_temperatures: Vec<f64>,
     pub species_temperatures_sem: Vec<f64>,
+    /// T_i/T_s over the window and their standard errors, as `RunResult::temperature_ratios`.
+    pub temperature_ratios: Vec<f64>,
+    pub temperature_ratios_sem: Vec<f64>,
     /// Collisions per particle at which the steady state was detected.
     pub steady_at_collisions_per_particle: f64,
     pub collisions: u64,
@@ -381,6 +384,7 @@ pub fn run(
     let tt = col(&|x| x.temperature);
     let ts: Vec<Vec<f64>> = (0..s).map(|k| col(&|x| x.species_temperature[k])).collect();
     let energy_change = world.kinetic_energy() - e0;
+    let (temperature_ratios, temperature_ratios_sem) = hcs::temperature_ratios(meas, s);
     let mut res = DrivenResult {
         seed,
         gamma_mean: mean(&gam),
@@ -390,6 +394,8 @@ pub fn run(
         temperature_sem: block_sem(&tt),
         species_temperatures: ts.iter().map(|v| mean(v)).collect(),
         species_temperatures_sem: ts.iter().map(|v| block_sem(v)).collect(),
+        temperature_ratios,
+        temperature_ratios_sem,
         steady_at_collisions_per_particle: steady_at,
         collisions: world.collisions,
         events: world.events_processed,

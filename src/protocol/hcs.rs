@@ -101,6 +101,20 @@ pub struct Sample {
     pub phase: u8,
 }
 
+/// T_i/T_s, the last species' temperature the reference, over `window`'s samples: the mean of
+/// each and its block-averaged standard error.
+pub(crate) fn temperature_ratios(window: &[Sample], s: usize) -> (Vec<f64>, Vec<f64>) {
+    (0..s)
+        .map(|k| {
+            let r: Vec<f64> = window
+                .iter()
+                .map(|x| x.species_temperature[k] / x.species_temperature[s - 1])
+                .collect();
+            (mean(&r), block_sem(&r))
+        })
+        .unzip()
+}
+
 /// Everything one replica measured.
 #[derive(Clone, Debug, Serialize)]
 pub struct RunResult {
@@ -124,8 +138,10 @@ pub struct RunResult {
     /// Wall time of the set-up (positions, velocities, the engine; a dense start's melt):
     /// not in the protocol's collisions.
     pub setup_seconds: f64,
-    /// Mean over the γ window of T_i / T_s (the last species), for every species.
+    /// Mean over the γ window of T_i / T_s (the last species), for every species, and its
+    /// block-averaged standard error.
     pub temperature_ratios: Vec<f64>,
+    pub temperature_ratios_sem: Vec<f64>,
     /// P/(nT) over the γ window (time-weighted for a cooling state).
     pub compressibility: f64,
     /// Collisions per unordered pair type (11, 12, …, 22, …) over the whole run.
@@ -337,16 +353,7 @@ pub fn run(
         }
     }
     let gammas: Vec<f64> = series[first_gamma..].iter().map(|s| s.gamma).collect();
-    let ratios: Vec<f64> = (0..s)
-        .map(|k| {
-            mean(
-                &series[first_gamma..]
-                    .iter()
-                    .map(|x| x.species_temperature[k] / x.species_temperature[s - 1])
-                    .collect::<Vec<_>>(),
-            )
-        })
-        .collect();
+    let (ratios, ratios_sem) = temperature_ratios(&series[first_gamma..], s);
     // Merge the window into the whole-run counts.
     let mut collisions_by_pair = Vec::new();
     let mut energy_lost_by_pair = Vec::new();
@@ -372,6 +379,7 @@ pub fn run(
         events: world.events_processed,
         setup_seconds,
         temperature_ratios: ratios,
+        temperature_ratios_sem: ratios_sem,
         // A collapse's endless collisions at a standing clock make the collisional pressure
         // meaningless: none is reported then.
         compressibility: if collapsed.is_some() {
