@@ -26,6 +26,17 @@ Flagged (a lead to follow, not a failure by itself; exit status 1 if any):
   reproduction: within 1.5 % at φ = 0.01 down to α = 0.6). At φ = 0.1–0.2 velocity
   correlations the Enskog equation leaves out shift the MD by up to tens of per cent for
   large mass ratios (the paper, Figs. 2–4), so there the difference is printed, not flagged.
+
+Two more surveys, of the theory alone (no MD):
+
+    scripts/random_physics.py --solves 2000     # every solve of random 2–4 species states
+    scripts/random_physics.py --wide 40         # Sonine and Maxwell against DSMC, wide ranges
+
+`--solves` solves random states of two to four species (masses 0.1–20, diameters 1–3,
+φ up to 0.4, α per pair 0.5–1) in both states and both approximations and flags any that has
+no solution. `--wide` draws two or three species of masses 0.05–50, diameters 1–3, φ up to
+0.2 and α 0.5–1, and prints the largest |Sonine/DSMC − 1| and |Maxwell/DSMC − 1| of the
+temperature ratios beside the largest |c_i|, then a summary by |c_i|.
 """
 
 import argparse
@@ -83,13 +94,83 @@ def run(binary, args):
     return json.loads(p.stdout)
 
 
+def wide_state(rng, s_choices, masses, phis):
+    s = rng.choice(s_choices)
+    st = {
+        "diam": [rng.choice([1.0, 1.2, 1.5, 2.0, 3.0]) for _ in range(s)],
+        "mass": [rng.choice(masses) for _ in range(s)],
+        "phi": rng.choice(phis),
+        "alpha": [[1.0] * s for _ in range(s)],
+    }
+    share = [rng.random() + 0.05 for _ in range(s)]
+    st["count"] = [max(1, int(2000 * f / sum(share))) for f in share]
+    for a in range(s):
+        for b in range(a, s):
+            st["alpha"][a][b] = st["alpha"][b][a] = round(rng.uniform(0.5, 1.0), 2)
+    return st
+
+
+def solves(args, rng, path):
+    failed = 0
+    for _ in range(args.solves):
+        st = wide_state(rng, [2, 3, 3, 4], [0.1, 0.5, 1.0, 2.0, 4.0, 8.0, 20.0], [0.0001, 0.05, 0.1, 0.2, 0.3, 0.4])
+        with open(path, "w") as f:
+            f.write(config_text(st, 1))
+        for drv in ["hcs", "stochastic"]:
+            for approx in ["sonine", "maxwell"]:
+                try:
+                    run(args.binary, ["theory", "--config", path, "--json", "--driving", drv, "--approx", approx])
+                except RuntimeError as e:
+                    failed += 1
+                    print(f"FLAG: {e}\n{config_text(st, 1)}", flush=True)
+    print(f"{args.solves} states, {4 * args.solves} solves, {failed} without a solution")
+    return failed
+
+
+def wide(args, rng, path):
+    rows = []
+    for k in range(args.wide):
+        st = wide_state(rng, [2, 3], [0.05, 0.1, 0.5, 1.0, 4.0, 20.0, 50.0], [0.0001, 0.1, 0.2])
+        with open(path, "w") as f:
+            f.write(config_text(st, 1))
+        drive = ["--driving", rng.choice(["hcs", "stochastic"])]
+        so = run(args.binary, ["theory", "--config", path, "--json"] + drive)
+        mx = run(args.binary, ["theory", "--config", path, "--json", "--approx", "maxwell"] + drive)
+        ds = run(args.binary, ["dsmc", "--config", path, "--json", "-n", "20000", "--collisions", "50"] + drive)
+        c = max(abs(x) for x in so["c"])
+        err = lambda th: max(abs(a / b - 1) for a, b in zip(th["temperature_ratios"], ds["temperature_ratios"]))
+        rows.append((c, err(so), err(mx)))
+        print(
+            f"#{k} {drive[1]} phi={st['phi']} m={st['mass']} sigma={st['diam']}: max |c_i| {c:.3f}, "
+            f"Sonine {100 * err(so):.2f} %, Maxwell {100 * err(mx):.2f} % off DSMC",
+            flush=True,
+        )
+    for lo, hi in [(0, 0.1), (0.1, 0.3), (0.3, 0.8), (0.8, 1e9)]:
+        sel = [r for r in rows if lo <= r[0] < hi]
+        if sel:
+            med = lambda i: 100 * statistics.median(r[i] for r in sel)
+            big = lambda i: 100 * max(r[i] for r in sel)
+            print(
+                f"|c_i| {lo}-{hi}: {len(sel)} states, Sonine median {med(1):.2f} % largest {big(1):.2f} %, "
+                f"Maxwell median {med(2):.2f} % largest {big(2):.2f} %"
+            )
+    return 0
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--binary", default="target/release/granmix")
     ap.add_argument("--states", type=int, default=40)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--solves", type=int, default=0, help="survey the theory's solves only")
+    ap.add_argument("--wide", type=int, default=0, help="survey Sonine and Maxwell against DSMC only")
     args = ap.parse_args()
     rng = random.Random(args.seed)
+    if args.solves or args.wide:
+        with tempfile.TemporaryDirectory() as tmp:
+            path = os.path.join(tmp, "state.toml")
+            bad = solves(args, rng, path) if args.solves else wide(args, rng, path)
+        sys.exit(1 if bad else 0)
     flagged = 0
     devs = []
     with tempfile.TemporaryDirectory() as tmp:

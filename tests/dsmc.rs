@@ -5,6 +5,8 @@ use granmix::dsmc::{self, DsmcParams};
 use granmix::protocol::driven::Mode;
 use granmix::theory::{solve, Approx, Driving, Kinetic};
 
+mod common;
+
 fn params(n: usize, collisions: f64, seed: u64) -> DsmcParams {
     DsmcParams {
         particles: n,
@@ -120,4 +122,29 @@ fn the_default_time_step_error_is_below_the_statistical_error() {
         b.gamma,
         b.gamma_sem
     );
+}
+
+#[test]
+fn many_species_states_the_relaxation_stalled_on_are_solved_at_the_enskog_state() {
+    // The solver's root must be the state the kinetic equation itself relaxes to. Tolerance:
+    // 4 standard errors plus 5 %, about the first Sonine approximation's error against DSMC in
+    // 39 of 40 random states with |c_i| up to 1.2 (docs/THEORY.md; here 0.2 % and 1.3 %, with
+    // |c_i| ≤ 0.54); another root of the balance would be off by far more.
+    for (name, k, d) in common::stalled_states().into_iter().take(2) {
+        let mode = if d == Driving::Hcs { Mode::Hcs } else { Mode::Stochastic };
+        let st = solve(&k, d, Approx::Sonine).unwrap();
+        let r = dsmc::run(&k, mode, &params(20_000, 50.0, 3)).unwrap();
+        for i in 0..2 {
+            let (t, m, e) = (
+                st.temperature_ratios[i],
+                r.temperature_ratios[i],
+                r.temperature_ratios_sem[i],
+            );
+            assert!(
+                (t - m).abs() < 4.0 * e + 0.05 * m,
+                "{name} T{}/T3: Sonine {t}, DSMC {m} ± {e}",
+                i + 1
+            );
+        }
+    }
 }

@@ -8,6 +8,8 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use std::f64::consts::PI;
 
+mod common;
+
 fn binary(mass_ratio: f64, size_ratio: f64, x1: f64, phi: f64, alpha: f64) -> Kinetic {
     Kinetic::new(
         vec![mass_ratio, 1.0],
@@ -269,4 +271,23 @@ fn solves_across_the_whole_parameter_range() {
         }
     }
     assert_eq!(n, 5 * 3 * 3 * 3 * 3 * 4);
+}
+
+#[test]
+fn many_species_are_solved_where_the_relaxation_stalls() {
+    for (name, k, d) in common::stalled_states() {
+        for ap in [Approx::Sonine, Approx::Maxwell] {
+            let st = solve(&k, d, ap).unwrap_or_else(|e| panic!("{name} {ap:?}: {e}"));
+            // The state's own condition (Eq. 2.8 or 5.3), to round-off of the Newton polish.
+            let w: Vec<f64> = (0..3)
+                .map(|i| match d {
+                    Driving::Stochastic => st.zeta_star_species[i] * st.temperatures[i] / k.mass[i],
+                    _ => st.zeta_star_species[i],
+                })
+                .collect();
+            for i in 0..2 {
+                assert!((w[i] / w[2] - 1.0).abs() < 1e-8, "{name} {ap:?}: {w:?}");
+            }
+        }
+    }
 }

@@ -8,8 +8,9 @@
 //! Unknowns θ_k = ln(T_k/T_s), k < s. Residuals are made dimensionless with a collision
 //! frequency scale, so they are bounded and smooth. s = 2: Brent's method (the `roots` crate) on
 //! a bracket found by scanning θ. s > 2: relaxation along the kinetic equations' own dynamics
-//! (d ln T_k/dτ ∝ −R_k, which the HCS attracts) until the residual is small, then Newton steps
-//! with a finite-difference Jacobian (nalgebra LU), each step halved until the residual falls.
+//! (d ln T_k/dτ ∝ −R_k, which the HCS attracts) until the residual is small or stops falling,
+//! then Newton steps with a finite-difference Jacobian (nalgebra LU), each step halved until the
+//! residual falls; from equal temperatures first, then from T_i ∝ m_i.
 
 use super::sonine::{Balance, Kinetic};
 use nalgebra::{DMatrix, DVector};
@@ -155,14 +156,24 @@ fn norm(v: &[f64]) -> f64 {
     v.iter().map(|x| x * x).sum::<f64>().sqrt()
 }
 
+/// From equal temperatures (the limit of strong exchange between species), then, should that
+/// fail, from T_i ∝ m_i (the limit where each species meets only its own kind: ζ_i ∝ √(T_i/m_i)
+/// then makes both balances give T_i/m_i equal). Mass ratios of ~100 need the second start.
 fn solve_many(p: &Problem) -> Result<Vec<f64>, TheoryError> {
+    let s = p.k.s;
+    let by_mass: Vec<f64> = (0..s - 1).map(|i| (p.k.mass[i] / p.k.mass[s - 1]).ln()).collect();
+    solve_from(p, vec![0.0; s - 1]).or_else(|e| solve_from(p, by_mass).map_err(|_| e))
+}
+
+fn solve_from(p: &Problem, start: Vec<f64>) -> Result<Vec<f64>, TheoryError> {
     let n = p.k.s - 1;
     let fail = |m: &str| TheoryError::NoSolution(m.to_string());
-    let mut theta = vec![0.0; n];
+    let mut theta = start;
     let mut r = p
         .residual(&theta)
-        .ok_or_else(|| fail("residual undefined at equal temperatures"))?;
-    // Relaxation: θ ← θ − h R, halving h whenever the residual grows.
+        .ok_or_else(|| fail("residual undefined at the starting temperatures"))?;
+    // Relaxation: θ ← θ − h R, halving h whenever the residual grows, until the residual is
+    // small or no step lowers it.
     let mut h = 2.0;
     for _ in 0..5000 {
         if norm(&r) < 1e-6 {
@@ -178,7 +189,10 @@ fn solve_many(p: &Problem) -> Result<Vec<f64>, TheoryError> {
             _ => {
                 h *= 0.5;
                 if h < 1e-8 {
-                    return Err(fail("relaxation towards the state stalled"));
+                    // −R need not be a descent direction of |R| (the physical flow is −D R,
+                    // D diagonal and positive, and |R| need not fall along it either): Newton's
+                    // direction always is, so it takes over from here.
+                    break;
                 }
             }
         }
