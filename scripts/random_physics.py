@@ -36,7 +36,9 @@ Two more surveys, of the theory alone (no MD):
 φ up to 0.4, α per pair 0.5–1) in both states and both approximations and flags any that has
 no solution. `--wide` draws two or three species of masses 0.05–50, diameters 1–3, φ up to
 0.2 and α 0.5–1, and prints the largest |Sonine/DSMC − 1| and |Maxwell/DSMC − 1| of the
-temperature ratios beside the largest |c_i|, then a summary by |c_i|.
+temperature ratios beside the largest |c_i| and the DSMC's own relative error, then a summary by
+|c_i| of the states where that error is under 1 % (a few heavy spheres among many light
+ones leave the DSMC's ratio uncertain by up to tens of per cent at 2 × 10⁴ particles).
 """
 
 import argparse
@@ -139,12 +141,16 @@ def wide(args, rng, path):
         ds = run(args.binary, ["dsmc", "--config", path, "--json", "-n", "20000", "--collisions", "50"] + drive)
         c = max(abs(x) for x in so["c"])
         err = lambda th: max(abs(a / b - 1) for a, b in zip(th["temperature_ratios"], ds["temperature_ratios"]))
-        rows.append((c, err(so), err(mx)))
+        noise = max(e / t for e, t in zip(ds["temperature_ratios_sem"], ds["temperature_ratios"]))
+        if noise < 0.01:
+            rows.append((c, err(so), err(mx)))
         print(
             f"#{k} {drive[1]} phi={st['phi']} m={st['mass']} sigma={st['diam']}: max |c_i| {c:.3f}, "
-            f"Sonine {100 * err(so):.2f} %, Maxwell {100 * err(mx):.2f} % off DSMC",
+            f"Sonine {100 * err(so):.2f} %, Maxwell {100 * err(mx):.2f} % off DSMC (± {100 * noise:.2f} %)"
+            + ("" if noise < 0.01 else ", left out of the summary"),
             flush=True,
         )
+    print(f"summary of the {len(rows)} states whose DSMC ratios have relative errors under 1 %:")
     for lo, hi in [(0, 0.1), (0.1, 0.3), (0.3, 0.8), (0.8, 1e9)]:
         sel = [r for r in rows if lo <= r[0] < hi]
         if sel:

@@ -127,8 +127,8 @@ fn the_default_time_step_error_is_below_the_statistical_error() {
 #[test]
 fn many_species_states_the_relaxation_stalled_on_are_solved_at_the_enskog_state() {
     // The solver's root must be the state the kinetic equation itself relaxes to. Tolerance:
-    // 4 standard errors plus 5 %, about the first Sonine approximation's error against DSMC in
-    // 39 of 40 random states with |c_i| up to 1.2 (docs/THEORY.md; here 0.2 % and 1.3 %, with
+    // 4 standard errors plus 5 %, the first Sonine approximation's largest error against DSMC
+    // over 77 random states with |c_i| up to 1.4 (docs/THEORY.md; here 0.2 % and 1.3 %, with
     // |c_i| ≤ 0.54); another root of the balance would be off by far more.
     for (name, k, d) in common::stalled_states().into_iter().take(2) {
         let mode = if d == Driving::Hcs { Mode::Hcs } else { Mode::Stochastic };

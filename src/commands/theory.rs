@@ -170,9 +170,9 @@ fn human(st: &State, args: &TheoryArgs) -> String {
     if args.driving == crate::theory::Driving::Gaussian {
         let _ = writeln!(o, "(Gaussian thermostat: the HCS temperatures and c_i, DHGD02 Sec. V)");
     }
-    // Against DSMC on random states (docs/THEORY.md) the first Sonine temperature ratios were
-    // within 6 % in 39 of 40 (|c_i| up to 1.2; the other, T2/T3 ≈ 450, 16 ± 5 % off), and
-    // 86 % off at c_1 = 173 (m1/m3 = 1/200, white noise).
+    // Against DSMC on 77 random states (docs/THEORY.md) the first Sonine temperature ratios
+    // were within 3.4 % for |c_i| ≤ 0.8 and 5.3 % at 1.4, but 86 % off at c_1 = 173
+    // (m1/m3 = 1/200, white noise).
     let c_max = st.c.iter().fold(0.0f64, |m, c| m.max(c.abs()));
     if args.approx == crate::theory::Approx::Sonine && c_max > 1.0 {
         let _ = writeln!(
