@@ -17,7 +17,7 @@
 //! receives a Gaussian velocity increment of variance 2DΔt per component each step, the same for
 //! every species, D fixed from the Enskog estimate for T = 1).
 
-use crate::error::InputError;
+use crate::error::{num, InputError};
 use crate::protocol::driven::Mode;
 use crate::protocol::stats::{block_sem, mean};
 use crate::theory::{self, Approx, Driving, Kinetic};
@@ -68,8 +68,9 @@ impl DsmcParams {
                 "at least 2 particles are needed",
             ));
         }
-        if !(self.dt.is_finite() && self.dt > 0.0 && self.dt <= 1.0) {
-            return Err(InputError::range("dt", self.dt, "0 < dt <= 1 mean free times"));
+        // Below 1e-4 (500 times finer than the default) a run takes days; 1e-308 never ended.
+        if !(self.dt.is_finite() && (1e-4..=1.0).contains(&self.dt)) {
+            return Err(InputError::range("dt", num(self.dt), "1e-4 <= dt <= 1 mean free times"));
         }
         if !(self.collisions.is_finite() && self.collisions > 0.0 && self.warmup.is_finite() && self.warmup >= 0.0) {
             return Err(InputError::range(
@@ -143,8 +144,15 @@ pub fn run(k: &Kinetic, mode: Mode, p: &DsmcParams) -> Result<DsmcResult, InputE
     let assigned: usize = counts[..s - 1].iter().sum();
     counts[s - 1] = p.particles.saturating_sub(assigned).max(1);
     let total: usize = counts.iter().sum();
-    // Simulated volume: N/n.
+    // Simulated volume: N/n. At φ = 1e-308 it was infinite and no collision ever came.
     let volume = total as f64 / n_tot;
+    if !volume.is_finite() {
+        return Err(InputError::range(
+            "phi",
+            num(k.phi),
+            "DSMC takes phi = 0 (the Boltzmann limit) or a phi whose density is a finite number",
+        ));
+    }
     let mut sp: Vec<Species> = (0..s)
         .map(|i| {
             let sd = (1.0 / k.mass[i]).sqrt();
@@ -198,6 +206,26 @@ pub fn run(k: &Kinetic, mode: Mode, p: &DsmcParams) -> Result<DsmcResult, InputE
     for i in 0..s {
         for j in 0..s {
             gmax[i * s + j] = 5.0 * (2.0 / k.mass[i] + 2.0 / k.mass[j]).sqrt();
+        }
+    }
+    // A pair type far faster than the mixture's mean free time (σ1/σ2 = 1e9 gave ~1e20) would
+    // take more candidates a step than memory holds: refuse above 100 N.
+    for i in 0..s {
+        for j in i..s {
+            let pairs = counts[i] as f64 * counts[j] as f64;
+            let sig = k.sigma_ij(i, j);
+            let m = pairs * k.chi[i * s + j] * PI * sig * sig * gmax[i * s + j] * dt / volume;
+            if m.is_nan() || m > 100.0 * total as f64 {
+                return Err(InputError::range(
+                    "dt",
+                    num(p.dt),
+                    &format!(
+                        "pair {}{} would take {m:.3e} candidate collisions a step, more than 100 per particle: its rate is far above the mixture's mean free time (sizes or masses too disparate for DSMC at this dt); a smaller dt",
+                        i + 1,
+                        j + 1
+                    ),
+                ));
+            }
         }
     }
     // Fractional candidate counts carried between steps (NTC remainder).

@@ -27,6 +27,17 @@ pub enum InputError {
     Collapse { alpha: f64, at: f64 },
 }
 
+/// A number as the person at the terminal wants to read it back: as given for ordinary values,
+/// in exponent form where the plain one would run to dozens of digits (1e308, 1e-308).
+pub fn num(v: f64) -> String {
+    let plain = v.to_string();
+    if plain.len() > 16 {
+        format!("{v:e}")
+    } else {
+        plain
+    }
+}
+
 impl InputError {
     pub fn range(param: &str, value: impl std::fmt::Display, allowed: &str) -> Self {
         InputError::Range {

@@ -4,7 +4,7 @@
 //!
 //! Units: σ_2 = 1 and m_2 = 1 for the paper's binary parametrisation; initial T = 1 (k_B = 1).
 
-use crate::error::InputError;
+use crate::error::{num, InputError};
 use std::f64::consts::PI;
 
 /// One species.
@@ -141,9 +141,23 @@ pub struct Mixture {
 /// The fluid range of the total volume fraction accepted everywhere.
 pub const PHI_MAX: f64 = 0.5;
 
+/// The smallest total volume fraction MD takes (the theory and DSMC take φ = 0).
+pub const PHI_MIN_MD: f64 = 1e-6;
+
+fn check_scale(name: &str, v: f64) -> Result<(), InputError> {
+    if !(1e-100..=1e100).contains(&v) {
+        return Err(InputError::range(
+            name,
+            num(v),
+            "MD needs a value within 1e-100 ..= 1e100",
+        ));
+    }
+    Ok(())
+}
+
 fn check_positive(name: &str, v: f64) -> Result<(), InputError> {
     if !(v.is_finite() && v > 0.0) {
-        return Err(InputError::range(name, v, "must be a finite number > 0"));
+        return Err(InputError::range(name, num(v), "must be a finite number > 0"));
     }
     Ok(())
 }
@@ -158,9 +172,24 @@ impl Mixture {
         if !(spec.phi.is_finite() && spec.phi > 0.0 && spec.phi < PHI_MAX) {
             return Err(InputError::range(
                 "phi",
-                spec.phi,
+                num(spec.phi),
                 "the total volume fraction must satisfy 0 < phi < 0.5 (the fluid range)",
             ));
+        }
+        if spec.phi < PHI_MIN_MD {
+            return Err(InputError::range(
+                "phi",
+                num(spec.phi),
+                "MD needs phi >= 1e-6: below it a free flight crosses the periodic box hundreds of times (mean free path / box edge grows as phi^(-2/3)) and a run takes hours; the dilute limit is `granmix theory --phi 0` or `granmix dsmc --phi 0`",
+            ));
+        }
+        // Within 1e±100 the sums of m v² and m v over the particles stay far inside double
+        // precision; a mass of 1e308 made the momentum sum infinite and the velocities NaN.
+        for (i, &m) in spec.masses.iter().enumerate() {
+            check_scale(&mass_name(spec.binary_names, i), m)?;
+        }
+        for (i, &d) in spec.diameters.iter().enumerate() {
+            check_scale(&size_name(spec.binary_names, i), d)?;
         }
         let counts: Vec<usize> = match &spec.amounts {
             Amounts::Counts(c) => {

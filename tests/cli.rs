@@ -205,6 +205,19 @@ fn bad_inputs_are_rejected_clearly() {
     rejects(&["--size-ratio", "0"], "size-ratio = 0");
     rejects(&["--replicas", "0"], "replicas = 0");
     rejects(&["--haff-samples", "1"], "haff-samples = 1");
+    // Inputs that made the run hang until the fifty-third session (NaN velocities from a
+    // momentum sum that overflowed; flights crossing the box ~10⁵ times a collision; 10³⁰⁸
+    // kicks a collision), named in exponent form, not in 300 digits.
+    rejects(
+        &["--mass-ratio", "1e308"],
+        "mass-ratio = 1e308: MD needs a value within 1e-100 ..= 1e100",
+    );
+    rejects(&["--phi", "1e-308"], "phi = 1e-308: MD needs phi >= 1e-6");
+    rejects(&["--driving", "stochastic", "--noise", "1e-308"], "noise = 1e-308");
+    rejects(
+        &["--driving", "stochastic", "--kick-interval", "1e-308"],
+        "kick-interval = 1e-308: at least 1e-3",
+    );
     // Beyond the engine's 32-bit particle numbers; then a size whose engine alone needs at
     // least 4 × 10⁹ × 96 B = 384 GB, more than any machine of this project's kind has: refused
     // at once, before any set-up, rather than killed by the kernel mid-way.
@@ -399,6 +412,18 @@ fn dsmc_prints_json_and_writes_histograms() {
     let o = granmix(&["dsmc", "--dt", "0"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("dt = 0"));
+    // Until the fifty-third session these never ended (a step of 1e-308; an infinite volume
+    // at φ = 1e-308) or aborted on a failed allocation (~10²⁸ candidates a step).
+    for (args, needle) in [
+        (&["--dt", "1e-308"][..], "dt = 1e-308: 1e-4 <= dt"),
+        (&["--phi", "1e-308"][..], "phi = 1e-308: DSMC takes phi = 0"),
+        (&["--size-ratio", "1e9"][..], "candidate collisions a step"),
+    ] {
+        let o = granmix(&[&["dsmc", "-n", "2000"][..], args].concat());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
 }
 
 #[test]

@@ -178,3 +178,38 @@ fn wall_driven_run_is_steady_closed_and_balances_energy() {
     }
     assert!(walls > 1000);
 }
+
+#[test]
+fn a_noise_set_by_hand_kicks_at_the_rate_of_the_temperature_it_holds() {
+    // The noise that holds T = 0.01 kicks at ν(0.01)/kick_interval, as if that temperature had
+    // been asked for. Until the fifty-third session the rate came from the default target
+    // temperature (T = 1): ten times too often here (ν ∝ √T), and --noise 1e-6 took 16 times as
+    // long as it needed. The steady temperature is the one the noise was made for, within the
+    // Sonine approximation's error at φ = 0.05 (≲ 2 %) and 4 standard errors.
+    let mix = binary(4.0, 0.05, 0.8);
+    let d = driven::noise_for_temperature(&mix, 0.01).unwrap();
+    let params = DriveParams {
+        noise: Some(d),
+        ..Default::default()
+    };
+    let r = driven::run(
+        &mix,
+        Mode::Stochastic,
+        &params,
+        &protocol(20.0, 2000),
+        VelocityInit::Maxwell,
+        EngineOptions::default(),
+        1,
+        None,
+    )
+    .unwrap();
+    let want = driven::collision_frequency(&mix, 0.01) / params.kick_interval;
+    let rate = r.kick_rate.unwrap();
+    assert!((rate / want - 1.0).abs() < 1e-9, "kick rate {rate} against {want}");
+    assert!(
+        (r.temperature - 0.01).abs() < 0.02 * 0.01 + 4.0 * r.temperature_sem,
+        "T = {} ± {}",
+        r.temperature,
+        r.temperature_sem
+    );
+}

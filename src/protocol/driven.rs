@@ -19,7 +19,7 @@ use super::hcs::{self, HcsProtocol, RunResult, Sample};
 use super::stats::{block_sem, mean};
 use crate::edmd::init::VelocityInit;
 use crate::edmd::{Drive, EngineOptions, Outcome, World};
-use crate::error::InputError;
+use crate::error::{num, InputError};
 use crate::mixture::Mixture;
 use crate::theory::{self, Approx, Driving, Kinetic};
 use serde::Serialize;
@@ -81,15 +81,32 @@ impl DriveParams {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(InputError::range(name, v, "must be a finite number > 0"))
+                Err(InputError::range(name, num(v), "must be a finite number > 0"))
+            }
+        };
+        // Scales within 1e±100 leave sums of m v² over any N far inside double precision;
+        // beyond, the velocities overflow or underflow and the run stalls on NaN event times.
+        let scale = |name: &str, v: f64| {
+            pos(name, v)?;
+            if (1e-100..=1e100).contains(&v) {
+                Ok(())
+            } else {
+                Err(InputError::range(name, num(v), "must lie within 1e-100 ..= 1e100"))
             }
         };
         if let Some(d) = self.noise {
-            pos("noise", d)?;
+            scale("noise", d)?;
         }
-        pos("target-temperature", self.target_temperature)?;
+        scale("target-temperature", self.target_temperature)?;
         pos("kick-interval", self.kick_interval)?;
-        pos("wall-speed", self.wall_speed)?;
+        if self.kick_interval < 1e-3 {
+            return Err(InputError::range(
+                "kick-interval",
+                num(self.kick_interval),
+                "at least 1e-3 mean free times (at most 1000 kicks per particle between collisions)",
+            ));
+        }
+        scale("wall-speed", self.wall_speed)?;
         pos("window", self.window)?;
         if self.bins < 3 {
             return Err(InputError::range("bins", self.bins, "at least 3 bins"));
@@ -242,12 +259,22 @@ pub fn run(
     let s = mix.num_species();
     let (drive, noise, rate) = match mode {
         Mode::Stochastic => {
-            let d = match params.noise {
-                Some(d) => d,
-                None => noise_for_temperature(mix, params.target_temperature)?,
+            // Kick rate from the mean free time at the temperature the noise gives. A noise set
+            // by hand holds T = (D/D(1))^{2/3} (D ∝ T^{3/2}); until the fifty-third session the
+            // rate came from the target temperature, and --noise 1e-6 gave ~10⁴ kicks a
+            // collision. Elastic collisions hold no temperature: the target stands in.
+            let (d, t_est) = match params.noise {
+                Some(d) if !mix.is_elastic() => {
+                    let held = noise_for_temperature(mix, 1.0).map(|d1| (d / d1).powf(2.0 / 3.0));
+                    (d, held.unwrap_or(params.target_temperature))
+                }
+                // Not from noise_for_temperature: at α = 1 its ζ is round-off, of either sign.
+                Some(d) => (d, params.target_temperature),
+                None => (
+                    noise_for_temperature(mix, params.target_temperature)?,
+                    params.target_temperature,
+                ),
             };
-            // Kick rate from the mean free time at the temperature the noise gives.
-            let t_est = params.target_temperature;
             let rate = collision_frequency(mix, t_est) / params.kick_interval;
             (
                 Drive::WhiteNoise {
