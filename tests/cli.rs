@@ -737,8 +737,7 @@ fn a_window_that_ends_in_the_approach_to_the_hcs_is_noted_and_a_longer_haff_phas
     // the paper's 10-collision Haff phase, so ln T bends off the fitted line and the run stops
     // within a collision per particle, its γ (≈ 0.52) from the approach. Found by
     // scripts/random_physics.py in the fifty-third session, when nothing in the output said so.
-    let state = [
-        "simulate",
+    let mixture = [
         "--mass-ratio",
         "0.0625",
         "--alpha11",
@@ -751,27 +750,9 @@ fn a_window_that_ends_in_the_approach_to_the_hcs_is_noted_and_a_longer_haff_phas
         "0.05",
         "--phi-ratio",
         "1.25",
-        "-n",
-        "2000",
-        "--replicas",
-        "2",
     ];
-    let theory = granmix(&[
-        "theory",
-        "--mass-ratio",
-        "0.0625",
-        "--alpha11",
-        "0.98",
-        "--alpha12",
-        "0.87",
-        "--alpha22",
-        "0.99",
-        "--phi",
-        "0.05",
-        "--phi-ratio",
-        "1.25",
-        "--json",
-    ]);
+    let state = [&["simulate"][..], &mixture, &["-n", "2000", "--replicas", "2"]].concat();
+    let theory = granmix(&[&["theory"][..], &mixture, &["--json"]].concat());
     let sonine = serde_json::from_slice::<serde_json::Value>(&theory.stdout).unwrap()["gamma"]
         .as_f64()
         .unwrap();

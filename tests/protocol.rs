@@ -44,35 +44,18 @@ fn a_driven_window_shorter_than_its_samples_is_sampled_after_every_collision() {
         gamma_samples: 5000,
         ..HcsProtocol::default()
     };
+    let run = |mix: &Mixture, mode: Mode| {
+        let (d, v, e) = (DriveParams::default(), VelocityInit::Maxwell, EngineOptions::default());
+        driven::run(mix, mode, &d, &p, v, e, 3, None).unwrap()
+    };
     for mode in [Mode::Stochastic, Mode::Wall] {
-        let r = driven::run(
-            &mix,
-            mode,
-            &DriveParams::default(),
-            &p,
-            VelocityInit::Maxwell,
-            EngineOptions::default(),
-            3,
-            None,
-        )
-        .unwrap();
-        assert_eq!(r.samples, 2000, "{mode:?}");
+        assert_eq!(run(&mix, mode).samples, 2000, "{mode:?}");
     }
     // N = 8: a warm-up window of 10 collisions per particle is 80 collisions against 100
     // samples. Until the fifty-third session the repeated targets were sampled again, and
     // the steady-state test saw duplicates as independent data.
     let mix = Mixture::new(&MixtureSpec::binary(2.0, 1.0, 1.0, 0.05, 8, 0.9, 0.9, 0.9)).unwrap();
-    let r = driven::run(
-        &mix,
-        Mode::Stochastic,
-        &DriveParams::default(),
-        &p,
-        VelocityInit::Maxwell,
-        EngineOptions::default(),
-        3,
-        None,
-    )
-    .unwrap();
+    let r = run(&mix, Mode::Stochastic);
     let warm: Vec<f64> = r
         .series
         .iter()
