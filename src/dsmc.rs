@@ -208,7 +208,7 @@ pub fn run(k: &Kinetic, mode: Mode, p: &DsmcParams) -> Result<DsmcResult, InputE
             gmax[i * s + j] = 5.0 * (2.0 / k.mass[i] + 2.0 / k.mass[j]).sqrt();
         }
     }
-    // A pair type far faster than the mixture's mean free time (σ1/σ2 = 1e9 gave ~1e20) would
+    // A pair type far faster than the mixture's mean free time (σ1/σ2 = 1e9 gave ~1e28) would
     // take more candidates a step than memory holds: refuse above 100 N.
     for i in 0..s {
         for j in i..s {

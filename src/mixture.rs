@@ -144,7 +144,10 @@ pub const PHI_MAX: f64 = 0.5;
 /// The smallest total volume fraction MD takes (the theory and DSMC take φ = 0).
 pub const PHI_MIN_MD: f64 = 1e-6;
 
-fn check_scale(name: &str, v: f64) -> Result<(), InputError> {
+/// MD's range for a mass, a diameter or a driving's scale: within 1e±100 the sums of m v² and
+/// m v over the particles stay far inside double precision; beyond, they overflow (a mass of
+/// 1e308 made the velocities NaN) and the run stalls on NaN event times.
+pub(crate) fn check_scale(name: &str, v: f64) -> Result<(), InputError> {
     if !(1e-100..=1e100).contains(&v) {
         return Err(InputError::range(
             name,
@@ -183,8 +186,6 @@ impl Mixture {
                 "MD needs phi >= 1e-6: below it a free flight crosses the periodic box hundreds of times (mean free path / box edge grows as phi^(-2/3)) and a run takes hours; the dilute limit is `granmix theory --phi 0` or `granmix dsmc --phi 0`",
             ));
         }
-        // Within 1e±100 the sums of m v² and m v over the particles stay far inside double
-        // precision; a mass of 1e308 made the momentum sum infinite and the velocities NaN.
         for (i, &m) in spec.masses.iter().enumerate() {
             check_scale(&mass_name(spec.binary_names, i), m)?;
         }

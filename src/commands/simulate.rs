@@ -340,7 +340,7 @@ fn human(cfg: &SimConfig, runs: &[RunResult], wall: f64) -> String {
         );
     }
     // Stopped soon after the Haff phase: γ comes from the approach to the HCS if it was still
-    // settling (e.g. m1/m2 = 1/16, uniform start: 0.53 against 0.59 after a 40-collision phase).
+    // settling (e.g. m1/m2 = 1/16, uniform start: 0.52 against 0.59 after a 40-collision phase).
     let haff = cfg.protocol.haff_collisions;
     let short = runs
         .iter()

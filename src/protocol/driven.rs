@@ -20,7 +20,7 @@ use super::stats::{block_sem, mean};
 use crate::edmd::init::VelocityInit;
 use crate::edmd::{Drive, EngineOptions, Outcome, World};
 use crate::error::{num, InputError};
-use crate::mixture::Mixture;
+use crate::mixture::{check_scale, Mixture};
 use crate::theory::{self, Approx, Driving, Kinetic};
 use serde::Serialize;
 use std::f64::consts::PI;
@@ -84,16 +84,7 @@ impl DriveParams {
                 Err(InputError::range(name, num(v), "must be a finite number > 0"))
             }
         };
-        // Scales within 1e±100 leave sums of m v² over any N far inside double precision;
-        // beyond, the velocities overflow or underflow and the run stalls on NaN event times.
-        let scale = |name: &str, v: f64| {
-            pos(name, v)?;
-            if (1e-100..=1e100).contains(&v) {
-                Ok(())
-            } else {
-                Err(InputError::range(name, num(v), "must lie within 1e-100 ..= 1e100"))
-            }
-        };
+        let scale = |name: &str, v: f64| pos(name, v).and_then(|_| check_scale(name, v));
         if let Some(d) = self.noise {
             scale("noise", d)?;
         }
