@@ -131,9 +131,33 @@ struct Species {
 }
 
 /// Run DSMC for the mixture `k` (its number densities and χ_ij set the rates).
+/// The widest ratio of two masses DSMC takes. The time step is a fraction of the mean free
+/// time at the mixture's temperature, and the light species of a large mass ratio runs far
+/// colder (T_2/T ~ m2/m1 in the HCS): its collisions take ever more steps, √(m1/m2) of them
+/// (10⁴ particles, 120 collisions per particle: 4 820 steps at m1/m2 = 1, 11 717 at 10²,
+/// 100 571 at 10⁴). A default run took 35 s at 10⁴ and 98 s at 10⁵ (2.8 % under the Sonine γ
+/// there, 1.6 of its standard errors); at 10⁸, where the theory now has a state, hours.
+pub const MASS_RATIO_MAX: f64 = 1e4;
+
 pub fn run(k: &Kinetic, mode: Mode, p: &DsmcParams) -> Result<DsmcResult, InputError> {
     p.validate()?;
     let s = k.s;
+    let (m_lo, m_hi) = k
+        .mass
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &m| (a.min(m), b.max(m)));
+    if m_hi / m_lo > MASS_RATIO_MAX {
+        let (param, value) = if s == 2 {
+            ("mass-ratio", k.mass[0] / k.mass[1])
+        } else {
+            ("masses", m_hi / m_lo)
+        };
+        return Err(InputError::range(
+            param,
+            num(value),
+            "DSMC takes mass ratios within 1e-4 ..= 1e4 (its steps per collision grow as the square root of the mass ratio: a default run takes 35 s at 1e4, 98 s at 1e5); `granmix theory` takes them to 1e50",
+        ));
+    }
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(p.seed);
     let n_tot: f64 = k.n.iter().sum();
     // Particles per species ∝ n_i, each at least 1.

@@ -38,6 +38,28 @@ pub fn num(v: f64) -> String {
     }
 }
 
+/// `v` with `places` decimals for 10⁻³ ≤ |v| < 10⁶ (and 0), in exponent form with as many
+/// significant digits outside: a temperature ratio of 10⁻⁷ or 10⁹ then reads as such (fixed
+/// decimals alone showed 0.000000, or a number of a hundred digits).
+pub fn decimals(v: f64, places: usize) -> String {
+    if v == 0.0 || (1e-3..1e6).contains(&v.abs()) || !v.is_finite() {
+        format!("{v:.places$}")
+    } else {
+        format!("{v:.*e}", places.max(1) - 1)
+    }
+}
+
+/// A value and its error bar in the same form as `decimals` gives the value (an error bar of
+/// 10⁻⁴ on γ = 0.6 stays 0.0001, on γ = 6 × 10⁻⁶ it is 1.000e-8).
+pub fn decimals_pair(v: f64, err: f64, places: usize) -> (String, String) {
+    if v == 0.0 || (1e-3..1e6).contains(&v.abs()) || !v.is_finite() {
+        (format!("{v:.places$}"), format!("{err:.places$}"))
+    } else {
+        let p = places.max(1) - 1;
+        (format!("{v:.p$e}"), format!("{err:.p$e}"))
+    }
+}
+
 impl InputError {
     pub fn range(param: &str, value: impl std::fmt::Display, allowed: &str) -> Self {
         InputError::Range {

@@ -333,7 +333,7 @@ fn apportion(total: usize, weights: &[f64]) -> Vec<usize> {
     out
 }
 
-fn mass_name(binary: bool, i: usize) -> String {
+pub(crate) fn mass_name(binary: bool, i: usize) -> String {
     if binary && i == 0 {
         "mass-ratio".into()
     } else {
@@ -341,7 +341,7 @@ fn mass_name(binary: bool, i: usize) -> String {
     }
 }
 
-fn size_name(binary: bool, i: usize) -> String {
+pub(crate) fn size_name(binary: bool, i: usize) -> String {
     if binary && i == 0 {
         "size-ratio".into()
     } else {

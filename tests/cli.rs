@@ -361,14 +361,49 @@ fn theory_prints_json_and_sweeps() {
     assert!((mid - 1.0).abs() < 1e-12, "geometric midpoint {mid}");
     // The dilute limit is allowed in the theory (not in MD).
     assert!(granmix(&["theory", "--phi", "0"]).status.success());
+    // Heavy- and light-particle limits (γ ≈ 0.157 m1/m2 and 6.36 m1/m2): the text gives γ, ζ*
+    // and c_1 as the JSON has them, to five significant digits at least (six decimals
+    // within 1e-3..1e6, six significant digits in exponent form beyond). Fixed decimals
+    // alone printed γ = 0.000006 and ζ* = 0.000553 at m1/m2 = 1e-6.
+    for ratio in ["1e10", "1e-6"] {
+        let args = ["theory", "--mass-ratio", ratio];
+        let o = granmix(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let text = String::from_utf8(o.stdout).unwrap();
+        let v: serde_json::Value = serde_json::from_slice(&granmix(&[&args[..], &["--json"]].concat()).stdout).unwrap();
+        let shown = |key: &str| -> f64 {
+            let line = text
+                .lines()
+                .find(|l| l.starts_with(key))
+                .unwrap_or_else(|| panic!("no {key} in {text}"));
+            line.rsplit(" = ").next().unwrap().parse().unwrap()
+        };
+        for (key, value) in [
+            ("gamma", v["gamma"].as_f64().unwrap()),
+            ("zeta*", v["zeta_star"].as_f64().unwrap()),
+            ("c_1", v["c"][0].as_f64().unwrap()),
+        ] {
+            let off = (shown(key) - value).abs();
+            assert!(
+                off <= 5e-5 * value.abs(),
+                "{ratio} {key}: {} against {value}",
+                shown(key)
+            );
+        }
+    }
 }
 
 #[test]
-fn theory_rejects_bad_input() {
+fn theory_and_dsmc_reject_bad_input() {
     for (args, needle) in [
         (vec!["theory", "--alpha", "0"], "alpha = 0"),
         (vec!["theory", "--phi", "0.6"], "phi = 0.6"),
         (vec!["theory", "--mass-ratio", "0"], "mass-ratio = 0"),
+        // Beyond the range of doubles in the moments (before: "no root", exit 1).
+        (vec!["theory", "--mass-ratio", "1e308"], "mass-ratio = 1e308"),
+        (vec!["theory", "--size-ratio", "1e-60"], "size-ratio = 1e-60"),
+        // The theory has a state there now; DSMC would take minutes to hours.
+        (vec!["dsmc", "--mass-ratio", "1e5"], "mass-ratio = 100000"),
         (vec!["theory", "--sweep", "colour=1:2:3"], "sweep = colour=1:2:3"),
         (vec!["theory", "--sweep", "phi=0:0.3"], "NAME=FROM:TO:STEPS"),
         (vec!["theory", "--sweep", "alpha=0.1:1.2:4"], "alpha11 = 1.2"),

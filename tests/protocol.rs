@@ -150,3 +150,29 @@ fn inelastic_collapse_is_detected_and_nothing_after_it_is_sampled() {
         }
     }
 }
+
+#[test]
+fn replicas_without_gamma_samples_are_left_out_of_the_mean() {
+    // One replica cools normally, the other leaves the Haff line at once (a tolerance no
+    // cooling meets) and takes no γ sample: its γ is NaN. Until the fifty-fourth session the
+    // summary averaged it in, and one such replica of three left γ NaN (null in JSON).
+    let mix = Mixture::new(&MixtureSpec::binary(2.0, 1.0, 1.0, 0.1, 300, 0.9, 0.9, 0.9)).unwrap();
+    let run = |haff_tolerance: f64| {
+        let p = HcsProtocol {
+            haff_samples: 50,
+            gamma_collisions: 5.0,
+            gamma_samples: 200,
+            haff_tolerance,
+            ..HcsProtocol::default()
+        };
+        hcs::run(&mix, &p, VelocityInit::Uniform, EngineOptions::default(), 11, None).unwrap()
+    };
+    let (sampled, unsampled) = (run(HcsProtocol::default().haff_tolerance), run(1e-9));
+    assert!(sampled.samples > 0 && sampled.gamma_mean.is_finite());
+    assert!(unsampled.samples == 0 && unsampled.gamma_mean.is_nan());
+    let s = hcs::summarise(&[sampled.clone(), unsampled]);
+    assert_eq!((s.replicas, s.replicas_sampled), (2, 1));
+    assert_eq!(s.gamma_mean, sampled.gamma_mean);
+    assert_eq!(s.gamma_sem, sampled.gamma_sem);
+    assert_eq!(s.stopped_early, 1);
+}

@@ -103,6 +103,73 @@ fn relabelling_the_species_inverts_gamma() {
 }
 
 #[test]
+fn extreme_mass_ratios_reach_the_heavy_particle_limit() {
+    // As m1/m2 → ∞ at fixed x, φ, α, γ m2/m1 and the c_i tend to limits, with corrections
+    // ∝ m2/m1 (γ m2/m1 moved by 1.1e-5 from 1e6 to 1e8 with white noise and by 1.1e-7 from
+    // 1e8 to 1e10, by 2e-7 and 2e-9 in the HCS), so below 1.2e-9 from 1e10 on. A scan that
+    // stopped at γ = 1.6e5 found no root from m1/m2 ~ 1e6 on, and from 1e10 on one where the
+    // moments had lost their digits (γ = 3.6e-4 at 1e10, with c_1 = 0). The relabelled
+    // mixture (m1/m2 = 1e-k, species swapped) must give 1/γ.
+    for d in [Driving::Hcs, Driving::Stochastic] {
+        let limit = |m: f64| solve(&binary(m, 1.0, 0.5, 0.1, 0.9), d, Approx::Sonine).unwrap();
+        let reference = limit(1e10);
+        for k in [12, 14, 30, 45] {
+            let m = 10f64.powi(k);
+            let st = limit(m);
+            let scaled = st.gamma / m;
+            assert!(
+                (scaled / (reference.gamma / 1e10) - 1.0).abs() < 1e-8,
+                "{d:?} m1/m2 = 1e{k}: γ m2/m1 = {scaled}, at 1e10 {}",
+                reference.gamma / 1e10
+            );
+            for i in 0..2 {
+                assert!(
+                    (st.c[i] - reference.c[i]).abs() < 1e-7,
+                    "{d:?} 1e{k}: c = {:?}, at 1e10 {:?}",
+                    st.c,
+                    reference.c
+                );
+            }
+            let swapped = Kinetic::new(vec![1.0, m], vec![1.0, 1.0], &[0.5, 0.5], 0.1, vec![0.9; 4]);
+            let swapped = solve(&swapped, d, Approx::Sonine).unwrap();
+            assert!(
+                (st.gamma * swapped.gamma - 1.0).abs() < 1e-9,
+                "{d:?} 1e{k}: {} × {}",
+                st.gamma,
+                swapped.gamma
+            );
+        }
+    }
+}
+
+#[test]
+fn the_state_depends_on_the_mass_ratios_alone() {
+    // Masses given in any unit (m1 = 8e60, m2 = 1e60 is m1/m2 = 8): the moments' powers of
+    // m_i/(2T_i) left the range of doubles there (c_1 = −1.68 for −0.025 at m1 = 1e60, m2 = 1).
+    for d in DRIVINGS {
+        let state = |unit: f64| {
+            let k = Kinetic::new(vec![8.0 * unit, unit], vec![2.0, 1.0], &[0.3, 0.7], 0.2, vec![0.7; 4]);
+            solve(&k, d, Approx::Sonine).unwrap()
+        };
+        let a = state(1.0);
+        for unit in [1e-100, 1e-60, 1e60, 1e100] {
+            let b = state(unit);
+            let close = |x: f64, y: f64| (x - y).abs() <= 1e-10 * x.abs().max(1e-3);
+            assert!(
+                close(a.gamma, b.gamma) && close(a.zeta_star, b.zeta_star) && (0..2).all(|i| close(a.c[i], b.c[i])),
+                "{d:?} masses in units of {unit}: γ {} ζ* {} c {:?}, against {} {} {:?}",
+                b.gamma,
+                b.zeta_star,
+                b.c,
+                a.gamma,
+                a.zeta_star,
+                a.c
+            );
+        }
+    }
+}
+
+#[test]
 fn equal_sizes_make_gamma_independent_of_density() {
     for d in DRIVINGS {
         let g0 = solve(&binary(8.0, 1.0, 0.5, 0.0, 0.8), d, Approx::Sonine)

@@ -3,6 +3,7 @@
 use crate::cli::DsmcArgs;
 use crate::config::{self, FileConfig};
 use crate::dsmc::{self, DsmcParams};
+use crate::error::{decimals, decimals_pair};
 use crate::output::OutputDir;
 use crate::theory;
 use anyhow::Context;
@@ -55,19 +56,20 @@ pub fn execute(args: &DsmcArgs) -> anyhow::Result<String> {
         r.collisions,
         wall
     );
+    let (g, g_sem) = decimals_pair(r.gamma, r.gamma_sem, 5);
     o += &format!(
-        "gamma = {:.5} ± {:.5}   (first Sonine approximation {:.5})\n",
-        r.gamma, r.gamma_sem, r.gamma_sonine
+        "gamma = {g} ± {g_sem}   (first Sonine approximation {})\n",
+        decimals(r.gamma_sonine, 5)
     );
     for i in 0..r.c.len() {
+        let (c, c_sem) = decimals_pair(r.c[i], r.c_sem[i], 5);
         o += &format!(
-            "c_{} = {:.5} ± {:.5}   (Sonine {:.5})\n",
+            "c_{} = {c} ± {c_sem}   (Sonine {})\n",
             i + 1,
-            r.c[i],
-            r.c_sem[i],
-            r.c_sonine[i]
+            decimals(r.c_sonine[i], 5)
         );
     }
-    o += &format!("zeta* = {:.5} ± {:.5}\n", r.zeta_star, r.zeta_star_sem);
+    let (z, z_sem) = decimals_pair(r.zeta_star, r.zeta_star_sem, 5);
+    o += &format!("zeta* = {z} ± {z_sem}\n");
     Ok(o)
 }

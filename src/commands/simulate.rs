@@ -2,6 +2,7 @@
 
 use crate::cli::SimulateArgs;
 use crate::config::{self, SimConfig};
+use crate::error::{decimals, decimals_pair};
 use crate::output::OutputDir;
 use crate::protocol::driven::{DrivenResult, Mode};
 use crate::protocol::hcs::{self, RunResult, Sample};
@@ -88,6 +89,7 @@ pub fn summary_json(cfg: &SimConfig, runs: &[RunResult], wall: f64) -> serde_jso
         "gamma_std": s.gamma_std,
         "gamma_sem": s.gamma_sem,
         "replicas": s.replicas,
+        "replicas_sampled": s.replicas_sampled,
         "stopped_early": s.stopped_early,
         "collapsed": s.collapsed,
         "collisions": s.collisions,
@@ -214,24 +216,27 @@ fn execute_driven(args: &SimulateArgs, cfg: &SimConfig) -> anyhow::Result<String
         cfg.mixture.phi()
     );
     for r in &runs {
+        let (g, g_sem) = decimals_pair(r.gamma_mean, r.gamma_sem, 4);
+        let (t, t_sem) = decimals_pair(r.temperature, r.temperature_sem, 4);
         let _ = writeln!(
             o,
-            "  seed {:>20}: gamma = {:.4} ± {:.4}, T = {:.4} ± {:.4}, steady after {:.0} collisions/particle",
-            r.seed, r.gamma_mean, r.gamma_sem, r.temperature, r.temperature_sem, r.steady_at_collisions_per_particle
+            "  seed {:>20}: gamma = {g} ± {g_sem}, T = {t} ± {t_sem}, steady after {:.0} collisions/particle",
+            r.seed, r.steady_at_collisions_per_particle
         );
         if let (Some(g), Some(th), Some(phi)) = (r.bulk_gamma, r.bulk_gamma_theory, r.bulk_phi) {
             let _ = writeln!(
                 o,
-                "    bulk (middle half): gamma = {g:.4}, phi = {phi:.4}; white-noise Enskog at that state {th:.4}"
+                "    bulk (middle half): gamma = {}, phi = {phi:.4}; white-noise Enskog at that state {}",
+                decimals(g, 4),
+                decimals(th, 4)
             );
         }
     }
+    let (g_mean, g_std) = decimals_pair(mean(&g), std_dev(&g), 4);
     let _ = writeln!(
         o,
-        "gamma = T1/T2 = {:.4}  (std over {} replicas {:.4})",
-        mean(&g),
-        runs.len(),
-        std_dev(&g)
+        "gamma = T1/T2 = {g_mean}  (std over {} replicas {g_std})",
+        runs.len()
     );
     let _ = writeln!(
         o,
@@ -311,10 +316,11 @@ fn human(cfg: &SimConfig, runs: &[RunResult], wall: f64) -> String {
             (Some(c), None) => format!("stopped early at {c:.1} collisions/particle"),
             (None, None) => "full window".into(),
         };
+        let (g, g_sem) = decimals_pair(r.gamma_mean, r.gamma_sem, 4);
         let _ = writeln!(
             o,
-            "  seed {:>20}: gamma = {:.4} ± {:.4} ({} samples), Haff slope {:.5}, {}",
-            r.seed, r.gamma_mean, r.gamma_sem, r.samples, r.haff_slope, stop
+            "  seed {:>20}: gamma = {g} ± {g_sem} ({} samples), Haff slope {:.5}, {}",
+            r.seed, r.samples, r.haff_slope, stop
         );
     }
     if s.collapsed > 0 {
@@ -353,10 +359,19 @@ fn human(cfg: &SimConfig, runs: &[RunResult], wall: f64) -> String {
             runs.len()
         );
     }
+    let (g_mean, g_std) = decimals_pair(s.gamma_mean, s.gamma_std, 4);
+    let (over, unsampled) = if s.replicas_sampled < s.replicas {
+        (
+            format!("{} of {}", s.replicas_sampled, s.replicas),
+            format!("; {} without samples", s.replicas - s.replicas_sampled),
+        )
+    } else {
+        (s.replicas.to_string(), String::new())
+    };
     let _ = writeln!(
         o,
-        "gamma = T1/T2 = {:.4}  (std over {} replicas {:.4}; {} stopped early)",
-        s.gamma_mean, s.replicas, s.gamma_std, s.stopped_early
+        "gamma = T1/T2 = {g_mean}  (std over {over} replicas {g_std}{unsampled}; {} stopped early)",
+        s.stopped_early
     );
     let _ = writeln!(
         o,

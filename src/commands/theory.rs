@@ -2,7 +2,7 @@
 
 use crate::cli::TheoryArgs;
 use crate::config::{self, FileConfig};
-use crate::error::InputError;
+use crate::error::{decimals, InputError};
 use crate::mixture::{Amounts, MixtureSpec};
 use crate::theory::{self, State};
 use serde_json::json;
@@ -153,18 +153,18 @@ fn human(st: &State, args: &TheoryArgs) -> String {
         args.driving, args.approx
     );
     if s <= 2 {
-        let _ = writeln!(o, "gamma = T1/T2 = {:.6}", st.gamma);
+        let _ = writeln!(o, "gamma = T1/T2 = {}", decimals(st.gamma, 6));
     } else {
         for i in 0..s - 1 {
-            let _ = writeln!(o, "T{}/T{} = {:.6}", i + 1, s, st.temperature_ratios[i]);
+            let _ = writeln!(o, "T{}/T{} = {}", i + 1, s, decimals(st.temperature_ratios[i], 6));
         }
     }
-    let _ = writeln!(o, "zeta* = {:.6}", st.zeta_star);
+    let _ = writeln!(o, "zeta* = {}", decimals(st.zeta_star, 6));
     for (i, c) in st.c.iter().enumerate() {
-        let _ = writeln!(o, "c_{} = {:.6}", i + 1, c);
+        let _ = writeln!(o, "c_{} = {}", i + 1, decimals(*c, 6));
     }
     for (i, row) in st.chi.iter().enumerate() {
-        let cells: Vec<String> = row.iter().map(|x| format!("{x:.6}")).collect();
+        let cells: Vec<String> = row.iter().map(|&x| decimals(x, 6)).collect();
         let _ = writeln!(o, "chi_{}j = [{}]", i + 1, cells.join(", "));
     }
     if args.driving == crate::theory::Driving::Gaussian {
@@ -177,7 +177,8 @@ fn human(st: &State, args: &TheoryArgs) -> String {
     if args.approx == crate::theory::Approx::Sonine && c_max > 1.0 {
         let _ = writeln!(
             o,
-            "note: |c_i| up to {c_max:.3}: the first Sonine approximation assumes |c_i| << 1 (DHGD02 Sec. III) and may be far off here; `granmix dsmc` solves the Enskog equation without it"
+            "note: |c_i| up to {}: the first Sonine approximation assumes |c_i| << 1 (DHGD02 Sec. III) and may be far off here; `granmix dsmc` solves the Enskog equation without it",
+            decimals(c_max, 3)
         );
     }
     o

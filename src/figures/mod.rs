@@ -195,6 +195,7 @@ pub struct MdPoint {
     pub phi: f64,
     pub gamma_mean: f64,
     pub gamma_std: f64,
+    /// Replicas with γ samples: those `gamma_mean` and `gamma_std` are taken over.
     pub replicas: usize,
     pub stopped_early: usize,
     pub gamma_sonine: f64,
@@ -285,7 +286,14 @@ fn md_points(md: &MdSpec, st: &Settings, out: &Path) -> anyhow::Result<Vec<MdPoi
         let e = groups
             .entry(point)
             .or_insert((rec[cx].parse()?, rec[ca].parse()?, rec[cp].parse()?, Vec::new(), 0));
-        e.3.push(rec[cg].parse()?);
+        // A replica without γ samples (collapsed, or off the Haff line before its first) has
+        // none to average: NaN, or empty for a driven collapse.
+        if !rec[cg].is_empty() {
+            let g: f64 = rec[cg].parse()?;
+            if g.is_finite() {
+                e.3.push(g);
+            }
+        }
         if &rec[cs] == "true" {
             e.4 += 1;
         }

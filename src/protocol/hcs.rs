@@ -393,7 +393,8 @@ pub fn run(
     })
 }
 
-/// Replicas averaged.
+/// Replicas averaged: γ over the replicas that took samples (a replica that collapsed or left
+/// the Haff line before its first sample has none, and made the mean NaN, null in JSON, before).
 #[derive(Clone, Debug, Serialize)]
 pub struct Summary {
     pub gamma_mean: f64,
@@ -402,6 +403,8 @@ pub struct Summary {
     /// Standard error of `gamma_mean` from the replicas' own standard errors.
     pub gamma_sem: f64,
     pub replicas: usize,
+    /// Replicas with at least one γ sample: those `gamma_mean` averages.
+    pub replicas_sampled: usize,
     pub stopped_early: usize,
     /// Replicas that fell into inelastic collapse (counted in `stopped_early` too).
     pub collapsed: usize,
@@ -409,13 +412,15 @@ pub struct Summary {
 }
 
 pub fn summarise(runs: &[RunResult]) -> Summary {
-    let g: Vec<f64> = runs.iter().map(|r| r.gamma_mean).collect();
-    let sem = (runs.iter().map(|r| r.gamma_sem * r.gamma_sem).sum::<f64>()).sqrt() / runs.len() as f64;
+    let sampled: Vec<&RunResult> = runs.iter().filter(|r| r.samples > 0).collect();
+    let g: Vec<f64> = sampled.iter().map(|r| r.gamma_mean).collect();
+    let sem = (sampled.iter().map(|r| r.gamma_sem * r.gamma_sem).sum::<f64>()).sqrt() / sampled.len() as f64;
     Summary {
         gamma_mean: mean(&g),
         gamma_std: std_dev(&g),
         gamma_sem: sem,
         replicas: runs.len(),
+        replicas_sampled: sampled.len(),
         stopped_early: runs.iter().filter(|r| r.stopped_early).count(),
         collapsed: runs
             .iter()

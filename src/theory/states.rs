@@ -112,6 +112,23 @@ impl Problem<'_> {
 
 /// Solve for the state.
 pub fn solve(k: &Kinetic, driving: Driving, approx: Approx) -> Result<State, TheoryError> {
+    // The state depends on the mass ratios alone, but the moments are products of powers of
+    // m_i/(2T_i) that leave the range of doubles when the masses are far from 1 however
+    // moderate their ratios (m1 = 10⁶⁰, m2 = 1 gave c_1 = −1.68 for −0.025): such masses are
+    // divided by their geometric mean. Masses near 1 are left as given, bit for bit.
+    let rescaled;
+    let k = {
+        let gm = (k.mass.iter().map(|m| m.ln()).sum::<f64>() / k.s as f64).exp();
+        if (1e-3..=1e3).contains(&gm) {
+            k
+        } else {
+            rescaled = Kinetic {
+                mass: k.mass.iter().map(|m| m / gm).collect(),
+                ..k.clone()
+            };
+            &rescaled
+        }
+    };
     let p = Problem { k, driving, approx };
     let theta = match k.s {
         1 => vec![],
@@ -121,28 +138,52 @@ pub fn solve(k: &Kinetic, driving: Driving, approx: Approx) -> Result<State, The
     finish(&p, &theta)
 }
 
+/// How far from the no-exchange point T_1/m_1 = T_2/m_2 the scan for a root of two species goes,
+/// in ln(T_1 m_2/(T_2 m_1)), the log of the species' ratio of mean square speeds: ln 10⁸.
+/// Over 6 000 random binary states (m1/m2 10⁻¹⁴–10¹⁴, σ1/σ2 10^±0.5, x_1 0.05–0.95, φ ≤ 0.45,
+/// the three α 0.05–1, HCS and white noise) every root found lay within 6.2 of 0 there where
+/// |c_i| < 1, and within 9.4 where not. From ~25 on (a_i/a_j ≳ 10¹¹) the moments of Eq. 3.8
+/// lose their digits to cancellation and the residual changes sign at random: a scan reaching
+/// there returned γ 10¹⁰ times off, with c_1 = 0 or 10¹⁰, for most heavy species 1 from
+/// m1/m2 ~ 10⁷ on.
+const SPEED_RATIO_REACH: f64 = 18.420_680_743_952_367;
+
 fn solve_one(p: &Problem) -> Result<f64, TheoryError> {
     let f = |x: f64| p.residual(&[x]).map(|r| r[0]).unwrap_or(f64::NAN);
-    // Scan ln γ outward from 0 in steps of 0.5 up to ±12 (γ from 6e-6 to 1.6e5) for an upward
-    // sign change (a stable root: R grows with T_1); the first found is the one nearest γ = 1.
+    // Scan θ = ln γ on a grid of step 0.5 outward from the point of the window nearest γ = 1
+    // for an upward sign change (a stable root: R grows with T_1); the first found is the one
+    // nearest γ = 1. The window reaches 12 beyond both γ = 1 and γ = m1/m2 (e^12 = 1.6e5; the
+    // root of a large mass ratio lies near the latter), and at most `SPEED_RATIO_REACH` from
+    // the latter.
     let step = 0.5;
+    let l = (p.k.mass[0] / p.k.mass[1]).ln();
+    let lo_end = (l.min(0.0) - 12.0).max(l - SPEED_RATIO_REACH);
+    let hi_end = (l.max(0.0) + 12.0).min(l + SPEED_RATIO_REACH);
+    let start = 0.0f64.clamp(lo_end, hi_end);
+    let (below, above) = (((start - lo_end) / step) as i32, ((hi_end - start) / step) as i32);
     let mut cache = std::collections::HashMap::new();
-    let mut val = |k: i32| *cache.entry(k).or_insert_with(|| f(step * k as f64));
+    let mut val = |k: i32| *cache.entry(k).or_insert_with(|| f(start + step * k as f64));
     let mut bracket = None;
-    'scan: for k in 0..24 {
-        for (lo, hi) in [(k, k + 1), (-k - 1, -k)] {
+    'scan: for k in 0..below.max(above) {
+        let up = (k < above).then_some((k, k + 1));
+        let down = (k < below).then_some((-k - 1, -k));
+        for (lo, hi) in up.into_iter().chain(down) {
             let (a, b) = (val(lo), val(hi));
             if a == 0.0 {
-                return Ok(step * lo as f64);
+                return Ok(start + step * lo as f64);
             }
             if a.is_finite() && b.is_finite() && a < 0.0 && b >= 0.0 {
-                bracket = Some((step * lo as f64, step * hi as f64));
+                bracket = Some((start + step * lo as f64, start + step * hi as f64));
                 break 'scan;
             }
         }
     }
     let (lo, hi) = bracket.ok_or_else(|| {
-        TheoryError::NoSolution("the consistency condition has no root for 6e-6 < gamma < 1.6e5".into())
+        TheoryError::NoSolution(format!(
+            "the consistency condition has no root for {:.1e} < gamma < {:.1e}",
+            lo_end.exp(),
+            hi_end.exp()
+        ))
     })?;
     let mut conv = roots::SimpleConvergency {
         eps: 1e-14f64,
