@@ -255,6 +255,9 @@ pub struct DsmcArgs {
     /// Collisions per particle discarded first [default: 20]
     #[arg(long, allow_negative_numbers = true)]
     pub warmup: Option<f64>,
+    /// White noise: its strength D, ⟨ξξ⟩ = 2D δ(t−t') [default: the Enskog estimate for T = 1]
+    #[arg(long, allow_negative_numbers = true)]
+    pub noise: Option<f64>,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,

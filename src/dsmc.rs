@@ -43,6 +43,9 @@ pub struct DsmcParams {
     /// Speed histogram bins (in units of the thermal speed, up to 4).
     pub bins: usize,
     pub seed: u64,
+    /// White noise only: its strength D (each step adds a velocity of variance 2DΔt per
+    /// component to every particle) [default: the Enskog estimate that holds T = 1].
+    pub noise: Option<f64>,
 }
 
 impl Default for DsmcParams {
@@ -55,6 +58,7 @@ impl Default for DsmcParams {
             samples: 1000,
             bins: 40,
             seed: 2002,
+            noise: None,
         }
     }
 }
@@ -82,6 +86,15 @@ impl DsmcParams {
         if self.samples < 2 {
             return Err(InputError::range("samples", self.samples, "at least 2 samples"));
         }
+        if let Some(d) = self.noise {
+            if !(1e-100..=1e100).contains(&d) {
+                return Err(InputError::range(
+                    "noise",
+                    num(d),
+                    "DSMC takes a noise within 1e-100 ..= 1e100",
+                ));
+            }
+        }
         Ok(())
     }
 }
@@ -104,9 +117,12 @@ pub struct DsmcResult {
     pub particles: Vec<usize>,
     pub collisions: u64,
     pub steps: u64,
-    /// Theory (first Sonine approximation) for the same state, for comparison.
-    pub gamma_sonine: f64,
-    pub c_sonine: Vec<f64>,
+    /// The white noise's strength D (None for the HCS and the Gaussian thermostat).
+    pub noise: Option<f64>,
+    /// Theory (first Sonine approximation) for the same state, for comparison; None (null)
+    /// where that approximation has no solution.
+    pub gamma_sonine: Option<f64>,
+    pub c_sonine: Option<Vec<f64>>,
     /// Speed distributions per species.
     #[serde(skip)]
     pub histograms: Vec<Vec<HistogramBin>>,
@@ -209,12 +225,30 @@ pub fn run(k: &Kinetic, mode: Mode, p: &DsmcParams) -> Result<DsmcResult, InputE
             ))
         }
     };
-    let theory_state = theory::solve(k, driving, Approx::Sonine)
-        .map_err(|e| InputError::range("driving", format!("{driving:?}"), &format!("no theory state: {e}")))?;
-    let noise = if mode == Mode::Stochastic {
-        let m = k.all_moments(&theory_state.temperatures);
-        let z = k.cooling_rates(&theory_state.temperatures, &theory_state.c, &m);
-        let d = z[0] * theory_state.temperatures[0] / (2.0 * k.mass[0]);
+    // The first Sonine state, for comparison and for the noise that holds T ≈ 1. Where that
+    // approximation has no solution (its c_i grow without bound, as for a light species far
+    // colder than a heavy one: m1/m2 = 2.8e-3, σ1/σ2 = 2.84, x_1 = 0.95, white noise), the
+    // noise comes from the Maxwellian estimate instead: it sets only the temperature the
+    // steady state settles at (T ∝ D^(2/3)); γ and the c_i DSMC measures do not depend on it.
+    let sonine = theory::solve(k, driving, Approx::Sonine).ok();
+    let reference = match &sonine {
+        Some(st) => st.clone(),
+        None => theory::solve(k, driving, Approx::Maxwell)
+            .map_err(|e| InputError::range("driving", format!("{driving:?}"), &format!("no theory state: {e}")))?,
+    };
+    if p.noise.is_some() && mode != Mode::Stochastic {
+        return Err(InputError::range(
+            "noise",
+            num(p.noise.unwrap_or_default()),
+            "a noise strength applies to --driving stochastic only",
+        ));
+    }
+    let noise = if let Some(d) = p.noise.filter(|_| mode == Mode::Stochastic) {
+        Some(d)
+    } else if mode == Mode::Stochastic {
+        let m = k.all_moments(&reference.temperatures);
+        let z = k.cooling_rates(&reference.temperatures, &reference.c, &m);
+        let d = z[0] * reference.temperatures[0] / (2.0 * k.mass[0]);
         if d.is_nan() || d <= 0.0 {
             return Err(InputError::range(
                 "alpha",
@@ -444,8 +478,9 @@ pub fn run(k: &Kinetic, mode: Mode, p: &DsmcParams) -> Result<DsmcResult, InputE
         particles: counts,
         collisions,
         steps,
-        gamma_sonine: theory_state.gamma,
-        c_sonine: theory_state.c.clone(),
+        noise,
+        gamma_sonine: sonine.as_ref().map(|st| st.gamma),
+        c_sonine: sonine.map(|st| st.c),
         histograms,
     })
 }

@@ -404,6 +404,11 @@ fn theory_and_dsmc_reject_bad_input() {
         (vec!["theory", "--size-ratio", "1e-60"], "size-ratio = 1e-60"),
         // The theory has a state there now; DSMC would take minutes to hours.
         (vec!["dsmc", "--mass-ratio", "1e5"], "mass-ratio = 100000"),
+        (vec!["dsmc", "--noise", "1"], "noise = 1"),
+        (
+            vec!["dsmc", "--driving", "stochastic", "--noise", "1e300"],
+            "noise = 1e300",
+        ),
         (vec!["theory", "--sweep", "colour=1:2:3"], "sweep = colour=1:2:3"),
         (vec!["theory", "--sweep", "phi=0:0.3"], "NAME=FROM:TO:STEPS"),
         (vec!["theory", "--sweep", "alpha=0.1:1.2:4"], "alpha11 = 1.2"),

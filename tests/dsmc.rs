@@ -148,3 +148,62 @@ fn many_species_states_the_relaxation_stalled_on_are_solved_at_the_enskog_state(
         }
     }
 }
+
+#[test]
+fn white_noise_runs_where_the_first_sonine_approximation_has_no_state_and_gamma_does_not_depend_on_the_noise() {
+    // A light, large, numerous species 1 (m1/m2 = 2.77e-3, σ1/σ2 = 2.84, x_1 = 0.95, φ = 0.23,
+    // α11 0.18, α12 0.40, α22 0.58): the first Sonine white-noise balance has no root (DSMC
+    // measures c_1 ≈ 3.4), the Maxwellian one has. DSMC took its noise from the Sonine state
+    // and refused this one; it now takes it from the Maxwellian estimate.
+    let k = Kinetic::new(
+        vec![2.77e-3, 1.0],
+        vec![2.84, 1.0],
+        &[0.95, 0.05],
+        0.23,
+        vec![0.18, 0.40, 0.40, 0.58],
+    );
+    assert!(solve(&k, Driving::Stochastic, Approx::Sonine).is_err());
+    let run = |noise: Option<f64>, dt: f64, seed: u64| {
+        let p = DsmcParams {
+            noise,
+            dt,
+            warmup: 40.0,
+            ..params(10_000, 60.0, seed)
+        };
+        dsmc::run(&k, Mode::Stochastic, &p).unwrap()
+    };
+    let a = run(None, 0.05, 6);
+    assert!(a.gamma_sonine.is_none() && a.c_sonine.is_none());
+    assert!(
+        a.c[0] > 1.0,
+        "c_1 = {}: the Sonine expansion in c_i should fail here",
+        a.c[0]
+    );
+    // The noise fixes only the temperature: with collision rates ∝ √T the white-noise steady
+    // state scales as T ∝ D^(2/3) at a fixed distribution. Eight times the noise at half the
+    // time step (the same step in mean free times at four times the temperature) must give
+    // the same γ and c_1, within 4 block standard errors of their difference: over six seeds
+    // these runs spread 1.25 (γ) and 1.4 (c_1) times their block errors, so ~3 true standard
+    // errors. c_2, of the heavy 5 %, is left out: it spread 3.8 times its block errors (its
+    // speeds change by ~m1/m2 a collision, and decorrelate over longer than the blocks).
+    let b = run(Some(8.0 * a.noise.unwrap()), 0.025, 7);
+    let apart = |x: f64, y: f64, ex: f64, ey: f64| (x - y).abs() / (ex * ex + ey * ey).sqrt();
+    let g = apart(a.gamma, b.gamma, a.gamma_sem, b.gamma_sem);
+    assert!(
+        g < 4.0,
+        "γ {} ± {} against {} ± {}",
+        a.gamma,
+        a.gamma_sem,
+        b.gamma,
+        b.gamma_sem
+    );
+    let c = apart(a.c[0], b.c[0], a.c_sem[0], b.c_sem[0]);
+    assert!(
+        c < 4.0,
+        "c_1 {} ± {} against {} ± {}",
+        a.c[0],
+        a.c_sem[0],
+        b.c[0],
+        b.c_sem[0]
+    );
+}

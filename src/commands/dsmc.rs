@@ -23,6 +23,7 @@ pub fn execute(args: &DsmcArgs) -> anyhow::Result<String> {
         dt: args.dt.unwrap_or(d.dt),
         warmup: args.warmup.unwrap_or(d.warmup),
         collisions: args.collisions.unwrap_or(d.collisions),
+        noise: args.noise,
         seed: args.seed.or(file.seed).unwrap_or(config::DEFAULT_SEED),
         ..d
     };
@@ -57,17 +58,18 @@ pub fn execute(args: &DsmcArgs) -> anyhow::Result<String> {
         wall
     );
     let (g, g_sem) = decimals_pair(r.gamma, r.gamma_sem, 5);
-    o += &format!(
-        "gamma = {g} ± {g_sem}   (first Sonine approximation {})\n",
-        decimals(r.gamma_sonine, 5)
-    );
+    let sonine = match r.gamma_sonine {
+        Some(v) => format!("(first Sonine approximation {})", decimals(v, 5)),
+        None => "(the first Sonine approximation has no solution here)".to_string(),
+    };
+    o += &format!("gamma = {g} ± {g_sem}   {sonine}\n");
     for i in 0..r.c.len() {
         let (c, c_sem) = decimals_pair(r.c[i], r.c_sem[i], 5);
-        o += &format!(
-            "c_{} = {c} ± {c_sem}   (Sonine {})\n",
-            i + 1,
-            decimals(r.c_sonine[i], 5)
-        );
+        let ci = r
+            .c_sonine
+            .as_ref()
+            .map(|c| format!("   (Sonine {})", decimals(c[i], 5)));
+        o += &format!("c_{} = {c} ± {c_sem}{}\n", i + 1, ci.unwrap_or_default());
     }
     let (z, z_sem) = decimals_pair(r.zeta_star, r.zeta_star_sem, 5);
     o += &format!("zeta* = {z} ± {z_sem}\n");

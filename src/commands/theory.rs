@@ -4,7 +4,7 @@ use crate::cli::TheoryArgs;
 use crate::config::{self, FileConfig};
 use crate::error::{decimals, InputError};
 use crate::mixture::{Amounts, MixtureSpec};
-use crate::theory::{self, State};
+use crate::theory::{self, Approx, State};
 use serde_json::json;
 
 /// A parsed `--sweep NAME=FROM:TO:STEPS`.
@@ -77,7 +77,16 @@ fn with_param(base: &MixtureSpec, name: &str, v: f64) -> Result<MixtureSpec, Inp
 
 fn solve_spec(spec: &MixtureSpec, args: &TheoryArgs) -> anyhow::Result<State> {
     let k = theory::kinetic_from_spec(spec)?;
-    Ok(theory::solve(&k, args.driving, args.approx)?)
+    theory::solve(&k, args.driving, args.approx).map_err(|e| {
+        // Where the Sonine c_i grow without bound there may be no root though the Maxwellian
+        // estimate has one (a light species far colder than a heavy one, white noise).
+        let maxwell = args.approx == Approx::Sonine && theory::solve(&k, args.driving, Approx::Maxwell).is_ok();
+        if maxwell {
+            anyhow::anyhow!("{e}; the first Sonine approximation has none here, the Maxwellian estimate has one (--approx maxwell), and `granmix dsmc` solves the Enskog equation")
+        } else {
+            e.into()
+        }
+    })
 }
 
 pub fn execute(args: &TheoryArgs) -> anyhow::Result<String> {

@@ -179,7 +179,11 @@ fn kinetic(mix: &Mixture) -> Kinetic {
 /// (DHGD02 after Eq. 5.2), the same for every species in the steady state.
 pub fn noise_for_temperature(mix: &Mixture, t: f64) -> Result<f64, InputError> {
     let k = kinetic(mix);
+    // Where the first Sonine approximation has no white-noise state (its c_i grow without
+    // bound), the Maxwellian estimate sets the noise: it fixes only the temperature the run
+    // settles at, not γ (the steady state scales as T ∝ D^(2/3)), as in `dsmc::run`.
     let st = theory::solve(&k, Driving::Stochastic, Approx::Sonine)
+        .or_else(|_| theory::solve(&k, Driving::Stochastic, Approx::Maxwell))
         .map_err(|e| InputError::range("target-temperature", t, &format!("no white-noise state: {e}")))?;
     let m = k.all_moments(&st.temperatures);
     let z = k.cooling_rates(&st.temperatures, &st.c, &m);
