@@ -361,6 +361,26 @@ fn theory_prints_json_and_sweeps() {
     assert!((mid - 1.0).abs() < 1e-12, "geometric midpoint {mid}");
     // The dilute limit is allowed in the theory (not in MD).
     assert!(granmix(&["theory", "--phi", "0"]).status.success());
+    // A point where the first Sonine balance has no root (a light, large, numerous species
+    // under strong white noise: tests/dsmc.rs) is a row of empty cells, and the sweep goes on
+    // (it stopped there before, with nothing written).
+    #[rustfmt::skip]
+    let o = granmix(&[
+        "theory", "--size-ratio", "2.84", "--phi-ratio", "435.2", "--phi", "0.23", "--alpha11", "0.18",
+        "--alpha12", "0.40", "--alpha22", "0.58", "--driving", "stochastic", "--sweep", "mass-ratio=2.77e-3:1:4", "--log",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8(o.stdout).unwrap();
+    let rows: Vec<Vec<&str>> = text.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 4);
+    assert!(rows[0][1..].iter().all(|c| c.is_empty()), "{text}");
+    assert!(
+        rows[1..]
+            .iter()
+            .all(|r| r[1..].iter().all(|c| c.parse::<f64>().is_ok())),
+        "{text}"
+    );
+    assert!(String::from_utf8_lossy(&o.stderr).contains("1 of 4 points have no state"));
     // Heavy- and light-particle limits (γ ≈ 0.157 m1/m2 and 6.36 m1/m2): the text gives γ, ζ*
     // and c_1 as the JSON has them, to five significant digits at least (six decimals
     // within 1e-3..1e6, six significant digits in exponent form beyond). Fixed decimals

@@ -185,6 +185,19 @@ fn theory_sweeps_run_too() {
         "point,replica,mass_ratio,alpha,gamma,zeta_star,c_1,c_2"
     );
     assert_eq!(csv.lines().count(), 21);
+    // A point without a state (no root of the first Sonine white-noise balance: tests/dsmc.rs)
+    // is a row of empty cells, and the sweep goes on (the sweep stopped there before).
+    let t = write_sweep(
+        dir.path(),
+        "none.toml",
+        "kind = \"theory\"\ndriving = \"stochastic\"\n[mixture]\nphi = 0.23\nsize_ratio = 2.84\nphi_ratio = 435.2\nalpha11 = 0.18\nalpha12 = 0.40\nalpha22 = 0.58\n[grid]\nmass_ratio = [2.77e-3, 1.0]\n",
+    );
+    run_ok(&["sweep", t.to_str().unwrap()]);
+    let csv = std::fs::read_to_string(dir.path().join("none.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 2, "{csv}");
+    assert!(rows[0][3..].iter().all(|c| c.is_empty()), "{csv}");
+    assert!(rows[1][3..].iter().all(|c| c.parse::<f64>().is_ok()), "{csv}");
 }
 
 #[test]

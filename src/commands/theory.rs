@@ -139,15 +139,37 @@ pub fn sweep_csv(spec: &MixtureSpec, sw: &Sweep, args: &TheoryArgs) -> anyhow::R
         .iter()
         .map(|&v| theory::kinetic_from_spec(&with_param(spec, &sw.name, v)?))
         .collect::<Result<Vec<_>, InputError>>()?;
+    let mut none = 0;
     for (&v, k) in sw.values.iter().zip(&kinetics) {
-        let st =
-            theory::solve(k, args.driving, args.approx).map_err(|e| anyhow::anyhow!("at {} = {v}: {e}", sw.name))?;
-        let mut row = vec![v.to_string(), st.gamma.to_string(), st.zeta_star.to_string()];
-        row.extend(st.c.iter().map(|c| c.to_string()));
-        if s > 2 {
-            row.extend(st.temperature_ratios[..s - 1].iter().map(|t| t.to_string()));
+        let mut row = vec![v.to_string()];
+        match theory::solve(k, args.driving, args.approx) {
+            Ok(st) => {
+                row.extend([st.gamma.to_string(), st.zeta_star.to_string()]);
+                row.extend(st.c.iter().map(|c| c.to_string()));
+                if s > 2 {
+                    row.extend(st.temperature_ratios[..s - 1].iter().map(|t| t.to_string()));
+                }
+            }
+            // No state at this point (the first Sonine balance can have no root): empty
+            // cells, and the sweep goes on.
+            Err(theory::TheoryError::NoSolution(_)) => {
+                let width = 2 + s + if s > 2 { s - 1 } else { 0 };
+                row.extend((0..width).map(|_| String::new()));
+                none += 1;
+            }
         }
         w.write_record(&row)?;
+    }
+    if none > 0 {
+        eprintln!(
+            "note: {none} of {} points have no state (empty cells){}",
+            sw.values.len(),
+            if args.approx == Approx::Sonine {
+                ": the first Sonine approximation can have none where its c_i grow without bound; --approx maxwell solves there, and `granmix dsmc` gives the Enskog answer"
+            } else {
+                ""
+            }
+        );
     }
     Ok(String::from_utf8(w.into_inner()?)?)
 }

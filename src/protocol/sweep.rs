@@ -365,9 +365,17 @@ impl Sweep {
             }
             SweepKind::Theory => {
                 let k = theory::kinetic_from_spec(&config::resolve_spec(&self.base, &self.mixture_args(&t.params))?)?;
-                let st = theory::solve(&k, self.driving, self.approx)?;
-                row.extend([st.gamma.to_string(), st.zeta_star.to_string()]);
-                row.extend(st.c.iter().map(|c| c.to_string()));
+                // A point without a state (the first Sonine balance can have no root: its c_i
+                // grow without bound) gets empty cells, and the sweep goes on.
+                match theory::solve(&k, self.driving, self.approx) {
+                    Ok(st) => {
+                        row.extend([st.gamma.to_string(), st.zeta_star.to_string()]);
+                        row.extend(st.c.iter().map(|c| c.to_string()));
+                    }
+                    Err(theory::TheoryError::NoSolution(_)) => {
+                        row.extend((0..2 + k.s).map(|_| String::new()));
+                    }
+                }
             }
         }
         Ok(row)
