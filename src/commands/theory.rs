@@ -82,7 +82,13 @@ fn solve_spec(spec: &MixtureSpec, args: &TheoryArgs) -> anyhow::Result<State> {
         // estimate has one (a light species far colder than a heavy one, white noise).
         let maxwell = args.approx == Approx::Sonine && theory::solve(&k, args.driving, Approx::Maxwell).is_ok();
         if maxwell {
-            anyhow::anyhow!("{e}; the first Sonine approximation has none here, the Maxwellian estimate has one (--approx maxwell), and `granmix dsmc` solves the Enskog equation")
+            // Two species: the scan covers every root within reach; more: a local search.
+            let sonine = if k.s == 2 {
+                "the first Sonine approximation has none here"
+            } else {
+                "none was found in the first Sonine approximation"
+            };
+            anyhow::anyhow!("{e}; {sonine}, the Maxwellian estimate has one (--approx maxwell), and `granmix dsmc` solves the Enskog equation")
         } else {
             e.into()
         }
