@@ -41,7 +41,7 @@
 use crate::cli::{MixtureArgs, SimulateArgs, TopWall};
 use crate::edmd::init::VelocityInit;
 use crate::edmd::{EngineOptions, NeighbourMethod};
-use crate::error::InputError;
+use crate::error::{num, InputError};
 use crate::mixture::{Amounts, Mixture, MixtureSpec};
 use crate::protocol::driven::{self, DriveParams, Mode};
 use crate::protocol::hcs::HcsProtocol;
@@ -431,6 +431,7 @@ pub fn resolve_simulate_from(file: &FileConfig, args: &SimulateArgs) -> Result<S
         max_warmup: d.max_warmup.unwrap_or(dd.max_warmup),
     };
     drive.validate()?;
+    check_driven_masses(&mixture, mode)?;
     if mode == Mode::Stochastic && drive.noise.is_none() && mixture.is_elastic() {
         return Err(InputError::range(
             "alpha",
@@ -462,4 +463,35 @@ pub fn resolve_simulate_from(file: &FileConfig, args: &SimulateArgs) -> Result<S
 /// Where a run writes, if anywhere.
 pub fn output_dir(args: &SimulateArgs) -> Option<PathBuf> {
     args.out.clone()
+}
+
+/// The widest mass ratio of a driven run (white noise or walls). White noise kicks every
+/// particle at the rate of the mean free time at equal species temperatures, and the light
+/// species of a large mass ratio runs far colder, colliding far less often: at N = 200 one
+/// collision per particle took 0.04 s at m1/m2 = 10², 0.4 s at 10⁴, 27 s at 10⁸ and more
+/// than 2 minutes at 10¹⁰ (nearly all of it kicks). Wall runs at α = 0.95 fell into
+/// inelastic collapse at 10⁴ and beyond, and hung from 10⁴⁰ on.
+pub const DRIVEN_MASS_RATIO_MAX: f64 = 1e4;
+
+fn check_driven_masses(mixture: &Mixture, mode: Mode) -> Result<(), InputError> {
+    if !matches!(mode, Mode::Stochastic | Mode::Wall) {
+        return Ok(());
+    }
+    let m: Vec<f64> = mixture.species.iter().map(|sp| sp.mass).collect();
+    let (lo, hi) = m
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
+    if hi / lo <= DRIVEN_MASS_RATIO_MAX {
+        return Ok(());
+    }
+    let (param, value) = if m.len() == 2 {
+        ("mass-ratio", m[0] / m[1])
+    } else {
+        ("masses", hi / lo)
+    };
+    Err(InputError::range(
+        param,
+        num(value),
+        "driven runs (white noise, walls) take mass ratios within 1e-4 ..= 1e4: beyond, white noise spends its time on kicks of the colder light species (27 s a collision per particle of 200 spheres at 1e8) and wall runs fell into inelastic collapse; the cooling state takes them to 1e200",
+    ))
 }

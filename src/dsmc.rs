@@ -146,7 +146,6 @@ struct Species {
     v: Vec<[f64; 3]>,
 }
 
-/// Run DSMC for the mixture `k` (its number densities and χ_ij set the rates).
 /// The widest ratio of two masses DSMC takes. The time step is a fraction of the mean free
 /// time at the mixture's temperature, and the light species of a large mass ratio runs far
 /// colder (T_2/T ~ m2/m1 in the HCS): its collisions take ever more steps, √(m1/m2) of them
@@ -155,6 +154,7 @@ struct Species {
 /// there, 1.6 of its standard errors); at 10⁸, where the theory now has a state, hours.
 pub const MASS_RATIO_MAX: f64 = 1e4;
 
+/// Run DSMC for the mixture `k` (its number densities and χ_ij set the rates).
 pub fn run(k: &Kinetic, mode: Mode, p: &DsmcParams) -> Result<DsmcResult, InputError> {
     p.validate()?;
     let s = k.s;
@@ -236,19 +236,11 @@ pub fn run(k: &Kinetic, mode: Mode, p: &DsmcParams) -> Result<DsmcResult, InputE
         None => theory::solve(k, driving, Approx::Maxwell)
             .map_err(|e| InputError::range("driving", format!("{driving:?}"), &format!("no theory state: {e}")))?,
     };
-    if p.noise.is_some() && mode != Mode::Stochastic {
-        return Err(InputError::range(
-            "noise",
-            num(p.noise.unwrap_or_default()),
-            "a noise strength applies to --driving stochastic only",
-        ));
-    }
-    let noise = if let Some(d) = p.noise.filter(|_| mode == Mode::Stochastic) {
-        Some(d)
-    } else if mode == Mode::Stochastic {
+    let noise = if mode == Mode::Stochastic {
         let m = k.all_moments(&reference.temperatures);
         let z = k.cooling_rates(&reference.temperatures, &reference.c, &m);
         let d = z[0] * reference.temperatures[0] / (2.0 * k.mass[0]);
+        // Checked for a noise given too: without loss the noise heats without end.
         if d.is_nan() || d <= 0.0 {
             return Err(InputError::range(
                 "alpha",
@@ -256,7 +248,13 @@ pub fn run(k: &Kinetic, mode: Mode, p: &DsmcParams) -> Result<DsmcResult, InputE
                 "white noise needs inelastic collisions for a steady state",
             ));
         }
-        Some(d)
+        Some(p.noise.unwrap_or(d))
+    } else if let Some(d) = p.noise {
+        return Err(InputError::range(
+            "noise",
+            num(d),
+            "a noise strength applies to --driving stochastic only",
+        ));
     } else {
         None
     };

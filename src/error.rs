@@ -42,11 +42,7 @@ pub fn num(v: f64) -> String {
 /// significant digits outside: a temperature ratio of 10⁻⁷ or 10⁹ then reads as such (fixed
 /// decimals alone showed 0.000000, or a number of a hundred digits).
 pub fn decimals(v: f64, places: usize) -> String {
-    if v == 0.0 || (1e-3..1e6).contains(&v.abs()) || !v.is_finite() {
-        format!("{v:.places$}")
-    } else {
-        format!("{v:.*e}", places.max(1) - 1)
-    }
+    decimals_pair(v, 0.0, places).0
 }
 
 /// A value and its error bar in the same form as `decimals` gives the value (an error bar of

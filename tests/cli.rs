@@ -213,6 +213,16 @@ fn bad_inputs_are_rejected_clearly() {
         "mass-ratio = 1e308: MD needs a value within 1e-100 ..= 1e100",
     );
     rejects(&["--phi", "1e-308"], "phi = 1e-308: MD needs phi >= 1e-6");
+    // Driven runs of disparate masses hung (white noise beyond ~1e10, walls from 1e40) or
+    // ran at a few hundred collisions a second (white noise at 1e8).
+    rejects(
+        &["--driving", "stochastic", "--mass-ratio", "1e10"],
+        "mass-ratio = 10000000000: driven runs",
+    );
+    rejects(
+        &["--driving", "wall", "--mass-ratio", "1e-40"],
+        "mass-ratio = 1e-40: driven runs",
+    );
     rejects(&["--driving", "stochastic", "--noise", "1e-308"], "noise = 1e-308");
     rejects(
         &["--driving", "stochastic", "--kick-interval", "1e-308"],
