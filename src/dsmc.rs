@@ -248,6 +248,25 @@ pub fn run(k: &Kinetic, mode: Mode, p: &DsmcParams) -> Result<DsmcResult, InputE
                 "white noise needs inelastic collisions for a steady state",
             ));
         }
+        if let Some(given) = p.noise {
+            // The noise holds T = (D/d)^(2/3), d the noise that holds T = 1, and the step, a
+            // fraction dt of the mean free time at T = 1, is dt √T of the mean free time
+            // there: it must stay within dt's own range (--noise 1e50 asked for ~10³⁰
+            // candidates a step and aborted).
+            let step = p.dt * (given / d).powf(1.0 / 3.0);
+            if !(1e-4..=1.0).contains(&step) {
+                return Err(InputError::range(
+                    "noise",
+                    num(given),
+                    &format!(
+                        "at dt = {} this noise's steady state would take steps of {step:.1e} of its mean free time, outside 1e-4 ..= 1: a noise within {:.1e} ..= {:.1e}",
+                        p.dt,
+                        d * (1e-4 / p.dt).powi(3),
+                        d * (1.0 / p.dt).powi(3)
+                    ),
+                ));
+            }
+        }
         Some(p.noise.unwrap_or(d))
     } else if let Some(d) = p.noise {
         return Err(InputError::range(

@@ -223,6 +223,11 @@ fn bad_inputs_are_rejected_clearly() {
         &["--driving", "wall", "--mass-ratio", "1e-40"],
         "mass-ratio = 1e-40: driven runs",
     );
+    // A flight after a wall hit shorter than the clock's round-off: the run stood still.
+    rejects(
+        &["--driving", "wall", "--wall-speed", "1e20"],
+        "wall-speed = 1e20: at most 1e10",
+    );
     rejects(&["--driving", "stochastic", "--noise", "1e-308"], "noise = 1e-308");
     rejects(
         &["--driving", "stochastic", "--kick-interval", "1e-308"],
@@ -438,6 +443,11 @@ fn theory_and_dsmc_reject_bad_input() {
         (
             vec!["dsmc", "--driving", "stochastic", "--noise", "1e300"],
             "noise = 1e300",
+        ),
+        // ~1e30 candidates a step: an aborted allocation (exit 101) before.
+        (
+            vec!["dsmc", "--driving", "stochastic", "--noise", "1e50"],
+            "noise = 1e50: at dt = 0.05",
         ),
         (vec!["theory", "--sweep", "colour=1:2:3"], "sweep = colour=1:2:3"),
         (vec!["theory", "--sweep", "phi=0:0.3"], "NAME=FROM:TO:STEPS"),

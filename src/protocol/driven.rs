@@ -98,6 +98,15 @@ impl DriveParams {
             ));
         }
         scale("wall-speed", self.wall_speed)?;
+        // A sphere leaving a wall 10²⁰ times faster than the thermal speed of the start (1)
+        // crosses the box in less than the clock's round-off: the run stood still (10¹⁶ ran).
+        if self.wall_speed > 1e10 {
+            return Err(InputError::range(
+                "wall-speed",
+                num(self.wall_speed),
+                "at most 1e10 (in units of the starting thermal speed, 1)",
+            ));
+        }
         pos("window", self.window)?;
         if self.bins < 3 {
             return Err(InputError::range("bins", self.bins, "at least 3 bins"));
