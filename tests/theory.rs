@@ -144,8 +144,10 @@ fn extreme_mass_ratios_reach_the_heavy_particle_limit() {
 
 #[test]
 fn the_state_depends_on_the_mass_ratios_alone() {
-    // Masses given in any unit (m1 = 8e60, m2 = 1e60 is m1/m2 = 8): the moments' powers of
-    // m_i/(2T_i) left the range of doubles there (c_1 = −1.68 for −0.025 at m1 = 1e60, m2 = 1).
+    // Masses given in any unit (m1 = 8e60, m2 = 1e60 is m1/m2 = 8). The moments' powers of
+    // m_i/(2T_i) leave the range of doubles for masses far from 1: without the rescaling in
+    // `solve`, m1 = 1e60, m2 = 1 gave c_1 = −1.68 for −0.025, and before the fifty-fourth
+    // session the state below had no solution in units of 1e60.
     for d in DRIVINGS {
         let state = |unit: f64| {
             let k = Kinetic::new(vec![8.0 * unit, unit], vec![2.0, 1.0], &[0.3, 0.7], 0.2, vec![0.7; 4]);
