@@ -2,7 +2,7 @@
 
 use crate::cli::SimulateArgs;
 use crate::config::{self, SimConfig};
-use crate::error::{decimals, decimals_pair};
+use crate::error::{decimals, decimals_pair, num};
 use crate::output::OutputDir;
 use crate::protocol::driven::{DrivenResult, Mode};
 use crate::protocol::hcs::{self, RunResult, Sample};
@@ -295,8 +295,8 @@ fn human(cfg: &SimConfig, runs: &[RunResult], wall: f64) -> String {
             o,
             "  species {}: m = {}, sigma = {}, N = {}, phi = {:.4}",
             i + 1,
-            sp.mass,
-            sp.diameter,
+            num(sp.mass),
+            num(sp.diameter),
             sp.count,
             mix.phi_species(i)
         );
