@@ -31,6 +31,7 @@ Two more surveys, of the theory alone (no MD):
 
     scripts/random_physics.py --solves 2000     # every solve of random 2–4 species states
     scripts/random_physics.py --wide 40         # Sonine and Maxwell against DSMC, wide ranges
+    scripts/random_physics.py --extreme 3000    # the theory at mass ratios 1e-14..1e14
 
 `--solves` solves random states of two to four species (masses 0.1–20, diameters 1–3,
 φ up to 0.4, α per pair 0.5–1) in both states and both approximations and flags any that has
@@ -39,6 +40,11 @@ no solution. `--wide` draws two or three species of masses 0.05–50, diameters 
 temperature ratios beside the largest |c_i| and the DSMC's own relative error, then a summary by
 |c_i| of the states where that error is under 1 % (a few heavy spheres among many light
 ones leave the DSMC's ratio uncertain by up to tens of per cent at 2 × 10⁴ particles).
+`--extreme` draws binary states of m1/m2 = 10^±14, σ1/σ2 = 10^±0.5, x_1 0.05–0.95, φ up to
+0.45 and the three α 0.05–1, solves each in both states and with its species relabelled, and
+flags a γ whose relabelled state does not give 1/γ to 1e-8, a state one labelling solves and
+the other not, and a root far from the no-exchange point (|ln(T1 m2/(T2 m1))| > 15; the
+solver goes no further than ln 10⁸ = 18.4, `states.rs`).
 """
 
 import argparse
@@ -163,6 +169,53 @@ def wide(args, rng, path):
     return 0
 
 
+def extreme(args, rng, path):
+    """Binary states of mass ratios 10^±14: where the roots lie, and the relabelling symmetry."""
+    flagged, reach, none = 0, {True: 0.0, False: 0.0}, 0
+    for _ in range(args.extreme):
+        m1 = 10 ** rng.uniform(-14, 14)
+        st = {
+            "mass": [m1, 1.0],
+            "diam": [10 ** rng.uniform(-0.5, 0.5), 1.0],
+            "phi": round(rng.uniform(0, 0.45), 3),
+        }
+        x1 = rng.uniform(0.05, 0.95)
+        st["count"] = [max(1, round(1e4 * x1)), max(1, round(1e4 * (1 - x1)))]
+        a11, a12, a22 = (round(rng.uniform(0.05, 1.0), 3) for _ in range(3))
+        for drv in ["hcs", "stochastic"]:
+            results = []
+            for order in [(0, 1), (1, 0)]:
+                sw = {k: [st[k][i] for i in order] for k in ["mass", "diam", "count"]}
+                sw["phi"] = st["phi"]
+                sw["alpha"] = [[a11, a12], [a12, a22]] if order == (0, 1) else [[a22, a12], [a12, a11]]
+                with open(path, "w") as f:
+                    f.write(config_text(sw, 1))
+                try:
+                    results.append(run(args.binary, ["theory", "--config", path, "--json", "--driving", drv]))
+                except RuntimeError:
+                    results.append(None)
+            a, b = results
+            if (a is None) != (b is None):
+                flagged += 1
+                print(f"FLAG {drv}: solved one labelling only\n{config_text(st, 1)}", flush=True)
+                continue
+            if a is None:
+                none += 1
+                continue
+            # ln of the species' ratio of mean square speeds, T_1 m_2/(T_2 m_1).
+            d = math.log(a["gamma"] / m1)
+            small = max(abs(c) for c in a["c"]) < 1
+            reach[small] = max(reach[small], abs(d))
+            if abs(a["gamma"] * b["gamma"] - 1) > 1e-8 or abs(d) > 15:
+                flagged += 1
+                print(f"FLAG {drv}: gamma {a['gamma']} and relabelled {b['gamma']}, speed log {d:.2f}", flush=True)
+    print(
+        f"{2 * args.extreme} solves (each also relabelled): {none} without a state, {flagged} flagged; "
+        f"largest |ln(T1 m2/(T2 m1))| {reach[True]:.2f} where |c_i| < 1, {reach[False]:.2f} elsewhere"
+    )
+    return flagged
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--binary", default="target/release/granmix")
@@ -170,12 +223,14 @@ def main():
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--solves", type=int, default=0, help="survey the theory's solves only")
     ap.add_argument("--wide", type=int, default=0, help="survey Sonine and Maxwell against DSMC only")
+    ap.add_argument("--extreme", type=int, default=0, help="survey the theory at mass ratios 1e-14..1e14 only")
     args = ap.parse_args()
     rng = random.Random(args.seed)
-    if args.solves or args.wide:
+    if args.solves or args.wide or args.extreme:
         with tempfile.TemporaryDirectory() as tmp:
             path = os.path.join(tmp, "state.toml")
-            bad = solves(args, rng, path) if args.solves else wide(args, rng, path)
+            survey = solves if args.solves else wide if args.wide else extreme
+            bad = survey(args, rng, path)
         sys.exit(1 if bad else 0)
     flagged = 0
     devs = []

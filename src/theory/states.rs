@@ -140,9 +140,10 @@ pub fn solve(k: &Kinetic, driving: Driving, approx: Approx) -> Result<State, The
 
 /// How far from the no-exchange point T_1/m_1 = T_2/m_2 the scan for a root of two species goes,
 /// in ln(T_1 m_2/(T_2 m_1)), the log of the species' ratio of mean square speeds: ln 10⁸.
-/// Over 6 000 random binary states (m1/m2 10⁻¹⁴–10¹⁴, σ1/σ2 10^±0.5, x_1 0.05–0.95, φ ≤ 0.45,
-/// the three α 0.05–1, HCS and white noise) every root found lay within 6.2 of 0 there where
-/// |c_i| < 1, and within 9.4 where not. From ~25 on (a_i/a_j ≳ 10¹¹) the moments of Eq. 3.8
+/// Over 12 000 random binary solves (`scripts/random_physics.py --extreme 3000`, seeds 1 and 2:
+/// m1/m2 10⁻¹⁴–10¹⁴, σ1/σ2 10^±0.5, x_1 0.05–0.95, φ ≤ 0.45, the three α 0.05–1, HCS and white
+/// noise) every root lay within 7.6 of 0 there where |c_i| < 1, and within 11.3 where not. From
+/// ~25 on (a_i/a_j ≳ 10¹¹) the moments of Eq. 3.8
 /// lose their digits to cancellation and the residual changes sign at random: a scan reaching
 /// there returned γ 10¹⁰ times off, with c_1 = 0 or 10¹⁰, for most heavy species 1 from
 /// m1/m2 ~ 10⁷ on.
