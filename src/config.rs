@@ -41,8 +41,8 @@
 use crate::cli::{MixtureArgs, SimulateArgs, TopWall};
 use crate::edmd::init::VelocityInit;
 use crate::edmd::{EngineOptions, NeighbourMethod};
-use crate::error::{num, InputError};
-use crate::mixture::{Amounts, Mixture, MixtureSpec};
+use crate::error::InputError;
+use crate::mixture::{check_mass_ratio, Amounts, Mixture, MixtureSpec};
 use crate::protocol::driven::{self, DriveParams, Mode};
 use crate::protocol::hcs::HcsProtocol;
 use serde::Deserialize;
@@ -478,20 +478,9 @@ fn check_driven_masses(mixture: &Mixture, mode: Mode) -> Result<(), InputError> 
         return Ok(());
     }
     let m: Vec<f64> = mixture.species.iter().map(|sp| sp.mass).collect();
-    let (lo, hi) = m
-        .iter()
-        .fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
-    if hi / lo <= DRIVEN_MASS_RATIO_MAX {
-        return Ok(());
-    }
-    let (param, value) = if m.len() == 2 {
-        ("mass-ratio", m[0] / m[1])
-    } else {
-        ("masses", hi / lo)
-    };
-    Err(InputError::range(
-        param,
-        num(value),
+    check_mass_ratio(
+        &m,
+        DRIVEN_MASS_RATIO_MAX,
         "driven runs (white noise, walls) take mass ratios within 1e-4 ..= 1e4: beyond, white noise spends its time on kicks of the colder light species (27 s a collision per particle of 200 spheres at 1e8) and wall runs fell into inelastic collapse; the cooling state takes them to 1e200",
-    ))
+    )
 }

@@ -18,6 +18,7 @@
 //! every species, D fixed from the Enskog estimate for T = 1).
 
 use crate::error::{num, InputError};
+use crate::mixture::check_mass_ratio;
 use crate::protocol::driven::Mode;
 use crate::protocol::stats::{block_sem, mean};
 use crate::theory::{self, Approx, Driving, Kinetic};
@@ -158,22 +159,11 @@ pub const MASS_RATIO_MAX: f64 = 1e4;
 pub fn run(k: &Kinetic, mode: Mode, p: &DsmcParams) -> Result<DsmcResult, InputError> {
     p.validate()?;
     let s = k.s;
-    let (m_lo, m_hi) = k
-        .mass
-        .iter()
-        .fold((f64::INFINITY, 0.0f64), |(a, b), &m| (a.min(m), b.max(m)));
-    if m_hi / m_lo > MASS_RATIO_MAX {
-        let (param, value) = if s == 2 {
-            ("mass-ratio", k.mass[0] / k.mass[1])
-        } else {
-            ("masses", m_hi / m_lo)
-        };
-        return Err(InputError::range(
-            param,
-            num(value),
-            "DSMC takes mass ratios within 1e-4 ..= 1e4 (its steps per collision grow as the square root of the mass ratio: a default run takes 35 s at 1e4, 98 s at 1e5); `granmix theory` takes them to 1e50",
-        ));
-    }
+    check_mass_ratio(
+        &k.mass,
+        MASS_RATIO_MAX,
+        "DSMC takes mass ratios within 1e-4 ..= 1e4 (its steps per collision grow as the square root of the mass ratio: a default run takes 35 s at 1e4, 98 s at 1e5); `granmix theory` takes them to 1e50",
+    )?;
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(p.seed);
     let n_tot: f64 = k.n.iter().sum();
     // Particles per species ∝ n_i, each at least 1.

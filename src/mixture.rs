@@ -158,6 +158,24 @@ pub(crate) fn check_scale(name: &str, v: f64) -> Result<(), InputError> {
     Ok(())
 }
 
+/// Refuse masses whose largest over smallest exceeds `limit`, naming it `mass-ratio` (m1/m2)
+/// for two species and `masses` (the spread) for more; `allowed` says why. Used where a
+/// method, not the input's validity, bounds the ratio (DSMC, driven MD).
+pub(crate) fn check_mass_ratio(masses: &[f64], limit: f64, allowed: &str) -> Result<(), InputError> {
+    let (lo, hi) = masses
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &m| (a.min(m), b.max(m)));
+    if hi / lo <= limit {
+        return Ok(());
+    }
+    let (param, value) = if masses.len() == 2 {
+        ("mass-ratio", masses[0] / masses[1])
+    } else {
+        ("masses", hi / lo)
+    };
+    Err(InputError::range(param, num(value), allowed))
+}
+
 fn check_positive(name: &str, v: f64) -> Result<(), InputError> {
     if !(v.is_finite() && v > 0.0) {
         return Err(InputError::range(name, num(v), "must be a finite number > 0"));
